@@ -1,0 +1,79 @@
+"""Benchmark of `calib ft-matrix` against the bare pandas read of the same raw CSV.
+
+Not a test: prints wall time and peak resident memory of each, and their ratios.
+Goals (issue 2): the whole command under 2x the bare read's time and under 3x its peak
+memory. Each measurement is a fresh process (interpreter start-up and imports included
+on both sides); the best of `--repeat` runs is kept.
+
+    python benchmarks/bench_ft.py [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from calib import CHANNELS
+from calib.procedures.ft_matrix import default_truss_path
+from calib.synth import simulate_ft_samples
+from calib.truss import load_truss
+
+
+def measure(command: list[str]) -> tuple[float, float]:
+    """Wall time (s) and peak RSS (MiB) of one child process."""
+    start = time.perf_counter()
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(process.pid, 0)
+    elapsed = time.perf_counter() - start
+    if os.waitstatus_to_exitcode(status) not in (0, 1):
+        raise SystemExit(f"{command} failed: {process.stderr.read().decode()}")
+    return elapsed, usage.ru_maxrss / 1024.0
+
+
+def best(command: list[str], repeat: int) -> tuple[float, float]:
+    runs = [measure(command) for _ in range(repeat)]
+    return min(r[0] for r in runs), max(r[1] for r in runs)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+    truss = load_truss(default_truss_path())
+    calib_exe = str(Path(sys.executable).with_name("calib"))
+    workdir = Path(tempfile.mkdtemp(prefix="bench_ft_"))
+    try:
+        truss.to_frame().to_csv(workdir / "loads.csv", index=False)
+        print(f"{'dataset':<40} {'read s':>7} {'calib s':>8} {'ratio':>6} {'read MiB':>9} {'calib MiB':>10} {'ratio':>6}")
+        for label, per_case in (("24 x 10,000 samples (250,000 rows)", 10_000), ("1,000,000 rows", 40_000)):
+            synthetic = simulate_ft_samples(truss.cases, truss.wrench, samples_per_case=per_case, seed=1)
+            raw = pd.DataFrame(synthetic.counts, columns=list(CHANNELS))
+            raw.insert(0, "case", synthetic.cases)
+            raw_path = workdir / "raw.csv"
+            raw.to_csv(raw_path, index=False)
+            del raw, synthetic
+            read_cmd = [sys.executable, "-c", f"import pandas as pd; pd.read_csv({str(raw_path)!r})"]
+            calib_cmd = [calib_exe, "ft-matrix", "--loads", str(workdir / "loads.csv"), "--raw", str(raw_path),
+                         "--out", str(workdir / "out")]
+            read_t, read_m = best(read_cmd, args.repeat)
+            rows = 25 * per_case
+            for variant, extra in (("", []), (", --no-report", ["--no-report"])):
+                calib_t, calib_m = best(calib_cmd + extra, args.repeat)
+                name = f"{label}{variant}"
+                print(f"{name:<40} {read_t:>7.2f} {calib_t:>8.2f} {calib_t / read_t:>6.2f} "
+                      f"{read_m:>9.0f} {calib_m:>10.0f} {calib_m / read_m:>6.2f}")
+        print("goals: time ratio < 2, memory ratio < 3 (figures and report.html cost a fixed ~2 s here)")
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,399 @@
+"""Six-axis force-torque calibration matrix from truss load cases (procedure 2).
+
+Model (domain.md section 3): f = C (v - o), with f = [fx fy fz tx ty tz] in N and N m,
+v the six raw ADC channels in counts, o their offset and C the 6x6 calibration matrix in
+N or N m per count. With the N load cases stacked as rows, F (N x 6) and V (N x 6, offset
+removed), F = V C^T and C^T = pinv(W^1/2 V) W^1/2 F, the (weighted) Moore-Penrose
+least-squares solution. With ``offset="fit"`` the regressor gains a column of ones,
+F = [V_raw 1] [C^T; b^T], and the offset follows as o = -C^-1 b.
+
+Everything here is a pure function of arrays; reading files is :mod:`calib.io`'s job.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+
+from . import AXES, AXIS_UNITS, CHANNELS
+from .checks import Check
+from .errors import DataError
+
+ADC_MIN = -32768
+ADC_MAX = 32767
+ADC_BITS = 16
+OFFSET_MODES = ("tare", "fit", "none")
+TARE_CASE = "tare"
+
+
+@dataclass(frozen=True)
+class CaseMeans:
+    """Samples reduced to one row per case.
+
+    `mean_counts`, `std_counts` are (cases x 6) in ADC counts (std with ddof=1, NaN for a
+    single sample); `tare_*` describe the unloaded rows (case ``tare``), or are None.
+    `pooled_noise_counts` is the within-case standard deviation pooled over all cases.
+    """
+
+    cases: tuple[str, ...]
+    mean_counts: np.ndarray
+    std_counts: np.ndarray
+    n_samples: np.ndarray
+    tare_mean_counts: np.ndarray | None
+    tare_std_counts: np.ndarray | None
+    n_tare: int
+    pooled_noise_counts: np.ndarray
+
+    @property
+    def noise_bits(self) -> np.ndarray:
+        """Bits of the 16 lost to noise per channel, log2(sigma / 1 count), floored at 0.
+
+        The effective resolution is then 16 - noise_bits (the ADC vendors' definition,
+        log2(full range / RMS noise)); the thesis reports 2-3 noise bits in practice.
+        """
+        return noise_bits(self.pooled_noise_counts)
+
+    def effective_bits(self) -> np.ndarray:
+        """Effective resolution per case and channel (cases x 6), bits."""
+        return ADC_BITS - noise_bits(self.std_counts)
+
+
+def noise_bits(sigma_counts: np.ndarray) -> np.ndarray:
+    sigma = np.asarray(sigma_counts, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bits = np.log2(sigma)
+    return np.where(np.isnan(sigma), np.nan, np.maximum(bits, 0.0))
+
+
+def find_saturated(case_labels: np.ndarray, counts: np.ndarray) -> list[tuple[str, str, int]]:
+    """(case, channel, number of samples) for every case/channel touching the ADC rails."""
+    rails = (counts <= ADC_MIN) | (counts >= ADC_MAX)
+    found = []
+    if not rails.any():
+        return found
+    rows, cols = np.nonzero(rails)
+    labels = np.asarray(pd.Series(case_labels).take(rows))
+    pairs: dict[tuple[str, int], int] = {}
+    for label, col in zip(labels, cols):
+        pairs[(str(label), int(col))] = pairs.get((str(label), int(col)), 0) + 1
+    for (label, col), n in pairs.items():
+        found.append((label, CHANNELS[col], n))
+    return found
+
+
+def reduce_samples(case_labels: Sequence[str] | np.ndarray, counts: np.ndarray) -> CaseMeans:
+    """Average the samples of each case (in order of first appearance).
+
+    `counts` is (samples x 6). Means and standard deviations are computed in two passes
+    (deviations from the case mean) so that large offsets do not cost precision.
+    """
+    codes, uniques = pd.factorize(pd.Series(case_labels), sort=False)
+    n_groups = len(uniques)
+    n = np.bincount(codes, minlength=n_groups).astype(float)
+    means = np.empty((n_groups, counts.shape[1]))
+    sq = np.empty_like(means)
+    for k in range(counts.shape[1]):
+        column = counts[:, k]
+        means[:, k] = np.bincount(codes, weights=column, minlength=n_groups) / n
+        deviation = column - means[codes, k]
+        sq[:, k] = np.bincount(codes, weights=deviation * deviation, minlength=n_groups)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        std = np.sqrt(sq / (n - 1)[:, None])
+    std[n < 2] = np.nan
+    dof = np.maximum(n - 1, 0).sum()
+    pooled = np.sqrt(sq.sum(axis=0) / dof) if dof > 0 else np.full(counts.shape[1], np.nan)
+    labels = [str(u) for u in uniques]
+    is_tare = np.array([label.lower() == TARE_CASE for label in labels])
+    tare_mean = tare_std = None
+    n_tare = 0
+    if is_tare.any():
+        t = int(np.flatnonzero(is_tare)[0])
+        tare_mean, tare_std, n_tare = means[t], std[t], int(n[t])
+    keep = ~is_tare
+    return CaseMeans(
+        cases=tuple(label for label, k in zip(labels, keep) if k),
+        mean_counts=means[keep],
+        std_counts=std[keep],
+        n_samples=n[keep].astype(int),
+        tare_mean_counts=tare_mean,
+        tare_std_counts=tare_std,
+        n_tare=n_tare,
+        pooled_noise_counts=pooled,
+    )
+
+
+def _describe_directions(null_vectors: np.ndarray, names: Sequence[str]) -> list[str]:
+    """Readable form of unexcited directions, e.g. 'tz' or '0.71 fx - 0.71 ty'."""
+    described = []
+    for vector in null_vectors:
+        vector = vector / np.abs(vector).max()
+        vector = vector * np.sign(vector[np.argmax(np.abs(vector))])
+        terms = [(c, name) for c, name in zip(vector, names) if abs(c) >= 0.05]
+        if len(terms) == 1:
+            described.append(terms[0][1])
+            continue
+        text = ""
+        for c, name in terms:
+            sign = "-" if c < 0 else "+"
+            text += (f" {sign} " if text else ("-" if c < 0 else "")) + f"{abs(c):.2g} {name}"
+        described.append(text)
+    return described
+
+
+def _unexcited(matrix: np.ndarray, names: Sequence[str], relative_tol: float) -> tuple[int, list[str]]:
+    """Rank of a column-normalised matrix and the directions it does not span."""
+    scale = np.sqrt(np.mean(matrix**2, axis=0))
+    zero = scale == 0
+    normalised = matrix / np.where(zero, 1.0, scale)
+    _, s, vt = np.linalg.svd(normalised, full_matrices=True)
+    s_full = np.zeros(matrix.shape[1])
+    s_full[: len(s)] = s
+    small = s_full <= relative_tol * max(s_full.max(), 1e-300)
+    rank = int((~small).sum())
+    return rank, _describe_directions(vt[small], names)
+
+
+def validate_load_set(
+    cases: Sequence[str],
+    loads: np.ndarray,
+    counts: np.ndarray,
+    fit_offset: bool,
+) -> int:
+    """Refuse a load set that cannot determine C; return rank(F).
+
+    - at least `n_parameters` cases (6, or 7 when the offset is fitted);
+    - rank(F) = 6: every wrench direction excited (the missing ones are named);
+    - rank(V) = 6: no dead channel, no linearly dependent channels.
+    """
+    n = len(cases)
+    n_parameters = 7 if fit_offset else 6
+    if n < n_parameters:
+        raise DataError(
+            f"only {n} load case(s); at least {n_parameters} are needed to determine the "
+            f"6x6 matrix{' and the offset' if n_parameters > 6 else ''}"
+        )
+    rank_f, missing = _unexcited(loads, AXES, 1e-6)
+    if rank_f < 6:
+        raise DataError(
+            f"the load cases span only {rank_f} of the 6 wrench directions (rank(F) = {rank_f}); "
+            f"no case excites: {'; '.join(missing)}. Add load cases along those directions"
+        )
+    spread = counts.std(axis=0)
+    dead = [f"{CHANNELS[k]} (spread {spread[k]:.3g} counts)" for k in range(6) if spread[k] < 1.0]
+    if dead:
+        raise DataError(
+            "channel(s) barely change across the load cases: " + ", ".join(dead)
+            + "; rank(V) < 6: check for a dead or disconnected channel"
+        )
+    # With a fitted offset only the variation of the counts about their mean informs C.
+    rank_v, combos = _unexcited(counts - counts.mean(axis=0) if fit_offset else counts, CHANNELS, 1e-8)
+    if rank_v < 6:
+        raise DataError(
+            f"the raw channels are linearly dependent (rank(V) = {rank_v}): "
+            f"{'; '.join(combos)} stays constant; check the wiring of those channels"
+        )
+    return rank_f
+
+
+@dataclass(frozen=True)
+class FTFit:
+    """Result of :func:`fit_ft_matrix`. Wrench arrays are (cases x 6) in N and N m.
+
+    `residual` = C v - F (prediction minus applied load); `loo_residual` the same with
+    each case left out of the fit (closed form r / (1 - h), h the leverage); NaN for a
+    case without which C is not determined. `matrix_std_error` is the standard error of
+    every entry of C (see :func:`fit_ft_matrix`).
+    """
+
+    cases: tuple[str, ...]
+    loads: np.ndarray
+    counts: np.ndarray  # offset removed, counts
+    weights: np.ndarray
+    offset_mode: str
+    offset_counts: np.ndarray
+    offset_std_counts: np.ndarray | None
+    matrix: np.ndarray
+    matrix_std_error: np.ndarray
+    residual: np.ndarray
+    leverage: np.ndarray
+    loo_residual: np.ndarray
+    residual_sigma: np.ndarray
+    dof: int
+    condition_number: float
+    rank_loads: int
+    axis_range: np.ndarray = field(repr=False)
+
+    @property
+    def residual_rms(self) -> np.ndarray:
+        return np.sqrt(np.mean(self.residual**2, axis=0))
+
+    @property
+    def residual_max_abs(self) -> np.ndarray:
+        return np.abs(self.residual).max(axis=0)
+
+    @property
+    def loo_rms(self) -> np.ndarray:
+        return np.sqrt(np.mean(self.loo_residual**2, axis=0))
+
+    def percent_of_range(self, values: np.ndarray) -> np.ndarray:
+        return 100.0 * np.asarray(values) / self.axis_range
+
+    def predict(self, counts: np.ndarray) -> np.ndarray:
+        """Wrench (N, N m) for offset-removed counts (rows x 6)."""
+        return counts @ self.matrix.T
+
+    def summary(self) -> dict:
+        per_axis = lambda values: {axis: float(v) for axis, v in zip(AXES, values)}  # noqa: E731
+        return {
+            "n_cases": len(self.cases),
+            "offset_mode": self.offset_mode,
+            "offset": self.offset_counts.tolist(),
+            "offset_std": None if self.offset_std_counts is None else self.offset_std_counts.tolist(),
+            "matrix": self.matrix.tolist(),
+            "matrix_std_error": self.matrix_std_error.tolist(),
+            "residual_rms": per_axis(self.residual_rms),
+            "residual_max_abs": per_axis(self.residual_max_abs),
+            "residual_rms_pct_range": per_axis(self.percent_of_range(self.residual_rms)),
+            "loo_rms": per_axis(self.loo_rms),
+            "loo_rms_pct_range": per_axis(self.percent_of_range(self.loo_rms)),
+            "axis_range": per_axis(self.axis_range),
+            "condition_number": self.condition_number,
+            "rank_loads": self.rank_loads,
+            "dof": self.dof,
+            "weighted": bool(np.any(self.weights != 1.0)),
+        }
+
+
+def fit_ft_matrix(
+    cases: Sequence[str],
+    loads: np.ndarray,
+    mean_counts: np.ndarray,
+    *,
+    offset_mode: str = "tare",
+    tare_counts: np.ndarray | None = None,
+    tare_std_error_counts: np.ndarray | None = None,
+    weights: np.ndarray | None = None,
+) -> FTFit:
+    """Least-squares calibration matrix C (N or N m per count) from N load cases.
+
+    `loads` (N x 6) are the applied wrenches, `mean_counts` (N x 6) the averaged raw
+    counts. Offset: ``tare`` subtracts `tare_counts`; ``fit`` estimates it jointly;
+    ``none`` uses the counts as they are. `weights` (N,) give a weighted least squares.
+
+    Standard errors: each wrench component i is treated as its own linear regression
+    F[:, i] = X c_i + e_i with independent errors of variance sigma_i^2 / w_k, sigma_i^2
+    estimated from the weighted residuals with N - p degrees of freedom (p = 6 or 7).
+    Then Cov(c_i) = sigma_i^2 (X^T W X)^-1. This assumes the loads are exact, the errors
+    are uncorrelated between cases and the regressor (averaged counts) is noise-free: it
+    is the usual ordinary-least-squares error propagation, and it captures the averaged
+    ADC noise because that noise shows up in the residuals.
+    """
+    loads = np.asarray(loads, dtype=float)
+    raw = np.asarray(mean_counts, dtype=float)
+    n = len(cases)
+    w = np.ones(n) if weights is None else np.asarray(weights, dtype=float)
+    if offset_mode not in OFFSET_MODES:
+        raise DataError(f"unknown offset mode '{offset_mode}'; use one of {', '.join(OFFSET_MODES)}")
+    if offset_mode == "tare":
+        if tare_counts is None:
+            raise DataError("offset mode 'tare' needs rows whose case is 'tare' in the raw file; use --offset fit or none")
+        counts = raw - tare_counts
+        regressor = counts
+    elif offset_mode == "fit":
+        counts = raw
+        regressor = np.hstack([raw, np.ones((n, 1))])
+    else:
+        counts = raw
+        regressor = raw
+    p = regressor.shape[1]
+    rank_f = validate_load_set(cases, loads, counts, offset_mode == "fit")
+    dof = n - p
+    sqrt_w = np.sqrt(w)[:, None]
+    xw = regressor * sqrt_w
+    coefficients = np.linalg.pinv(xw) @ (loads * sqrt_w)  # p x 6
+    matrix = coefficients[:6].T
+    if offset_mode == "fit":
+        offset = np.linalg.solve(matrix, -coefficients[6])
+        counts = raw - offset
+        offset_std = None
+    elif offset_mode == "tare":
+        offset = np.asarray(tare_counts, dtype=float)
+        offset_std = None if tare_std_error_counts is None else np.asarray(tare_std_error_counts, dtype=float)
+    else:
+        offset = np.zeros(6)
+        offset_std = None
+    predicted = regressor @ coefficients
+    residual = predicted - loads
+    xtx_inv = np.linalg.inv(xw.T @ xw)
+    leverage = np.einsum("ij,jk,ik->i", xw, xtx_inv, xw)
+    sigma = np.sqrt((w[:, None] * residual**2).sum(axis=0) / dof) if dof > 0 else np.full(6, np.nan)
+    std_error = sigma[:, None] * np.sqrt(np.diag(xtx_inv))[None, :6]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        loo = residual / (1.0 - leverage)[:, None]
+    loo[leverage > 1.0 - 1e-9] = np.nan
+    axis_range = loads.max(axis=0) - loads.min(axis=0)
+    return FTFit(
+        cases=tuple(cases),
+        loads=loads,
+        counts=counts,
+        weights=w,
+        offset_mode=offset_mode,
+        offset_counts=offset,
+        offset_std_counts=offset_std,
+        matrix=matrix,
+        matrix_std_error=std_error,
+        residual=residual,
+        leverage=leverage,
+        loo_residual=loo,
+        residual_sigma=sigma,
+        dof=dof,
+        condition_number=float(np.linalg.cond(counts)),
+        rank_loads=rank_f,
+        axis_range=axis_range,
+    )
+
+
+@dataclass(frozen=True)
+class FTLimits:
+    """Pass/fail limits of an FT calibration (percent of each axis's applied range)."""
+
+    max_residual_pct: float = 1.0
+    max_loo_pct: float = 2.0
+    min_effective_bits: float = 12.0
+
+
+def assess(fit: FTFit, means: CaseMeans, limits: FTLimits) -> list[Check]:
+    """The validation checks of an FT calibration, one per axis or channel."""
+    checks = []
+    res_pct = fit.percent_of_range(fit.residual_rms)
+    loo_pct = fit.percent_of_range(fit.loo_rms)
+    for k, axis in enumerate(AXES):
+        checks.append(Check(
+            name=f"residual RMS {axis}",
+            value=float(res_pct[k]), limit=limits.max_residual_pct, unit="% of range",
+            passed=bool(res_pct[k] <= limits.max_residual_pct),
+            detail=f"{fit.residual_rms[k]:.4g} {AXIS_UNITS[k]} over a range of {fit.axis_range[k]:.4g} {AXIS_UNITS[k]}",
+        ))
+    for k, axis in enumerate(AXES):
+        finite = bool(np.isfinite(loo_pct[k]))
+        checks.append(Check(
+            name=f"leave-one-out RMS {axis}",
+            value=float(loo_pct[k]) if finite else None, limit=limits.max_loo_pct, unit="% of range",
+            passed=finite and bool(loo_pct[k] <= limits.max_loo_pct),
+            detail=(f"{fit.loo_rms[k]:.4g} {AXIS_UNITS[k]}" if finite
+                    else "some case is indispensable: without it C is undetermined"),
+        ))
+    effective = ADC_BITS - means.noise_bits
+    for k, channel in enumerate(CHANNELS):
+        if not np.isfinite(effective[k]):
+            continue  # one sample per case: the noise cannot be measured
+        checks.append(Check(
+            name=f"effective resolution {channel}",
+            value=float(effective[k]), limit=limits.min_effective_bits, unit="bits", comparison=">=",
+            passed=bool(effective[k] >= limits.min_effective_bits),
+            detail=f"noise {means.pooled_noise_counts[k]:.3g} counts RMS",
+        ))
+    return checks

@@ -1,0 +1,272 @@
+"""Reading users' files and writing outputs.
+
+Every check of a column, a unit or a missing value lives here, so that each command
+refuses bad input with one message naming the file, the row and the column. Rows are
+reported as the 1-based data row and, for CSV files, the line of the file
+(header = line 1). Outputs are written atomically: to a temporary file in the target
+folder, then renamed over the target, so a crash never leaves half a file behind.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from .errors import CalibError, InputFileError, OptionError
+
+TABLE_SUFFIXES = (".csv", ".parquet", ".pq")
+
+
+@dataclass(frozen=True)
+class InputFile:
+    """Name and checksum of an input, as shown in results and reports."""
+
+    name: str
+    sha256: str
+
+    def summary(self) -> dict[str, str]:
+        return {"name": self.name, "sha256": self.sha256}
+
+
+def describe_input(path: Path) -> InputFile:
+    """Return the file's base name and the SHA-256 of its bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return InputFile(name=Path(path).name, sha256=digest.hexdigest())
+
+
+def require_file(path: Path, what: str) -> Path:
+    """Refuse a path that does not name an existing, readable regular file."""
+    path = Path(path)
+    if not path.exists():
+        raise InputFileError(f"{what} file {path} does not exist")
+    if not path.is_file():
+        raise InputFileError(f"{what} file {path} is not a regular file")
+    return path
+
+
+def row_label(path: Path, index: int) -> str:
+    """Human label of the 0-based data row `index` of a table file."""
+    if Path(path).suffix.lower() == ".csv":
+        return f"row {index + 1} (line {index + 2})"
+    return f"row {index + 1}"
+
+
+def read_table(
+    path: Path,
+    what: str,
+    required: Sequence[str],
+    text_columns: Sequence[str] = (),
+) -> pd.DataFrame:
+    """Read a CSV or Parquet table (chosen by extension) and check its columns.
+
+    `required` columns must be present; `text_columns` (case names, labels) are returned
+    as categoricals of stripped strings, and refused when a value is empty. Column names are stripped of surrounding white space. Numeric
+    content is checked separately by :func:`numeric_columns`.
+    """
+    path = require_file(path, what)
+    suffix = path.suffix.lower()
+    if suffix not in TABLE_SUFFIXES:
+        raise InputFileError(
+            f"{what} file {path}: unknown extension '{path.suffix}'; use .csv or .parquet"
+        )
+    try:
+        if suffix == ".csv":
+            if path.stat().st_size == 0:
+                raise InputFileError(f"{what} file {path} is empty")
+            dtypes = {name: "category" for name in text_columns}
+            frame = pd.read_csv(path, dtype=dtypes, engine="pyarrow")
+        else:
+            frame = pd.read_parquet(path)
+    except CalibError:
+        raise
+    except pd.errors.EmptyDataError:
+        raise InputFileError(f"{what} file {path} is empty") from None
+    except (ValueError, OSError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputFileError(f"{what} file {path} could not be read as {suffix[1:]}: {detail}") from None
+    except Exception as exc:  # pyarrow raises its own hierarchy (ArrowInvalid, ...)
+        if type(exc).__module__.startswith("pyarrow"):
+            detail = str(exc).strip().splitlines()[0]
+            raise InputFileError(f"{what} file {path} could not be read as {suffix[1:]}: {detail}") from None
+        raise
+    frame.columns = [str(name).strip() for name in frame.columns]
+    duplicated = sorted({name for name in frame.columns if list(frame.columns).count(name) > 1})
+    if duplicated:
+        raise InputFileError(f"{what} file {path}: column(s) {', '.join(duplicated)} appear more than once")
+    missing = [name for name in required if name not in frame.columns]
+    if missing:
+        raise InputFileError(
+            f"{what} file {path}: missing column(s) {', '.join(missing)}; "
+            f"found {', '.join(frame.columns) or 'none'}; expected at least {', '.join(required)}"
+        )
+    if len(frame) == 0:
+        raise InputFileError(f"{what} file {path} has a header but no data rows")
+    for name in text_columns:
+        if name in frame.columns:
+            frame[name] = _text_column(frame[name], path, what, name)
+    return frame
+
+
+def _text_column(series: pd.Series, path: Path, what: str, name: str) -> pd.Series:
+    """A label column as a categorical of stripped strings (cheap for a million rows)."""
+    if not isinstance(series.dtype, pd.CategoricalDtype):
+        series = series.astype("category")
+    blank = series.isna().to_numpy()
+    categories = [str(c).strip() for c in series.cat.categories]
+    empty_codes = [k for k, c in enumerate(categories) if c == ""]
+    if empty_codes:
+        blank |= np.isin(series.cat.codes.to_numpy(), empty_codes)
+    if blank.any():
+        row = int(np.flatnonzero(blank)[0])
+        raise InputFileError(f"{what} file {path}, {row_label(path, row)}, column {name}: empty value")
+    if len(set(categories)) == len(categories):
+        return series.cat.rename_categories(categories)
+    return series.astype(str).str.strip().astype("category")
+
+
+def numeric_columns(frame: pd.DataFrame, path: Path, what: str, columns: Iterable[str]) -> np.ndarray:
+    """Return the named columns as a float64 array (rows x columns).
+
+    Refuses, naming file, row and column, any value that is not a number, is missing
+    (NaN) or is infinite.
+    """
+    columns = list(columns)
+    out = np.empty((len(frame), len(columns)), dtype=np.float64)
+    for k, name in enumerate(columns):
+        series = frame[name]
+        if pd.api.types.is_bool_dtype(series):
+            raise InputFileError(f"{what} file {path}, column {name}: expected numbers, found true/false values")
+        if pd.api.types.is_numeric_dtype(series):
+            values = series.to_numpy(dtype=np.float64, na_value=np.nan)
+        else:
+            values = pd.to_numeric(series, errors="coerce").to_numpy(dtype=np.float64, na_value=np.nan)
+            text = series.astype("string")
+            bad = np.isnan(values) & text.notna().to_numpy() & (text.str.strip() != "").fillna(False).to_numpy()
+            if bad.any():
+                row = int(np.flatnonzero(bad)[0])
+                raise InputFileError(
+                    f"{what} file {path}, {row_label(path, row)}, column {name}: "
+                    f"'{series.iloc[row]}' is not a number"
+                )
+        nan = np.isnan(values)
+        if nan.any():
+            row = int(np.flatnonzero(nan)[0])
+            raise InputFileError(
+                f"{what} file {path}, {row_label(path, row)}, column {name}: missing value (NaN); "
+                f"{int(nan.sum())} such value(s) in this column; fill or remove those rows"
+            )
+        inf = np.isinf(values)
+        if inf.any():
+            row = int(np.flatnonzero(inf)[0])
+            raise InputFileError(f"{what} file {path}, {row_label(path, row)}, column {name}: infinite value")
+        out[:, k] = values
+    return out
+
+
+def check_outputs_do_not_overwrite_inputs(inputs: Iterable[Path], outputs: Iterable[Path]) -> None:
+    """Refuse to run when an output would replace one of the inputs."""
+    resolved = {Path(p).resolve() for p in inputs}
+    for output in outputs:
+        if Path(output).resolve() in resolved:
+            raise OptionError(f"output {output} would overwrite an input file; choose another --out")
+
+
+def _default_file_mode() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+        os.chmod(tmp_name, _default_file_mode())  # mkstemp creates 0600
+        os.replace(tmp_name, path)
+    except BaseException:
+        try:
+            os.unlink(tmp_name)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def write_bytes_atomic(path: Path, data: bytes) -> Path:
+    _atomic_write(path, data)
+    return Path(path)
+
+
+def write_text_atomic(path: Path, text: str, newline: str = "\n") -> Path:
+    """Write text with the given line ending (the text itself uses '\\n')."""
+    if newline != "\n":
+        text = text.replace("\n", newline)
+    _atomic_write(path, text.encode("utf-8"))
+    return Path(path)
+
+
+def write_csv_atomic(path: Path, frame: pd.DataFrame) -> Path:
+    """Write a data frame as CSV with full float precision (repr round trip)."""
+    text = frame.to_csv(index=False, lineterminator="\n", float_format=None)
+    return write_text_atomic(path, text)
+
+
+def jsonable(value: Any) -> Any:
+    """Convert numpy scalars/arrays and non-finite floats into JSON-safe values.
+
+    NaN and infinities become null, so every JSON file calib writes is standard JSON.
+    """
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, (np.bool_, bool)):
+        return bool(value)
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        value = float(value)
+        return value if math.isfinite(value) else None
+    return value
+
+
+def dumps_json(value: Any) -> str:
+    """Deterministic JSON text: fixed key order as built, repr floats, trailing newline."""
+    return json.dumps(jsonable(value), indent=2, allow_nan=False, ensure_ascii=False) + "\n"
+
+
+def write_json_atomic(path: Path, value: Any) -> Path:
+    return write_text_atomic(path, dumps_json(value))
+
+
+def read_yaml(path: Path, what: str) -> Any:
+    """Parse a YAML file, refusing syntax errors with the file and line."""
+    import yaml
+
+    path = require_file(path, what)
+    try:
+        with open(path, encoding="utf-8") as handle:
+            return yaml.safe_load(handle)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f", line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise InputFileError(f"{what} file {path}{where}: not valid YAML ({problem})") from None
+    except UnicodeDecodeError:
+        raise InputFileError(f"{what} file {path}: not a UTF-8 text file") from None

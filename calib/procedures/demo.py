@@ -1,0 +1,51 @@
+"""`calib demo`: every procedure on the shipped datasets, and an index page linking them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from . import Outcome
+
+
+def datasets_dir() -> Path:
+    """The shipped datasets: inside the installed package, or the source tree's folder."""
+    package = Path(__file__).resolve().parent.parent
+    for candidate in (package / "datasets", package.parent / "datasets"):
+        if (candidate / "README.md").is_file():
+            return candidate
+    from ..errors import InputFileError
+
+    raise InputFileError(f"the shipped datasets were not found next to {package}; reinstall calib")
+
+
+def run_demo(out_dir: Path = Path("reports")) -> Outcome:
+    """Run each procedure on the shipped data into `out_dir`, then write index.html.
+
+    The exit code is the worst of the procedures' (0 when every check passed).
+    """
+    from ..report import IndexEntry, render_index
+    from .ft_matrix import run_ft_matrix, run_truss_loads
+
+    out_dir = Path(out_dir)
+    data = datasets_dir()
+    outcomes: list[tuple[str, Outcome]] = []
+    lines: list[str] = []
+
+    loads_path = out_dir / "truss" / "loads.csv"
+    run_truss_loads(data / "ft" / "truss_icub_v3.yaml", loads_path)
+    lines.append(f"truss-loads: wrote {loads_path} from truss_icub_v3.yaml")
+    ft = run_ft_matrix(loads_path, data / "ft" / "raw.csv", serial="SN000", out_dir=out_dir / "ft-matrix")
+    outcomes.append(("ft-matrix", ft))
+
+    entries = []
+    for name, outcome in outcomes:
+        lines.append(f"{name}: {'PASS' if outcome.passed else 'FAIL'}: {outcome.summary}")
+        entries.append(IndexEntry(
+            title=outcome.title or name,
+            href=str(outcome.report.relative_to(out_dir)) if outcome.report else "",
+            passed=outcome.passed,
+            summary=outcome.summary,
+        ))
+    index = render_index(entries, out_dir / "index.html")
+    lines.append(f"wrote {index}")
+    return Outcome(exit_code=max(o.exit_code for _, o in outcomes), lines=tuple(lines), out_dir=out_dir, report=index)

@@ -1,0 +1,229 @@
+"""Figures (PNG) and self-contained HTML reports. The only module importing matplotlib.
+
+Every figure has a title, axes labelled with units and a caption telling the reader what
+to look for. Reports embed their figures (base64), escape every string through Jinja2's
+autoescaping (case names and file names come from users' files), and show the inputs'
+names and checksums, the parameters and the tool's version.
+"""
+
+from __future__ import annotations
+
+import base64
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+from matplotlib.figure import Figure as MplFigure
+
+from . import AXES, AXIS_UNITS, CHANNELS, __version__
+from .checks import Check
+from .io import InputFile, write_bytes_atomic, write_text_atomic
+
+DPI = 110
+PNG_METADATA = {"Software": None}  # no version string: same input, same bytes
+LOAD_COLOR = "#9aa5b1"
+RESIDUAL_COLOR = "#d1495b"
+LOO_COLOR = "#1f6f8b"
+
+
+@dataclass(frozen=True)
+class FigureRef:
+    """A PNG written in the output folder, with its title and caption."""
+
+    filename: str
+    title: str
+    caption: str
+
+
+@dataclass(frozen=True)
+class Table:
+    title: str
+    columns: Sequence[str]
+    rows: Sequence[Sequence[Any]]
+    caption: str = ""
+
+
+@dataclass
+class ReportDoc:
+    """Everything a report shows; rendered by :func:`render_report`."""
+
+    title: str
+    command: str
+    passed: bool
+    inputs: Sequence[InputFile]
+    parameters: dict[str, Any]
+    checks: Sequence[Check] = ()
+    tables: Sequence[Table] = ()
+    figures: Sequence[FigureRef] = ()
+    notes: Sequence[str] = ()
+    outputs: Sequence[str] = ()
+    version: str = field(default=__version__)
+
+
+def save_figure(figure: MplFigure, out_dir: Path, filename: str, title: str, caption: str) -> FigureRef:
+    """Write the figure as PNG atomically and return its reference."""
+    import io as _io
+
+    buffer = _io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=DPI, metadata=PNG_METADATA)
+    write_bytes_atomic(Path(out_dir) / filename, buffer.getvalue())
+    return FigureRef(filename=filename, title=title, caption=caption)
+
+
+def _new_figure(width: float, height: float, **adjust: float) -> MplFigure:
+    """A figure with fixed margins (automatic layout engines cost about 2x the drawing)."""
+    figure = MplFigure(figsize=(width, height))
+    margins = {"left": 0.09, "right": 0.98, "bottom": 0.12, "top": 0.9, "hspace": 0.35, "wspace": 0.25}
+    margins.update(adjust)
+    figure.subplots_adjust(**margins)
+    return figure
+
+
+def _format_cell(value: Any) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, (float, np.floating)):
+        if not np.isfinite(value):
+            return "–"
+        return f"{value:.4g}"
+    return str(value)
+
+
+def render_report(doc: ReportDoc, out_dir: Path, filename: str = "report.html") -> Path:
+    """Render `doc` as one self-contained HTML file in `out_dir`."""
+    from jinja2 import Environment, PackageLoader
+
+    environment = Environment(loader=PackageLoader("calib", "templates"), autoescape=True)
+    environment.filters["cell"] = _format_cell
+    images = {}
+    for figure in doc.figures:
+        data = (Path(out_dir) / figure.filename).read_bytes()
+        images[figure.filename] = base64.b64encode(data).decode("ascii")
+    html = environment.get_template("report.html.j2").render(doc=doc, images=images)
+    return write_text_atomic(Path(out_dir) / filename, html)
+
+
+@dataclass(frozen=True)
+class IndexEntry:
+    title: str
+    href: str
+    passed: bool | None
+    summary: str
+
+
+def render_index(entries: Sequence[IndexEntry], path: Path) -> Path:
+    from jinja2 import Environment, PackageLoader
+
+    environment = Environment(loader=PackageLoader("calib", "templates"), autoescape=True)
+    html = environment.get_template("index.html.j2").render(entries=entries, version=__version__)
+    return write_text_atomic(path, html)
+
+
+# --------------------------------------------------------------------------------------
+# ft-matrix figures
+
+
+def ft_figures(
+    cases: Sequence[str],
+    loads: np.ndarray,
+    residual: np.ndarray,
+    loo_residual: np.ndarray,
+    matrix: np.ndarray,
+    noise_counts: np.ndarray,
+    out_dir: Path,
+) -> list[FigureRef]:
+    """The figures of an FT calibration report (thesis figures 5.6 and 5.7, C, noise)."""
+    x = np.arange(len(cases))
+    tick_step = max(1, len(cases) // 24)
+    refs = []
+
+    figure = _new_figure(11, 7.5, right=0.93, wspace=0.35)
+    axes = figure.subplots(3, 2, sharex=True)
+    for k, ax in enumerate(axes.T.ravel()):
+        ax.bar(x, loads[:, k], color=LOAD_COLOR, label="applied load")
+        ax.bar(x, residual[:, k], bottom=loads[:, k], color=RESIDUAL_COLOR, label="residual (stacked)")
+        ax.set_ylabel(f"{AXES[k]} [{AXIS_UNITS[k]}]")
+        ax.set_title(f"{AXES[k]}: max |residual| {np.abs(residual[:, k]).max():.3g} {AXIS_UNITS[k]}", fontsize=9)
+        ax.axhline(0, color="black", linewidth=0.5)
+        ax.margins(y=0.08)
+        zoom = ax.twinx()
+        zoom.plot(x, residual[:, k], "_", color=RESIDUAL_COLOR, markersize=9, markeredgewidth=2, label="residual (right axis)")
+        zoom.set_ylabel(f"residual [{AXIS_UNITS[k]}]", color=RESIDUAL_COLOR, fontsize=8)
+        zoom.tick_params(axis="y", labelcolor=RESIDUAL_COLOR, labelsize=7)
+        limit = float(np.abs(residual[:, k]).max()) * 1.15 or 1.0
+        zoom.set_ylim(-limit, limit)
+    for ax in axes[-1]:
+        ax.set_xticks(x[::tick_step], [cases[i] for i in x[::tick_step]], rotation=90, fontsize=7)
+        ax.set_xlabel("load case")
+    axes[0, 0].legend(fontsize=8, loc="best")
+    figure.suptitle("Applied load per case and component, with the fit residual stacked on it")
+    refs.append(save_figure(
+        figure, out_dir, "loads_residuals.png", "Applied loads and residuals",
+        "Grey bars are the applied loads, red segments the residual C v - F stacked on top (as in the "
+        "thesis's figure 5.6); the red dashes repeat the residual on its own scale (right axis). A good "
+        "calibration shows no visible red segment on the bars; one case whose dash stands far from the "
+        "others points at a wrong weight or lever arm, or a slipped hook.",
+    ))
+
+    figure = _new_figure(11, 7.5)
+    axes = figure.subplots(3, 2, sharex=True)
+    width = 0.4
+    for k, ax in enumerate(axes.T.ravel()):
+        ax.bar(x - width / 2, residual[:, k] ** 2, width=width, color=RESIDUAL_COLOR, label="in-sample")
+        ax.bar(x + width / 2, np.nan_to_num(loo_residual[:, k] ** 2), width=width, color=LOO_COLOR, label="left out")
+        unit = AXIS_UNITS[k]
+        ax.set_ylabel(f"{AXES[k]} residual² [{unit}²]" if unit == "N" else f"{AXES[k]} residual² [(N m)²]")
+    for ax in axes[-1]:
+        ax.set_xticks(x[::tick_step], [cases[i] for i in x[::tick_step]], rotation=90, fontsize=7)
+        ax.set_xlabel("load case")
+    axes[0, 0].legend(fontsize=8)
+    figure.suptitle("Residual quadratic error per case and component")
+    refs.append(save_figure(
+        figure, out_dir, "residual_squared.png", "Residual quadratic error",
+        "Squared residual of each case (red; the thesis's figure 5.7) beside the squared error when that case "
+        "is left out of the fit (blue). A case whose blue bar towers over the others is one the matrix "
+        "cannot predict from the rest: the calibration leans on it, so re-check or repeat it.",
+    ))
+
+    figure = _new_figure(8, 5.5, left=0.2, right=0.95, bottom=0.12, top=0.92)
+    ax = figure.subplots()
+    row_scale = np.abs(matrix).max(axis=1, keepdims=True)
+    image = ax.imshow(matrix / row_scale, cmap="RdBu_r", vmin=-1, vmax=1)
+    for i in range(6):
+        for j in range(6):
+            dark = abs(matrix[i, j] / row_scale[i, 0]) > 0.6
+            ax.text(j, i, f"{matrix[i, j] * 1e3:.3g}", ha="center", va="center", fontsize=8,
+                    color="white" if dark else "black")
+    ax.set_xticks(range(6), CHANNELS)
+    ax.set_yticks(range(6), [f"{a} [m{u}/count]" for a, u in zip(AXES, AXIS_UNITS)])
+    ax.set_xlabel("raw ADC channel")
+    ax.set_ylabel("wrench component")
+    figure.colorbar(image, ax=ax, label="C_ij / max_j |C_ij| (row-normalised, 1)")
+    ax.set_title("Calibration matrix C (values in mN or mN m per count)")
+    refs.append(save_figure(
+        figure, out_dir, "matrix_heatmap.png", "Calibration matrix",
+        "Each cell is C_ij, coloured relative to its row's largest entry. A three-spoke sensor shows two "
+        "groups of three channels (in-plane bending: fx, fy, tz; out-of-plane: fz, tx, ty); large entries "
+        "outside that pattern mean cross-coupling or swapped channels.",
+    ))
+
+    figure = _new_figure(7, 4, left=0.12, top=0.9, bottom=0.14)
+    ax = figure.subplots()
+    ax.bar(CHANNELS, noise_counts, color=LOO_COLOR)
+    for k, sigma in enumerate(noise_counts):
+        if np.isfinite(sigma):
+            bits = 16 - max(0.0, float(np.log2(sigma))) if sigma > 0 else 16.0
+            ax.text(k, sigma, f"{bits:.1f} bits", ha="center", va="bottom", fontsize=8)
+    ax.set_xlabel("raw ADC channel")
+    ax.set_ylabel("noise RMS [counts]")
+    ax.set_title("Sample noise per channel (pooled within cases)")
+    refs.append(save_figure(
+        figure, out_dir, "noise.png", "Channel noise",
+        "RMS noise of the samples about their case mean, with the effective resolution it leaves of the "
+        "16-bit ADC (16 - log2 of the noise). The thesis saw 2-3 noise bits (about 13 effective bits); one "
+        "channel far noisier than the rest points at a loose connector or a damaged gauge.",
+    ))
+    return refs

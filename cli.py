@@ -1,0 +1,137 @@
+"""The `calib` command line (installed as calib.cli; console script `calib`).
+
+Thin by design: parse the options, call a procedure from :mod:`calib.procedures`, print
+what it returns. A :class:`calib.errors.CalibError` becomes one line on stderr and exit
+code 2; a procedure's failed validation check is exit code 1. Heavy libraries
+(matplotlib, pinocchio) are imported inside the commands so that `calib --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Callable, Optional
+
+import typer
+
+from calib.errors import CalibError
+
+app = typer.Typer(
+    help="Calibrate and validate the strain-gauge sensors of torque-controlled robots (iCub arm).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+simulate_app = typer.Typer(help="Write synthetic datasets with known ground truth.", no_args_is_help=True)
+firmware_app = typer.Typer(help="Read iCub strain-board calibration files.", no_args_is_help=True)
+app.add_typer(simulate_app, name="simulate")
+app.add_typer(firmware_app, name="firmware")
+
+
+def _run(action: Callable[[], object]) -> None:
+    """Call a procedure, print its lines, exit with its code; CalibError -> exit 2."""
+    try:
+        outcome = action()
+    except CalibError as error:
+        typer.echo(f"calib: error: {error}", err=True)
+        raise typer.Exit(2) from None
+    for line in getattr(outcome, "lines", ()):
+        typer.echo(line)
+    raise typer.Exit(getattr(outcome, "exit_code", 0))
+
+
+@app.callback(invoke_without_command=True)
+def _root(version: bool = typer.Option(False, "--version", help="Print the version and exit.")) -> None:
+    if version:
+        from calib import __version__
+
+        typer.echo(f"calib {__version__}")
+        raise typer.Exit(0)
+
+
+@app.command()
+def demo(out: Path = typer.Option(Path("reports"), "--out", help="Folder for the reports and index.html.")) -> None:
+    """Run every procedure on the shipped datasets and write OUT/index.html."""
+    from calib.procedures.demo import run_demo
+
+    _run(lambda: run_demo(out))
+
+
+@app.command("ft-matrix")
+def ft_matrix(
+    loads: Path = typer.Option(..., "--loads", help="Loads CSV/Parquet: case, fx, fy, fz, tx, ty, tz [N, N m], optional weight."),
+    raw: Path = typer.Option(..., "--raw", help="Raw CSV/Parquet: case, ch0..ch5 (ADC counts), one row per sample; case 'tare' = unloaded."),
+    offset: Optional[str] = typer.Option(None, "--offset", help="tare | fit | none (default: tare when tare rows exist, else fit)."),
+    serial: Optional[str] = typer.Option(None, "--serial", help="Sensor serial, used in the firmware file names."),
+    prior: Optional[Path] = typer.Option(None, "--prior", help="Existing firmware matrix (.txt or .dat) to compare with."),
+    out: Path = typer.Option(Path("reports/ft-matrix"), "--out", help="Output folder."),
+    allow_saturated: bool = typer.Option(False, "--allow-saturated", help="Use samples at the ADC rails."),
+    max_residual_pct: float = typer.Option(1.0, "--max-residual-pct", help="Pass limit: residual RMS per component, % of its applied range."),
+    max_loo_pct: float = typer.Option(2.0, "--max-loo-pct", help="Pass limit: leave-one-out RMS per component, % of its range."),
+    min_effective_bits: float = typer.Option(12.0, "--min-effective-bits", help="Pass limit: effective ADC resolution per channel."),
+    no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html (batch use)."),
+) -> None:
+    """Compute the 6x6 FT calibration matrix from truss load cases and write the iCub firmware files."""
+    from calib.ft import FTLimits
+    from calib.procedures.ft_matrix import run_ft_matrix
+
+    limits = FTLimits(max_residual_pct=max_residual_pct, max_loo_pct=max_loo_pct, min_effective_bits=min_effective_bits)
+    _run(lambda: run_ft_matrix(loads, raw, offset=offset, serial=serial, prior_path=prior, out_dir=out,
+                               allow_saturated=allow_saturated, limits=limits, write_report=not no_report))
+
+
+@app.command("truss-loads")
+def truss_loads(
+    truss: Path = typer.Argument(..., help="Truss YAML: cases with name, mass_kg, direction, point_m [, weight]."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Loads CSV to write (default: print to stdout)."),
+) -> None:
+    """Compute the load of every truss case (F = m g u, T = p x F) as a loads CSV."""
+    from calib.procedures import Outcome
+    from calib.procedures.ft_matrix import run_truss_loads
+
+    def action() -> Outcome:
+        text, path = run_truss_loads(truss, out)
+        return Outcome(exit_code=0, lines=(f"wrote {path}",) if path else (text.rstrip("\n"),))
+
+    _run(action)
+
+
+@simulate_app.command("ft")
+def simulate_ft(
+    out: Path = typer.Option(..., "--out", help="Output folder for loads.csv, raw.csv, truth.json."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    samples_per_case: int = typer.Option(1000, "--samples-per-case", help="ADC samples per case (and in the tare block)."),
+    noise_lsb: float = typer.Option(4.0, "--noise-lsb", help="Gaussian noise RMS in ADC counts."),
+    truss: Optional[Path] = typer.Option(None, "--truss", help="Truss YAML (default: the shipped iCub V3 cross)."),
+) -> None:
+    """Synthetic truss calibration from a known three-spoke sensor matrix and offset."""
+    from calib.procedures.ft_matrix import run_simulate_ft
+
+    _run(lambda: run_simulate_ft(out, seed=seed, samples_per_case=samples_per_case, noise_lsb=noise_lsb, truss_path=truss))
+
+
+@firmware_app.command("show")
+def firmware_show(
+    file: Path = typer.Argument(..., help="matrix_<SERIAL>.txt or calibrationData<SERIAL>.dat"),
+    json_output: bool = typer.Option(False, "--json", help="Print JSON instead of text."),
+) -> None:
+    """Print the physical matrix, the full scales and whether any row can overflow (exit 1 if so)."""
+    from calib.io import dumps_json
+    from calib.procedures import Outcome
+    from calib.procedures.ft_matrix import show_firmware
+
+    def action() -> Outcome:
+        firmware, lines = show_firmware(file)
+        code = 1 if firmware.overflow_rows.size else 0
+        return Outcome(exit_code=code, lines=(dumps_json(firmware.summary()).rstrip("\n"),) if json_output else tuple(lines))
+
+    _run(action)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app(prog_name="calib")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,56 @@
+"""Shared fixtures. The tests exercise the *installed* calib (pip install '.[test]'), never
+the source tree: the CLI module only exists inside the installed package."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from helpers import Result
+
+import calib
+
+REPO = Path(__file__).resolve().parent.parent
+
+if Path(calib.__file__).resolve().is_relative_to(REPO):
+    raise RuntimeError(
+        f"calib was imported from the source tree ({calib.__file__}); install it with "
+        "pip install '.[test]' and run pytest from the repository root"
+    )
+
+
+@pytest.fixture
+def run_cli(tmp_path, monkeypatch):
+    """Run `calib ARGS` in-process (typer's runner) with the working directory in tmp_path."""
+    from calib.cli import app
+
+    monkeypatch.chdir(tmp_path)
+
+    def run(*args: str) -> Result:
+        runner = CliRunner()
+        result = runner.invoke(app, [str(a) for a in args], prog_name="calib")
+        exception = result.exception if not isinstance(result.exception, SystemExit) else None
+        return Result(result.exit_code, result.stdout, result.stderr, exception)
+
+    return run
+
+
+@pytest.fixture(scope="session")
+def truss_path() -> Path:
+    from calib.procedures.demo import datasets_dir
+
+    return datasets_dir() / "ft" / "truss_icub_v3.yaml"
+
+
+@pytest.fixture(scope="session")
+def sim_ft_dir(tmp_path_factory, truss_path) -> Path:
+    """A simulated truss calibration written by the library (seed 7)."""
+    from calib.procedures.ft_matrix import run_simulate_ft
+
+    out = tmp_path_factory.mktemp("sim_ft")
+    run_simulate_ft(out, seed=7, samples_per_case=200, noise_lsb=4.0, truss_path=truss_path)
+    return out
+
+

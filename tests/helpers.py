@@ -1,0 +1,46 @@
+"""Helpers shared by the tests (tests/ is on pytest's pythonpath)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+REPO = Path(__file__).resolve().parent.parent
+SHARED_REFERENCE = REPO.parent / "shared" / "reference"
+
+
+class Result:
+    def __init__(self, exit_code: int, stdout: str, stderr: str, exception: BaseException | None):
+        self.exit_code, self.stdout, self.stderr, self.exception = exit_code, stdout, stderr, exception
+
+    @property
+    def output(self) -> str:
+        return self.stdout + self.stderr
+
+
+def run_console_script(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    """Run the installed `calib` executable as a user would, outside the source tree."""
+    executable = Path(sys.executable).with_name("calib")
+    return subprocess.run([str(executable), *map(str, args)], cwd=cwd, capture_output=True, text=True,
+                          env={**os.environ, "PYTHONWARNINGS": "ignore"})
+
+
+def assert_refused(result: Result, *fragments: str) -> None:
+    """Exit 2, one clear line on stderr mentioning every fragment, and no traceback."""
+    assert result.exception is None, f"unexpected exception: {result.exception!r}"
+    assert result.exit_code == 2, (result.exit_code, result.output)
+    message = result.stderr.strip()
+    assert "Traceback" not in result.output
+    assert len(message.splitlines()) == 1, message
+    for fragment in fragments:
+        assert fragment in message, (fragment, message)
+
+
+def write_csv(path: Path, frame: pd.DataFrame) -> Path:
+    frame.to_csv(path, index=False)
+    return path
+

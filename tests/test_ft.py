@@ -1,0 +1,98 @@
+"""FT calibration matrix: recovery of known truth, independent solvers, leave-one-out."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.ft import fit_ft_matrix, reduce_samples
+from calib.synth import simulate_ft_samples, three_spoke_matrix
+from calib.truss import load_truss
+
+
+def _fit(synthetic, truss, weights=None, offset_mode="tare"):
+    means = reduce_samples(synthetic.cases, synthetic.counts.astype(float))
+    se = means.tare_std_counts / np.sqrt(means.n_tare)
+    return means, fit_ft_matrix(means.cases, truss.wrench, means.mean_counts, offset_mode=offset_mode,
+                                tare_counts=means.tare_mean_counts, tare_std_error_counts=se, weights=weights)
+
+
+@pytest.fixture(scope="module")
+def truss(truss_path):
+    return load_truss(truss_path)
+
+
+def test_recovers_the_true_matrix_within_its_standard_errors(truss):
+    synthetic = simulate_ft_samples(truss.cases, truss.wrench, samples_per_case=1000, noise_lsb=4.0, seed=11)
+    means, fit = _fit(synthetic, truss)
+    z = (fit.matrix - synthetic.true_matrix) / fit.matrix_std_error
+    # 36 roughly normal z-scores: beyond 4 has a probability of about 0.2 % for the whole set.
+    assert np.abs(z).max() < 4.0, z
+    np.testing.assert_allclose(fit.offset_counts, synthetic.true_offset_counts, atol=4 * 4.0 / np.sqrt(1000))
+    # The pooled sample noise is what was injected (rounding adds 1/12 count^2).
+    np.testing.assert_allclose(means.pooled_noise_counts, np.sqrt(16 + 1 / 12), rtol=0.02)
+
+
+def test_standard_errors_follow_from_the_injected_noise(truss):
+    """The residual scatter of component i is sigma/sqrt(n) propagated through row i of C.
+
+    Unweighted fit (equal error per case in F-space) with the offset fitted, so that the
+    tare block's own error (common to every case) does not enter: the case errors are then
+    independent as the standard errors assume. With 17 degrees of freedom, sigma_hat/sigma
+    lies in [0.58, 1.45] with 99 % probability (chi-square quantiles).
+    """
+    n, noise = 500, 5.0
+    synthetic = simulate_ft_samples(truss.cases, truss.wrench, samples_per_case=n, noise_lsb=noise, seed=5)
+    _, fit = _fit(synthetic, truss, offset_mode="fit")
+    sigma_counts = np.sqrt(noise**2 + 1 / 12) / np.sqrt(n)
+    predicted_sigma = sigma_counts * np.linalg.norm(synthetic.true_matrix, axis=1)
+    ratio = fit.residual_sigma / predicted_sigma
+    assert np.all((ratio > 0.55) & (ratio < 1.5)), ratio
+
+
+def test_noise_free_data_recover_the_matrix_to_the_rounding_of_the_counts(truss):
+    synthetic = simulate_ft_samples(truss.cases, truss.wrench, samples_per_case=1, noise_lsb=0.0, seed=0)
+    _, fit = _fit(synthetic, truss)
+    # Counts are rounded to integers: relative error about 0.5 / typical count (~5000).
+    relative = np.abs(fit.matrix - synthetic.true_matrix) / np.abs(synthetic.true_matrix).max(axis=1, keepdims=True)
+    assert relative.max() < 1e-3
+
+
+def test_pseudoinverse_agrees_with_numpy_lstsq(truss):
+    synthetic = simulate_ft_samples(truss.cases, truss.wrench, samples_per_case=50, noise_lsb=6.0, seed=2)
+    _, fit = _fit(synthetic, truss, weights=truss.weights)
+    sqrt_w = np.sqrt(truss.weights)[:, None]
+    solution, *_ = np.linalg.lstsq(fit.counts * sqrt_w, truss.wrench * sqrt_w, rcond=None)
+    np.testing.assert_allclose(fit.matrix, solution.T, rtol=1e-9, atol=1e-15)
+
+
+def test_leave_one_out_closed_form_equals_refitting_without_each_case(truss):
+    synthetic = simulate_ft_samples(truss.cases, truss.wrench, samples_per_case=50, noise_lsb=6.0, seed=4)
+    for weights, mode in ((None, "tare"), (truss.weights, "tare"), (truss.weights, "fit")):
+        means, fit = _fit(synthetic, truss, weights=weights, offset_mode=mode)
+        w = np.ones(24) if weights is None else weights
+        for k in range(24):
+            keep = np.arange(24) != k
+            x = fit.counts if mode == "tare" else np.hstack([means.mean_counts, np.ones((24, 1))])
+            sqrt_w = np.sqrt(w[keep])[:, None]
+            beta, *_ = np.linalg.lstsq(x[keep] * sqrt_w, truss.wrench[keep] * sqrt_w, rcond=None)
+            refit_residual = x[k] @ beta - truss.wrench[k]
+            np.testing.assert_allclose(fit.loo_residual[k], refit_residual, rtol=1e-7, atol=1e-10)
+
+
+def test_fitted_offset_recovers_the_true_offset_without_a_tare(truss):
+    synthetic = simulate_ft_samples(truss.cases, truss.wrench, samples_per_case=1000, noise_lsb=4.0, seed=9)
+    means, fit = _fit(synthetic, truss, offset_mode="fit")
+    _, tared = _fit(synthetic, truss, offset_mode="tare")
+    # The fitted offset is pinned by 24 loaded cases; it must agree with the truth to a few counts.
+    np.testing.assert_allclose(fit.offset_counts, synthetic.true_offset_counts, atol=3.0)
+    np.testing.assert_allclose(fit.matrix, tared.matrix, rtol=0, atol=5 * np.abs(tared.matrix_std_error).max())
+    assert fit.dof == 24 - 7
+
+
+def test_default_synthetic_matrix_looks_like_a_real_icub_sensor():
+    matrix = three_spoke_matrix()
+    # iCub sensors: forces about 0.02 N per count, torques 1e-4..4e-4 N m per count, cond ~ 90.
+    assert 0.015 < np.abs(matrix[:3]).max() < 0.03
+    assert 1e-4 < np.abs(matrix[3:]).max() < 5e-4
+    assert 50 < np.linalg.cond(matrix) < 200
