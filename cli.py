@@ -80,6 +80,39 @@ def ft_matrix(
                                allow_saturated=allow_saturated, limits=limits, write_report=not no_report))
 
 
+@app.command("fit-temperature")
+def fit_temperature(
+    sweep: Path = typer.Argument(..., help="Sweep CSV/Parquet: sensor, channel, gauge, temperature_c, resistance_ohm [, leg, time_s]."),
+    out: Path = typer.Option(Path("reports/fit-temperature"), "--out", help="Output folder."),
+    t0: float = typer.Option(20.0, "--t0", help="Reference temperature T0 of the gauge model [C]."),
+    max_linearity_c: float = typer.Option(0.1, "--max-linearity-c", help="Pass limit: largest linear-fit residual [C]."),
+    max_hysteresis_c: float = typer.Option(0.1, "--max-hysteresis-c", help="Pass limit: largest up/down difference [C]."),
+    topology: str = typer.Option("shunt-series", "--topology", help="shunt-series (Rp across the gauge, Rs in series) or series-shunt."),
+    objective: str = typer.Option("match", "--objective", help="match (equal arms at every temperature) or drift (equal slopes only)."),
+    series: str = typer.Option("E96", "--series", help="Standard resistor series: E24, E48, E96, E192 or none."),
+    tolerance_pct: float = typer.Option(1.0, "--tolerance-pct", help="Resistor tolerance for the Monte-Carlo [%]."),
+    draws: int = typer.Option(2000, "--draws", help="Monte-Carlo draws."),
+    seed: int = typer.Option(0, "--seed", help="Monte-Carlo seed."),
+    excitation_v: float = typer.Option(5.0, "--excitation-v", help="Bridge excitation [V]."),
+    amp_gain: Optional[float] = typer.Option(None, "--amp-gain", help="Amplifier gain, to express drift in ADC counts."),
+    adc_bits: int = typer.Option(16, "--adc-bits", help="ADC resolution [bits]."),
+    adc_range_v: float = typer.Option(5.0, "--adc-range-v", help="ADC input range [V]."),
+    sensitivity: list[str] = typer.Option([], "--sensitivity-uv-per-v-per-unit",
+                                          help="SENSOR=VALUE or SENSOR/CHANNEL=VALUE: bridge sensitivity, for the apparent load drift. Repeatable."),
+    no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html."),
+) -> None:
+    """Check each gauge's linearity and hysteresis and fit the series/parallel compensation resistors."""
+    from calib.procedures.fit_temperature import run_fit_temperature
+    from calib.thermal import CompensationSpec
+
+    spec = CompensationSpec(topology=topology, objective=objective, series=series, tolerance_pct=tolerance_pct,
+                            monte_carlo_draws=draws, seed=seed, excitation_v=excitation_v, amp_gain=amp_gain,
+                            adc_bits=adc_bits, adc_range_v=adc_range_v)
+    _run(lambda: run_fit_temperature(sweep, out_dir=out, t0_c=t0, max_linearity_c=max_linearity_c,
+                                     max_hysteresis_c=max_hysteresis_c, spec=spec, sensitivities=sensitivity,
+                                     write_report=not no_report))
+
+
 @app.command("truss-loads")
 def truss_loads(
     truss: Path = typer.Argument(..., help="Truss YAML: cases with name, mass_kg, direction, point_m [, weight]."),
@@ -108,6 +141,18 @@ def simulate_ft(
     from calib.procedures.ft_matrix import run_simulate_ft
 
     _run(lambda: run_simulate_ft(out, seed=seed, samples_per_case=samples_per_case, noise_lsb=noise_lsb, truss_path=truss))
+
+
+@simulate_app.command("thermal")
+def simulate_thermal(
+    out: Path = typer.Option(..., "--out", help="Output folder for sweep.csv and truth.json."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    time_series: bool = typer.Option(False, "--time-series", help="Write samples every minute (time_s) showing the settling."),
+) -> None:
+    """Synthetic climate-chamber sweep of the arm's torque sensors and FT channels, with truth."""
+    from calib.procedures.fit_temperature import run_simulate_thermal
+
+    _run(lambda: run_simulate_thermal(out, seed=seed, time_series=time_series))
 
 
 @firmware_app.command("show")

@@ -1,0 +1,61 @@
+"""Benchmark of `calib fit-temperature` on a fleet of 1,000 half-bridge channels.
+
+Not a test. Prints the time per channel (goal, issue 3: under 5 ms including the
+Monte-Carlo of 2,000 toleranced builds) for the whole command without figures
+(`--no-report`: a thousand PNGs are not a fleet report), beside the bare pandas read of
+the same file measured in the same run, and the peak resident memory of each.
+
+    python benchmarks/bench_thermal.py [--channels 1000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from calib.synth import simulate_thermal_sweep
+
+
+def measure(command: list[str]) -> tuple[float, float]:
+    start = time.perf_counter()
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(process.pid, 0)
+    elapsed = time.perf_counter() - start
+    if os.waitstatus_to_exitcode(status) not in (0, 1):
+        raise SystemExit(f"{command} failed: {process.stderr.read().decode()}")
+    return elapsed, usage.ru_maxrss / 1024.0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--channels", type=int, default=1000)
+    args = parser.parse_args()
+    workdir = Path(tempfile.mkdtemp(prefix="bench_thermal_"))
+    try:
+        channels = tuple((f"sensor{k // 6:04d}", f"ch{k % 6}") for k in range(args.channels))
+        sweep, _ = simulate_thermal_sweep(seed=1, channels=channels, infeasible=None, hysteretic=None)
+        path = workdir / "fleet.csv"
+        sweep.to_csv(path, index=False)
+        calib_exe = str(Path(sys.executable).with_name("calib"))
+        read_t, read_m = measure([sys.executable, "-c", f"import pandas as pd; pd.read_csv({str(path)!r})"])
+        start_t, start_m = measure([calib_exe, "--version"])
+        run_t, run_m = measure([calib_exe, "fit-temperature", str(path), "--out", str(workdir / "out"), "--no-report"])
+        per_channel_ms = (run_t - read_t) / args.channels * 1e3
+        print(f"{args.channels} channels, {len(sweep)} rows")
+        print(f"bare pandas read:           {read_t:7.2f} s  {read_m:6.0f} MiB")
+        print(f"calib start-up (--version): {start_t:7.2f} s  {start_m:6.0f} MiB")
+        print(f"calib fit-temperature:      {run_t:7.2f} s  {run_m:6.0f} MiB  ({run_t / read_t:.1f}x the read)")
+        print(f"per channel, beyond the read: {per_channel_ms:.2f} ms (goal < 5 ms); "
+              f"whole command per channel: {run_t / args.channels * 1e3:.2f} ms")
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,343 @@
+"""`calib fit-temperature` and `calib simulate thermal`."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import __version__
+from ..checks import Check, exit_code
+from ..errors import DataError, InputFileError, OptionError
+from ..io import (
+    check_outputs_do_not_overwrite_inputs,
+    describe_input,
+    numeric_columns,
+    read_table,
+    row_label,
+    write_csv_atomic,
+    write_json_atomic,
+    write_text_atomic,
+)
+from ..parts import check_series
+from ..thermal import (
+    OBJECTIVES,
+    TOPOLOGIES,
+    ChannelResult,
+    CompensationSpec,
+    GaugeFit,
+    compensate_channel,
+    fit_gauge,
+    infer_legs,
+    settle_step,
+)
+from . import Outcome
+
+SCHEMA = "calib.fit-temperature/1"
+REQUIRED = ["sensor", "channel", "gauge", "temperature_c", "resistance_ohm"]
+TEMPERATURE_RANGE_C = (-60.0, 200.0)
+
+
+def parse_sensitivities(items: list[str]) -> dict[tuple[str, str | None], float]:
+    """`SENSOR=VALUE` or `SENSOR/CHANNEL=VALUE` (microvolt per volt per N or N m)."""
+    parsed: dict[tuple[str, str | None], float] = {}
+    for item in items:
+        match = re.fullmatch(r"\s*([^=/]+?)\s*(?:/\s*([^=]+?)\s*)?=\s*(\S+)\s*", item)
+        try:
+            value = float(match.group(3)) if match else float("nan")
+        except ValueError:
+            value = float("nan")
+        if not match or not np.isfinite(value) or value == 0:
+            raise OptionError(
+                f"--sensitivity-uv-per-v-per-unit '{item}': expected SENSOR=VALUE or SENSOR/CHANNEL=VALUE "
+                "with a non-zero number (microvolt per volt per N or N m)"
+            )
+        parsed[(match.group(1), match.group(2))] = value
+    return parsed
+
+
+def _step_points(time_s, temperature_c, resistance_ohm, legs):
+    """Steps of one gauge's time series (sorted by time): runs of one set point."""
+    boundaries = np.flatnonzero(np.diff(temperature_c) != 0) + 1
+    starts = np.concatenate([[0], boundaries])
+    ends = np.concatenate([boundaries, [len(temperature_c)]])
+    step_temperatures = temperature_c[starts]
+    step_legs = legs[starts] if legs is not None else infer_legs(step_temperatures)
+    steps = tuple(
+        settle_step(time_s[s:e], resistance_ohm[s:e], str(leg), float(temp))
+        for s, e, leg, temp in zip(starts, ends, step_legs, step_temperatures)
+    )
+    return (np.array([s.temperature_c for s in steps]), np.array([s.resistance_ohm for s in steps]),
+            np.array([s.leg for s in steps], dtype=object), steps)
+
+
+def _inferred_legs(frame: pd.DataFrame, keys: list[str]) -> np.ndarray:
+    """Per gauge, in row order: 'up' until the first row at its maximum temperature, then 'down'."""
+    temperature = frame["temperature_c"]
+    at_max = temperature == temperature.groupby([frame[k] for k in keys], sort=False).transform("max")
+    reached = at_max.astype(int).groupby([frame[k] for k in keys], sort=False).cumsum()
+    return np.where((reached == 0) | ((reached == 1) & at_max), "up", "down").astype(object)
+
+
+def read_sweep(path: Path) -> pd.DataFrame:
+    """Read and check a sweep file; returns the rows with clean types."""
+    frame = read_table(path, "sweep", REQUIRED, text_columns=["sensor", "channel", "gauge", "leg"])
+    numeric = ["temperature_c", "resistance_ohm"] + (["time_s"] if "time_s" in frame.columns else [])
+    values = numeric_columns(frame, path, "sweep", numeric)
+    for k, name in enumerate(numeric):
+        frame[name] = values[:, k]
+    bad = np.flatnonzero(frame["resistance_ohm"].to_numpy() <= 0)
+    if bad.size:
+        row = int(bad[0])
+        raise InputFileError(f"sweep file {path}, {row_label(path, row)}, column resistance_ohm: "
+                             f"{frame['resistance_ohm'].iloc[row]:g} ohm; resistances must be positive")
+    low, high = TEMPERATURE_RANGE_C
+    t = frame["temperature_c"].to_numpy()
+    bad = np.flatnonzero((t < low) | (t > high))
+    if bad.size:
+        row = int(bad[0])
+        raise InputFileError(f"sweep file {path}, {row_label(path, row)}, column temperature_c: {t[row]:g} C is "
+                             f"outside {low:g}..{high:g} C; is the column in kelvin or the wrong unit?")
+    if "leg" in frame.columns:
+        legs = frame["leg"].astype(str).str.lower()
+        bad = np.flatnonzero(~legs.isin(["up", "down"]).to_numpy())
+        if bad.size:
+            row = int(bad[0])
+            raise InputFileError(f"sweep file {path}, {row_label(path, row)}, column leg: '{frame['leg'].iloc[row]}' "
+                                 "is neither 'up' nor 'down'")
+        frame["leg"] = legs.to_numpy()
+    for name in ("sensor", "channel", "gauge"):
+        frame[name] = frame[name].astype(str)
+    return frame
+
+
+def _gauge_points(frame: pd.DataFrame) -> dict[tuple[str, str, str], tuple]:
+    """(temperature_c, resistance_ohm, leg, steps) per (sensor, channel, gauge), in measurement order.
+
+    Without `time_s`, repeated readings of one gauge at one set point and leg are averaged;
+    with it, each run of one set point is a step whose settled value is estimated.
+    """
+    keys = ["sensor", "channel", "gauge"]
+    if "time_s" in frame.columns:
+        frame = frame.sort_values("time_s", kind="stable")
+    legs = frame["leg"].to_numpy(dtype=object) if "leg" in frame.columns else None
+    points = {}
+    if "time_s" in frame.columns:
+        time, temperature, resistance = (frame[c].to_numpy() for c in ("time_s", "temperature_c", "resistance_ohm"))
+        for key, index in frame.groupby(keys, sort=False).indices.items():
+            points[key] = _step_points(time[index], temperature[index], resistance[index],
+                                       None if legs is None else legs[index])
+        return points
+    work = pd.DataFrame({k: frame[k].to_numpy() for k in keys})
+    work["leg"] = legs if legs is not None else _inferred_legs(frame, keys)
+    work["t"] = frame["temperature_c"].to_numpy()
+    work["r"] = frame["resistance_ohm"].to_numpy()
+    grouped = work.groupby(keys + ["leg", "t"], sort=False)["r"].mean().reset_index()
+    t, r, leg = grouped["t"].to_numpy(), grouped["r"].to_numpy(), grouped["leg"].to_numpy(dtype=object)
+    for key, index in grouped.groupby(keys, sort=False).indices.items():
+        points[key] = (t[index], r[index], leg[index], ())
+    return points
+
+
+def _gauge_fits(frame: pd.DataFrame, path: Path, t0_c: float, max_lin: float, max_hys: float):
+    """{(sensor, channel): [GaugeFit, GaugeFit]} sorted by gauge name (upper arm first)."""
+    points = _gauge_points(frame)
+    gauges_of: dict[tuple[str, str], list[str]] = {}
+    for sensor, channel, gauge in points:
+        gauges_of.setdefault((sensor, channel), []).append(gauge)
+    channels: dict[tuple[str, str], list[GaugeFit]] = {}
+    for (sensor, channel), names in gauges_of.items():
+        names = sorted(names)
+        if len(names) != 2:
+            raise DataError(f"sweep file {path}: sensor {sensor} channel {channel} has {len(names)} gauge(s) "
+                            f"({', '.join(names)}); a half bridge has exactly two active gauges")
+        fits = []
+        for name in names:
+            t, r, leg, steps = points[(sensor, channel, name)]
+            distinct = len(np.unique(t))
+            if distinct < 3:
+                raise DataError(f"sweep file {path}: sensor {sensor} channel {channel} gauge {name} was measured at "
+                                f"{distinct} distinct temperature(s); at least 3 are needed to check linearity")
+            fits.append(fit_gauge(name, t, r, leg, t0_c=t0_c, max_linearity_c=max_lin, max_hysteresis_c=max_hys,
+                                  steps=steps))
+        upper, lower = fits
+        keys_u = list(zip(upper.leg, np.round(upper.temperature_c, 6)))
+        keys_l = list(zip(lower.leg, np.round(lower.temperature_c, 6)))
+        if keys_u != keys_l:
+            if sorted(keys_u) != sorted(keys_l) or len(set(keys_u)) != len(keys_u):
+                missing = sorted(set(keys_u) ^ set(keys_l)) or sorted(keys_u)
+                listed = ", ".join(f"{leg} {t:g} C" for leg, t in missing[:4])
+                raise DataError(f"sweep file {path}: sensor {sensor} channel {channel}: gauges {upper.name} and "
+                                f"{lower.name} were not measured at the same steps ({listed}); both arms need every step")
+            order = [keys_l.index(key) for key in keys_u]
+            lower = replace(lower, temperature_c=lower.temperature_c[order], resistance_ohm=lower.resistance_ohm[order],
+                            leg=lower.leg[order], residual_ohm=lower.residual_ohm[order])
+        channels[(sensor, channel)] = [upper, lower]
+    return channels
+
+
+def _checks(results: list[ChannelResult]) -> list[Check]:
+    checks = []
+    for result in results:
+        label = f"{result.sensor}/{result.channel}"
+        for gauge in result.gauges:
+            checks.append(Check(f"{label} {gauge.name} linearity", gauge.linearity_max_c, gauge.max_linearity_c, "C",
+                                gauge.linearity_max_c <= gauge.max_linearity_c,
+                                f"R0 {gauge.r0_ohm:.5g} ohm, alpha {gauge.alpha_per_c * 100:.4g} %/C"))
+            if gauge.hysteresis_max_c is not None:
+                checks.append(Check(f"{label} {gauge.name} hysteresis", gauge.hysteresis_max_c, gauge.max_hysteresis_c,
+                                    "C", gauge.hysteresis_max_c <= gauge.max_hysteresis_c,
+                                    "largest up/down difference at one set point"))
+            unsettled = [s for s in gauge.steps if not s.settled]
+            if gauge.steps:
+                checks.append(Check(f"{label} {gauge.name} steps settled", float(len(unsettled)), 0.0, "steps",
+                                    not unsettled,
+                                    ", ".join(f"{s.leg} {s.temperature_c:g} C: tau {s.tau_s:.0f} s over {s.duration_s:.0f} s"
+                                              for s in unsettled) or "every step lasted at least 5 tau"))
+        checks.append(Check(f"{label} compensation feasible", 1.0 if result.feasible else 0.0, 1.0, "", result.feasible,
+                            result.reason or f"compensate {result.compensated_gauge}", comparison=">="))
+    return checks
+
+
+def run_fit_temperature(
+    sweep_path: Path,
+    *,
+    out_dir: Path = Path("reports/fit-temperature"),
+    t0_c: float = 20.0,
+    max_linearity_c: float = 0.1,
+    max_hysteresis_c: float = 0.1,
+    spec: CompensationSpec = CompensationSpec(),
+    sensitivities: list[str] = (),
+    write_report: bool = True,
+) -> Outcome:
+    """Fit every gauge and channel of a sweep file and write all outputs."""
+    sweep_path, out_dir = Path(sweep_path), Path(out_dir)
+    if spec.topology not in TOPOLOGIES:
+        raise OptionError(f"--topology must be one of {', '.join(TOPOLOGIES)}, not '{spec.topology}'")
+    if spec.objective not in OBJECTIVES:
+        raise OptionError(f"--objective must be one of {', '.join(OBJECTIVES)}, not '{spec.objective}'")
+    spec = replace(spec, series=check_series(spec.series))
+    for name, value in (("tolerance-pct", spec.tolerance_pct), ("excitation-v", spec.excitation_v),
+                        ("adc-range-v", spec.adc_range_v), ("max-linearity-c", max_linearity_c),
+                        ("max-hysteresis-c", max_hysteresis_c)):
+        if not value > 0:
+            raise OptionError(f"--{name} must be positive")
+    if spec.amp_gain is not None and not spec.amp_gain > 0:
+        raise OptionError("--amp-gain must be positive")
+    if not 1 <= spec.adc_bits <= 32:
+        raise OptionError("--adc-bits must be between 1 and 32")
+    sensitivity_map = parse_sensitivities(list(sensitivities))
+    check_outputs_do_not_overwrite_inputs([sweep_path], [out_dir / n for n in ("result.json", "resistors.csv", "report.html")])
+
+    frame = read_sweep(sweep_path)
+    channels = _gauge_fits(frame, sweep_path, t0_c, max_linearity_c, max_hysteresis_c)
+    known = {(s, c) for s, c in channels} | {(s, None) for s, _ in channels}
+    unknown = [k for k in sensitivity_map if k not in known]
+    if unknown:
+        raise OptionError(f"--sensitivity-uv-per-v-per-unit names {unknown[0][0]}"
+                          f"{'/' + unknown[0][1] if unknown[0][1] else ''}, which is not in {sweep_path}")
+    results = []
+    for (sensor, channel), (upper, lower) in channels.items():
+        sensitivity = sensitivity_map.get((sensor, channel), sensitivity_map.get((sensor, None)))
+        results.append(compensate_channel(sensor, channel, upper, lower, spec, sensitivity))
+    checks = _checks(results)
+    code = exit_code(checks)
+
+    inputs = [describe_input(sweep_path)]
+    parameters = {
+        "t0_c": t0_c, "max_linearity_c": max_linearity_c, "max_hysteresis_c": max_hysteresis_c,
+        "topology": spec.topology, "objective": spec.objective, "series": spec.series,
+        "tolerance_pct": spec.tolerance_pct, "monte_carlo_draws": spec.monte_carlo_draws, "seed": spec.seed,
+        "excitation_v": spec.excitation_v, "amp_gain": spec.amp_gain, "adc_bits": spec.adc_bits,
+        "adc_range_v": spec.adc_range_v,
+        "bridge_convention": "Vout/Vex = (R_lower - R_upper) / (2 (R_upper + R_lower)); upper = gauge name sorted first",
+        "time_series": "time_s" in frame.columns,
+    }
+    channel_summaries = []
+    for result in results:
+        summary = result.summary()
+        steps = {g.name: [s.summary() for s in g.steps] for g in result.gauges if g.steps}
+        if steps:
+            summary["steps"] = steps
+        channel_summaries.append(summary)
+    document = {
+        "schema": SCHEMA, "version": __version__, "inputs": [i.summary() for i in inputs], "parameters": parameters,
+        "pass": code == 0, "channels": channel_summaries, "checks": [c.summary() for c in checks],
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_csv_atomic(out_dir / "resistors.csv", bill_of_materials(results))
+    write_json_atomic(out_dir / "result.json", document)
+    report = None
+    if write_report:
+        from ..report import thermal_report
+
+        report = thermal_report(results, checks, inputs, parameters, out_dir, code == 0)
+    lines = _summary_lines(results, checks)
+    lines.append(f"wrote {out_dir / 'result.json'}, {out_dir / 'resistors.csv'}" + (f", {report}" if report else ""))
+    feasible = sum(r.feasible for r in results)
+    worst = max(abs(r.drift_after_series) for r in results if r.feasible) if feasible else float("nan")
+    return Outcome(
+        exit_code=code, lines=tuple(lines), out_dir=out_dir, report=report, title="Temperature compensation",
+        summary=(f"{len(results)} channels, {feasible} compensable; worst drift left with {spec.series} parts "
+                 f"{worst:.3g} uV/V/C; {sum(not c.passed for c in checks)} failed check(s)"),
+    )
+
+
+def bill_of_materials(results: list[ChannelResult]) -> pd.DataFrame:
+    """One row per resistor to solder (snapped values; a 0 ohm Rs is a wire and is left out)."""
+    rows = []
+    for r in results:
+        pair = f"{r.compensated_gauge}"
+        if r.rp_series_ohm is not None:
+            position = (f"Rp across gauge {pair}" if r.spec.topology == "shunt-series"
+                        else f"Rp across gauge {pair} + Rs")
+            rows.append([r.sensor, r.channel, position, r.rp_series_ohm, r.spec.series, r.spec.tolerance_pct,
+                         r.power_rp_w, r.feasible])
+        if r.rs_series_ohm > 0:
+            position = (f"Rs in series with gauge {pair} and Rp" if r.spec.topology == "shunt-series"
+                        else f"Rs in series with gauge {pair}")
+            rows.append([r.sensor, r.channel, position, r.rs_series_ohm, r.spec.series, r.spec.tolerance_pct,
+                         r.power_rs_w, r.feasible])
+    return pd.DataFrame(rows, columns=["sensor", "channel", "position", "value_ohm", "series", "tolerance_pct",
+                                       "power_w", "feasible"])
+
+
+def _fmt_ohm(value: float | None) -> str:
+    return "none" if value is None else f"{value:.4g}"
+
+
+def _summary_lines(results: list[ChannelResult], checks: list[Check]) -> list[str]:
+    lines = [f"{'sensor/channel':<28} {'comp.':<6} {'Rs ohm':>9} {'Rp ohm':>9} {'parts Rs':>9} {'parts Rp':>9} "
+             f"{'drift before':>12} {'after':>8} {'parts':>8} {'p95 tol':>8}  (uV/V/C)"]
+    for r in results:
+        lines.append(
+            f"{r.sensor + '/' + r.channel:<28} {r.compensated_gauge:<6} {_fmt_ohm(r.rs_ohm):>9} {_fmt_ohm(r.rp_ohm):>9} "
+            f"{_fmt_ohm(r.rs_series_ohm):>9} {_fmt_ohm(r.rp_series_ohm):>9} {r.drift_before:>12.3g} "
+            f"{r.drift_after:>8.3g} {r.drift_after_series:>8.3g} {r.drift_p95_tolerance:>8.3g}"
+            + ("" if r.feasible else "  INFEASIBLE")
+        )
+    for r in results:
+        if not r.feasible:
+            lines.append(f"{r.sensor}/{r.channel} infeasible: {r.reason}; alternative: {r.alternative}")
+    failed = [c for c in checks if not c.passed]
+    if failed:
+        lines.append("FAIL: " + "; ".join(f"{c.name} ({c.detail})" if c.unit == "" else
+                                          f"{c.name} = {c.value:.3g} {c.unit} (limit {c.limit:g})" for c in failed))
+    else:
+        lines.append(f"PASS: all {len(checks)} checks")
+    return lines
+
+
+def run_simulate_thermal(out_dir: Path, *, seed: int = 0, time_series: bool = False) -> Outcome:
+    """Write sweep.csv and truth.json for the arm's torque sensors and FT channels."""
+    from ..synth import simulate_thermal_sweep
+
+    out_dir = Path(out_dir)
+    sweep, truth = simulate_thermal_sweep(seed=seed, time_series=time_series)
+    write_text_atomic(out_dir / "sweep.csv", sweep.to_csv(index=False, lineterminator="\n"))
+    write_json_atomic(out_dir / "truth.json", {"schema": "calib.simulate-thermal/1", "version": __version__, **truth})
+    return Outcome(exit_code=0, lines=(f"wrote {out_dir / 'sweep.csv'} ({len(sweep)} rows), {out_dir / 'truth.json'}",),
+                   out_dir=out_dir)

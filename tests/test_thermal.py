@@ -1,0 +1,232 @@
+"""Temperature compensation: closed form vs trust-region fit, truth recovery, parts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.parts import E24, decade_values, snap
+from calib.synth import simulate_thermal_sweep
+from calib.thermal import (
+    CompensationSpec,
+    bridge_output,
+    closed_form,
+    compensate_channel,
+    drift_slope,
+    effective_resistance,
+    fit_gauge,
+    fit_resistors,
+    infer_legs,
+    settle_step,
+)
+
+SET_POINTS = np.array([20.0, 30, 40, 50, 40, 30, 20])
+LEGS = infer_legs(SET_POINTS)
+
+
+def _linear_gauge(name, r0, alpha, t=SET_POINTS, legs=LEGS, **kw):
+    return fit_gauge(name, t, r0 * (1 + alpha * (t - 20.0)), legs, **kw)
+
+
+def test_infer_legs_rising_then_falling():
+    assert list(infer_legs(SET_POINTS)) == ["up"] * 4 + ["down"] * 3
+
+
+def test_gauge_fit_recovers_a_linear_gauge_exactly():
+    gauge = _linear_gauge("g", 1234.5, 0.0073)
+    assert gauge.r0_ohm == pytest.approx(1234.5, rel=1e-12)
+    assert gauge.alpha_per_c == pytest.approx(0.0073, rel=1e-10)
+    assert gauge.linearity_max_c < 1e-9 and gauge.hysteresis_max_c < 1e-9 and gauge.ok
+
+
+def test_linearity_and_hysteresis_are_expressed_in_degrees():
+    r0, alpha = 1000.0, 0.008
+    resistance = r0 * (1 + alpha * (SET_POINTS - 20))
+    resistance[LEGS == "down"] += 0.3 * alpha * r0  # reads 0.3 C warmer on the way down
+    gauge = fit_gauge("g", SET_POINTS, resistance, LEGS)
+    # 0.3 C of the true slope, expressed with the fitted slope alpha R0 (which the offset tilts a little).
+    assert gauge.hysteresis_max_c == pytest.approx(0.3 * alpha * r0 / gauge.slope_ohm_per_c, rel=1e-9)
+    assert not gauge.ok
+
+
+@pytest.mark.parametrize("topology", ["shunt-series", "series-shunt"])
+def test_closed_form_and_least_squares_agree_for_linear_gauges(topology):
+    """The closed form matches value and slope at T0; the shunt's curvature leaves elsewhere
+    the residual of a second-order expansion, -Rp^2 / (R + Rp)^3 (alpha R dT)^2 for
+    shunt-series. The least-squares solution can only lower that residual (RMS), and the
+    two compensated arms may differ by at most the two residuals together."""
+    a = _linear_gauge("a", 1010.0, 0.0090)
+    b = _linear_gauge("b", 990.0, 0.0080)
+    closed = closed_form(a, b, topology, "match")
+    assert closed.feasible
+    rs, gp, info = fit_resistors(SET_POINTS, a.resistance_ohm, b.resistance_ohm, True, topology, "match", closed)
+    assert info.status > 0
+    arm_cf = effective_resistance(a.resistance_ohm, closed.rs_ohm, closed.gp_siemens, topology)
+    arm_ls = effective_resistance(a.resistance_ohm, rs, gp, topology)
+    residual_cf = arm_cf - b.resistance_ohm
+    residual_ls = arm_ls - b.resistance_ohm
+    curvature = np.abs(residual_cf).max()
+    if topology == "shunt-series":
+        rp, ra = 1 / closed.gp_siemens, a.r0_ohm
+        expected = rp**2 / (ra + rp) ** 3 * (a.slope_ohm_per_c * 30.0) ** 2
+        assert curvature == pytest.approx(expected, rel=0.15)  # third-order terms: ~ alpha dT = 27 %
+    assert np.sqrt(np.mean(residual_ls**2)) <= np.sqrt(np.mean(residual_cf**2)) + 1e-12
+    assert np.abs(arm_ls - arm_cf).max() <= curvature + np.abs(residual_ls).max()
+    # Exactly at T0 the closed form is exact in value and in slope.
+    assert abs(residual_cf[0]) < 1e-9
+    # Spread over the sweep, the worst residual is smaller too (here by a factor of about 3).
+    assert np.abs(residual_ls).max() < 0.5 * curvature
+
+
+def test_feasibility_on_both_sides_of_the_condition():
+    """Feasible iff alpha_A/alpha_B >= max(R_A/R_B, R_B/R_A)."""
+    b = _linear_gauge("b", 1000.0, 0.008)
+    for resistance_ratio in (1.03, 1 / 1.03):
+        a_ok = _linear_gauge("a", 1000.0 * resistance_ratio, 0.008 * 1.03 * 1.001)
+        a_bad = _linear_gauge("a", 1000.0 * resistance_ratio, 0.008 * 1.03 * 0.999)
+        ok, bad = closed_form(a_ok, b, "shunt-series", "match"), closed_form(a_bad, b, "shunt-series", "match")
+        if resistance_ratio > 1:
+            assert ok.feasible and not bad.feasible and "Rs" in bad.reason
+        else:  # A smaller than B: the slope condition k <= 1 still holds just above the boundary
+            assert ok.feasible
+            assert ok.rs_ohm >= 0
+    opposite = closed_form(_linear_gauge("a", 1000.0, 0.008), _linear_gauge("b", 1000.0, -0.008), "shunt-series", "match")
+    assert not opposite.feasible and "opposite" in opposite.reason
+
+
+def test_infeasible_channel_reports_reason_and_alternative():
+    a = _linear_gauge("sg1", 1050.0, 0.00816)
+    b = _linear_gauge("sg2", 1000.0, 0.008)
+    result = compensate_channel("s", "c", a, b, CompensationSpec())
+    assert not result.feasible
+    assert "alpha ratio" in result.reason
+    assert "--objective drift" in result.alternative and "best within the bounds" in result.alternative
+    assert result.rs_ohm == 0.0  # the fit stops on the bound Rs >= 0
+
+
+def test_drift_objective_zeroes_the_drift_with_a_shunt_only():
+    a = _linear_gauge("a", 1000.0, 0.009)
+    b = _linear_gauge("b", 1030.0, 0.008)
+    result = compensate_channel("s", "c", a, b, CompensationSpec(objective="drift", series="none"))
+    assert result.feasible and result.rs_ohm == 0.0
+    assert abs(result.drift_after) < 1e-3 * abs(result.drift_before)
+    # The closed form (k = alpha_B / alpha_A) zeroes the slope at T0 only; over the sweep the
+    # fit can only do better.
+    closed_output = bridge_output(effective_resistance(a.resistance_ohm, 0.0, result.closed.gp_siemens, "shunt-series"),
+                                  b.resistance_ohm)
+    assert abs(result.drift_after) <= abs(drift_slope(SET_POINTS, closed_output) * 1e6) + 1e-9
+
+
+def test_bridge_convention_and_drift_slope():
+    assert bridge_output(1000.0, 1002.0) == pytest.approx(2 / 4004)
+    t = np.array([0.0, 10, 20])
+    assert drift_slope(t, 3.0 + 0.5 * t) == pytest.approx(0.5)
+
+
+def test_span_factor_and_power_follow_from_the_circuit():
+    a = _linear_gauge("a", 1010.0, 0.0090)
+    b = _linear_gauge("b", 990.0, 0.0080)
+    result = compensate_channel("s", "c", a, b, CompensationSpec(series="none", excitation_v=5.0))
+    k = result.rp_series_ohm / (a.r0_ohm + result.rp_series_ohm)
+    assert result.span_factor == pytest.approx((1 + k**2) / 2)
+    # Largest current flows at the coldest point: I = V / (Reff + R_B).
+    arm = effective_resistance(a.resistance_ohm, result.rs_series_ohm, 1 / result.rp_series_ohm, "shunt-series")
+    current = 5.0 / (arm + b.resistance_ohm)
+    assert result.power_rs_w == pytest.approx(np.max(current**2 * result.rs_series_ohm), rel=1e-9)
+    v_parallel = current * (arm - result.rs_series_ohm)
+    assert result.power_rp_w == pytest.approx(np.max(v_parallel**2 / result.rp_series_ohm), rel=1e-9)
+
+
+def _parameter_std(t, r_a, r_b, rs, gp, noise_ohm):
+    """Standard errors of (Rs, Gp) from the noise of both gauges' readings (Gauss-Newton).
+
+    Residual e = Reff(R_A) - R_B; its noise is noise (1 + (dReff/dR_A)^2)^1/2 with
+    dReff/dR_A = (Rp / (R_A + Rp))^2 for shunt-series.
+    """
+    jac = np.column_stack([np.ones_like(r_a), -(r_a / (1 + r_a * gp)) ** 2])
+    k2 = (1 / (1 + r_a * gp)) ** 2
+    sigma = noise_ohm * np.sqrt(np.mean(1 + k2**2))
+    return sigma * np.sqrt(np.diag(np.linalg.inv(jac.T @ jac)))
+
+
+def test_recovery_of_the_simulated_truth():
+    """Noisy sweep against the same sweep without noise (same seed, same gauges): the
+    resistors agree within 5 standard errors propagated from the reading noise."""
+    noise = 0.01
+    sweep, truth = simulate_thermal_sweep(seed=3, curvature_c=0.0, hysteresis_c=0.0, noise_ohm=noise)
+    clean, _ = simulate_thermal_sweep(seed=3, curvature_c=0.0, hysteresis_c=0.0, noise_ohm=0.0)
+    for channel in truth["channels"]:
+        rows = sweep[(sweep.sensor == channel["sensor"]) & (sweep.channel == channel["channel"])]
+        fits = {}
+        for name, params in channel["gauges"].items():
+            g = rows[rows.gauge == name]
+            t = g.temperature_c.to_numpy()
+            fit = fit_gauge(name, t, g.resistance_ohm.to_numpy(), infer_legs(t))
+            # 7 points: sigma(R0) ~ noise / sqrt(7) and sigma(slope) ~ noise / sqrt(sum dt^2).
+            assert fit.r0_ohm == pytest.approx(params["r0_ohm"], abs=5 * noise)
+            dt = t - t.mean()
+            assert fit.slope_ohm_per_c == pytest.approx(params["r0_ohm"] * params["alpha_per_c"],
+                                                        abs=5 * noise / np.sqrt((dt**2).sum()))
+            fits[name] = fit
+        upper, lower = fits["sg1"], fits["sg2"]
+        result = compensate_channel(channel["sensor"], channel["channel"], upper, lower, CompensationSpec(series="none"))
+        assert result.feasible == channel["feasible"]
+        if channel["feasible"]:
+            rows_clean = clean[(clean.sensor == channel["sensor"]) & (clean.channel == channel["channel"])]
+            g_clean = {n: rows_clean[rows_clean.gauge == n] for n in ("sg1", "sg2")}
+            clean_fits = {n: fit_gauge(n, g.temperature_c.to_numpy(), g.resistance_ohm.to_numpy(),
+                                       infer_legs(g.temperature_c.to_numpy())) for n, g in g_clean.items()}
+            true_result = compensate_channel("s", "c", clean_fits["sg1"], clean_fits["sg2"], CompensationSpec(series="none"))
+            assert true_result.compensated_gauge == result.compensated_gauge
+            a, b = fits[result.compensated_gauge], fits[result.reference_gauge]
+            rs_std, gp_std = _parameter_std(a.temperature_c, a.resistance_ohm, b.resistance_ohm, result.rs_ohm,
+                                            1 / result.rp_ohm, noise)
+            assert result.rs_ohm == pytest.approx(true_result.rs_ohm, abs=5 * rs_std)
+            assert 1 / result.rp_ohm == pytest.approx(1 / true_result.rp_ohm, abs=5 * gp_std)
+            assert abs(result.drift_after) < 0.01 * abs(result.drift_before)
+
+
+def test_settling_time_constant_is_recovered():
+    rng = np.random.default_rng(0)
+    t = np.arange(0, 3600.0, 60.0)
+    tau = 480.0
+    r = 1100.0 + (1000.0 - 1100.0) * np.exp(-t / tau) + 0.01 * rng.standard_normal(len(t))
+    step = settle_step(t, r, "up", 30.0)
+    assert step.tau_s == pytest.approx(tau, rel=0.02)
+    assert step.settled and step.resistance_ohm == pytest.approx(1100.0, abs=5 * 0.01 / np.sqrt(len(t) / 2))
+    short = settle_step(t[:10], r[:10], "up", 30.0)  # 9 minutes of a 8-minute time constant
+    assert not short.settled
+    assert short.resistance_ohm == pytest.approx(1100.0, abs=1.0)  # extrapolated asymptote
+
+
+def test_e_series_tables():
+    e96 = decade_values("E96")
+    assert len(e96) == 96 and len(set(e96)) == 96
+    for value in (1.00, 1.02, 4.99, 9.76):
+        assert value in e96
+    e192 = decade_values("E192")
+    assert len(e192) == 192 and 9.20 in e192 and 9.19 not in e192
+    assert len(decade_values("E48")) == 48 and tuple(decade_values("E24")) == E24
+    assert np.all(np.diff(e96) > 0) and np.all(np.diff(e192) > 0)
+    assert set(decade_values("E48")) <= set(e96) <= set(e192)
+
+
+@pytest.mark.parametrize("value, series, expected", [
+    (4985.0, "E96", 4990.0), (1.005e4, "E96", 1.0e4), (98.0, "E96", 97.6), (99.5, "E96", 100.0),
+    (42510.0, "E96", 42200.0), (5000.0, "E24", 5100.0), (0.0, "E96", 0.0), (None, "E96", None), (123.4, "none", 123.4),
+])
+def test_snapping_picks_the_nearest_standard_value(value, series, expected):
+    assert snap(value, series) == expected
+
+
+def test_monte_carlo_is_deterministic_for_a_seed():
+    a = _linear_gauge("a", 1010.0, 0.0090)
+    b = _linear_gauge("b", 990.0, 0.0080)
+    one = compensate_channel("s", "c", a, b, CompensationSpec(seed=5))
+    two = compensate_channel("s", "c", a, b, CompensationSpec(seed=5))
+    other = compensate_channel("s", "c", a, b, CompensationSpec(seed=6))
+    np.testing.assert_array_equal(one.monte_carlo_drift, two.monte_carlo_drift)
+    assert not np.array_equal(one.monte_carlo_drift, other.monte_carlo_drift)
+    # Wider tolerance, wider drift spread.
+    loose = compensate_channel("s", "c", a, b, CompensationSpec(seed=5, tolerance_pct=5.0))
+    assert loose.drift_p95_tolerance > one.drift_p95_tolerance
