@@ -113,6 +113,58 @@ def fit_temperature(
                                      write_report=not no_report))
 
 
+MODEL_HELP = "icub-models robot name (default iCubGenova04)."
+URDF_HELP = "Any URDF file instead of --model."
+
+
+@app.command("check-joints")
+def check_joints(
+    sweeps: Path = typer.Argument(..., help="Sweeps CSV/Parquet: joint, q_shoulder_pitch, q_shoulder_roll, q_shoulder_yaw, q_elbow [deg], tau_measured_nm [, direction]."),
+    model: Optional[str] = typer.Option(None, "--model", help=MODEL_HELP),
+    urdf: Optional[Path] = typer.Option(None, "--urdf", help=URDF_HELP),
+    side: str = typer.Option("right", "--side", help="right or left arm."),
+    gravity: Optional[str] = typer.Option(None, "--gravity", help="gx,gy,gz in the root frame [m/s^2] (default 0,0,-9.81)."),
+    tolerance_nm: float = typer.Option(0.3, "--tolerance-nm", help="Pass limit: RMS error per joint [N m]."),
+    allow_out_of_range: bool = typer.Option(False, "--allow-out-of-range", help="Use postures outside the URDF joint limits."),
+    out: Path = typer.Option(Path("reports/check-joints"), "--out", help="Output folder."),
+    no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html."),
+) -> None:
+    """Check the joint torque sensors against the gravity torques of the arm model."""
+    from calib.procedures.check_joints import run_check_joints
+
+    _run(lambda: run_check_joints(sweeps, model=model, urdf=urdf, side=side, gravity=gravity, tolerance_nm=tolerance_nm,
+                                  allow_out_of_range=allow_out_of_range, out_dir=out, write_report=not no_report))
+
+
+@app.command("gravity")
+def gravity_command(
+    q: Optional[str] = typer.Option(None, "--q", help="Posture, e.g. shoulder_pitch=-30,shoulder_roll=20,shoulder_yaw=0,elbow=45 [deg]; others 0."),
+    postures: Optional[Path] = typer.Option(None, "--postures", help="CSV/Parquet of postures: q_<joint> columns [deg]."),
+    out: Optional[Path] = typer.Option(None, "--out", help="With --postures: CSV to write (adds tau_<joint> columns, N m)."),
+    model: Optional[str] = typer.Option(None, "--model", help=MODEL_HELP),
+    urdf: Optional[Path] = typer.Option(None, "--urdf", help=URDF_HELP),
+    side: str = typer.Option("right", "--side", help="right or left arm."),
+    gravity: Optional[str] = typer.Option(None, "--gravity", help="gx,gy,gz in the root frame [m/s^2]."),
+    json_output: bool = typer.Option(False, "--json", help="Print JSON (with --q)."),
+) -> None:
+    """Gravity torque of every arm joint (N m) for a posture or a file of postures."""
+    from calib.procedures.check_joints import run_gravity
+
+    _run(lambda: run_gravity(q=q, postures=postures, out=out, model=model, urdf=urdf, side=side, gravity=gravity,
+                             as_json=json_output))
+
+
+@app.command("shoulder-coupling")
+def shoulder_coupling(
+    r: Optional[float] = typer.Option(None, "--r", help="Pulley ratio (default 40/65)."),
+    json_output: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """Print the shoulder cable-differential matrices T, T^T, T^-T and the encoder mapping."""
+    from calib.procedures.check_joints import run_shoulder_coupling
+
+    _run(lambda: run_shoulder_coupling(r, as_json=json_output))
+
+
 @app.command("truss-loads")
 def truss_loads(
     truss: Path = typer.Argument(..., help="Truss YAML: cases with name, mass_kg, direction, point_m [, weight]."),
@@ -153,6 +205,19 @@ def simulate_thermal(
     from calib.procedures.fit_temperature import run_simulate_thermal
 
     _run(lambda: run_simulate_thermal(out, seed=seed, time_series=time_series))
+
+
+@simulate_app.command("joints")
+def simulate_joints(
+    out: Path = typer.Option(..., "--out", help="Output folder for sweeps.csv and truth.json."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    model: Optional[str] = typer.Option(None, "--model", help=MODEL_HELP),
+    side: str = typer.Option("right", "--side", help="right or left arm."),
+) -> None:
+    """Synthetic static joint sweeps from the arm model, with gain, offset, stiction, noise and a payload."""
+    from calib.procedures.check_joints import run_simulate_joints
+
+    _run(lambda: run_simulate_joints(out, seed=seed, model=model, side=side))
 
 
 @firmware_app.command("show")

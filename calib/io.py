@@ -9,6 +9,7 @@ folder, then renamed over the target, so a crash never leaves half a file behind
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -16,7 +17,7 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, BinaryIO, Iterable, Iterator, Sequence
 
 import numpy as np
 import pandas as pd
@@ -189,13 +190,15 @@ def _default_file_mode() -> int:
     return 0o666 & ~mask
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
+@contextlib.contextmanager
+def atomic_output(path: Path) -> Iterator[BinaryIO]:
+    """A binary file handle whose content replaces `path` only when the block succeeds."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
+            yield handle
         os.chmod(tmp_name, _default_file_mode())  # mkstemp creates 0600
         os.replace(tmp_name, path)
     except BaseException:
@@ -204,6 +207,11 @@ def _atomic_write(path: Path, data: bytes) -> None:
         except FileNotFoundError:
             pass
         raise
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    with atomic_output(path) as handle:
+        handle.write(data)
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> Path:
@@ -219,10 +227,36 @@ def write_text_atomic(path: Path, text: str, newline: str = "\n") -> Path:
     return Path(path)
 
 
+CSV_CHUNK_ROWS = 65536
+
+
+def write_csv_chunks(path: Path, chunks: Iterable[pd.DataFrame]) -> Path:
+    """Stream data frames with identical columns into one CSV file, atomically.
+
+    Arrow's CSV writer (about 10x pandas' on numeric tables): floats in their shortest
+    round-trip form, text quoted, empty fields for missing values, booleans true/false.
+    Memory stays at one chunk, whatever the table's length.
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
+    options = pa_csv.WriteOptions(quoting_style="needed")
+    with atomic_output(path) as handle:
+        writer = None
+        for chunk in chunks:
+            batch = pa.RecordBatch.from_pandas(chunk, preserve_index=False)
+            if writer is None:
+                writer = pa_csv.CSVWriter(handle, batch.schema, write_options=options)
+            writer.write_batch(batch)
+        if writer is not None:
+            writer.close()
+    return Path(path)
+
+
 def write_csv_atomic(path: Path, frame: pd.DataFrame) -> Path:
-    """Write a data frame as CSV with full float precision (repr round trip)."""
-    text = frame.to_csv(index=False, lineterminator="\n", float_format=None)
-    return write_text_atomic(path, text)
+    """Write a data frame as CSV (see :func:`write_csv_chunks`)."""
+    return write_csv_chunks(path, (frame.iloc[k : k + CSV_CHUNK_ROWS]
+                                   for k in range(0, max(len(frame), 1), CSV_CHUNK_ROWS)))
 
 
 def jsonable(value: Any) -> Any:

@@ -24,6 +24,7 @@ def run_demo(out_dir: Path = Path("reports")) -> Outcome:
     The exit code is the worst of the procedures' (0 when every check passed).
     """
     from ..report import IndexEntry, render_index
+    from .check_joints import run_check_joints
     from .fit_temperature import run_fit_temperature
     from .ft_matrix import run_ft_matrix, run_truss_loads
 
@@ -39,6 +40,8 @@ def run_demo(out_dir: Path = Path("reports")) -> Outcome:
     outcomes.append(("ft-matrix", ft))
     thermal = run_fit_temperature(data / "thermal" / "sweep.csv", out_dir=out_dir / "fit-temperature")
     outcomes.append(("fit-temperature", thermal))
+    joints = run_check_joints(data / "joints" / "sweeps.csv", out_dir=out_dir / "check-joints")
+    outcomes.append(("check-joints", joints))
 
     entries = []
     for name, outcome in outcomes:

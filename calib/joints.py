@@ -1,0 +1,121 @@
+"""Joint torque sensors against the gravity torques of the arm model (procedure 3).
+
+Static postures: the sensor should read tau = G(q) (domain.md section 5). Per joint the
+comparison gives the error statistics, a least-squares gain and offset
+(tau_measured = gain tau_gravity + offset) with their standard errors, and, when the
+posture was reached from both directions, a stiction estimate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import DataError
+
+
+@dataclass(frozen=True)
+class JointCheck:
+    """One joint's verdict. Torques in N m, angles in degrees."""
+
+    name: str
+    angle_deg: np.ndarray = field(repr=False)
+    measured_nm: np.ndarray = field(repr=False)
+    expected_nm: np.ndarray = field(repr=False)
+    direction: np.ndarray | None = field(repr=False)
+    rms_error_nm: float
+    max_abs_error_nm: float
+    r2: float
+    gain: float
+    gain_std: float
+    offset_nm: float
+    offset_std_nm: float
+    rms_after_correction_nm: float
+    hysteresis_nm: float | None
+    tolerance_nm: float
+
+    @property
+    def n(self) -> int:
+        return int(len(self.measured_nm))
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.rms_error_nm <= self.tolerance_nm)
+
+    @property
+    def error_nm(self) -> np.ndarray:
+        return self.measured_nm - self.expected_nm
+
+    def summary(self) -> dict:
+        return {
+            "name": self.name, "n": self.n, "rms_error_nm": self.rms_error_nm,
+            "max_abs_error_nm": self.max_abs_error_nm, "r2": self.r2, "gain": self.gain, "gain_std": self.gain_std,
+            "offset_nm": self.offset_nm, "offset_std_nm": self.offset_std_nm,
+            "rms_after_correction_nm": self.rms_after_correction_nm, "hysteresis_nm": self.hysteresis_nm,
+            "tolerance_nm": self.tolerance_nm, "pass": self.passed,
+        }
+
+
+def hysteresis_band(postures_deg: np.ndarray, measured_nm: np.ndarray, direction: np.ndarray) -> float | None:
+    """Mean over postures reached both ways of (mean reading moving +) - (mean reading moving -).
+
+    Postures match when every joint angle agrees to 0.01 degree. None without both directions.
+    """
+    keys = np.round(np.asarray(postures_deg, dtype=float), 2)
+    _, group = np.unique(keys, axis=0, return_inverse=True)
+    group = group.ravel()
+    differences = []
+    for g in np.unique(group):
+        members = group == g
+        up = members & (direction > 0)
+        down = members & (direction < 0)
+        if up.any() and down.any():
+            differences.append(measured_nm[up].mean() - measured_nm[down].mean())
+    return float(np.mean(differences)) if differences else None
+
+
+def check_joint(
+    name: str,
+    angle_deg: np.ndarray,
+    measured_nm: np.ndarray,
+    expected_nm: np.ndarray,
+    *,
+    postures_deg: np.ndarray,
+    direction: np.ndarray | None,
+    tolerance_nm: float,
+) -> JointCheck:
+    """Compare a joint's readings with the expected gravity torques.
+
+    Gain and offset by ordinary least squares of measured on expected; their standard
+    errors from the residual variance (n - 2 degrees of freedom), assuming independent
+    errors of equal variance and an exact model. R^2 is that regression's (the squared
+    correlation of measured and expected).
+    """
+    measured = np.asarray(measured_nm, dtype=float)
+    expected = np.asarray(expected_nm, dtype=float)
+    n = len(measured)
+    if n < 3:
+        raise DataError(f"joint {name} has {n} sample(s); at least 3 postures are needed to fit a gain and an offset")
+    if np.ptp(expected) <= 1e-9 * max(1.0, np.abs(expected).max()):
+        raise DataError(f"joint {name}: the model's gravity torque does not change over these postures "
+                        f"({expected.mean():.4g} N m); sweep the joint so that gravity loads it differently")
+    error = measured - expected
+    design = np.column_stack([expected, np.ones(n)])
+    (gain, offset), *_ = np.linalg.lstsq(design, measured, rcond=None)
+    corrected = measured - (gain * expected + offset)
+    dof = n - 2
+    sigma2 = float(corrected @ corrected / dof) if dof > 0 else float("nan")
+    covariance = sigma2 * np.linalg.inv(design.T @ design)
+    total = float(((measured - measured.mean()) ** 2).sum())
+    r2 = 1.0 - float(corrected @ corrected) / total if total > 0 else float("nan")
+    hysteresis = None
+    if direction is not None:
+        hysteresis = hysteresis_band(postures_deg, measured, direction)
+    return JointCheck(
+        name=name, angle_deg=np.asarray(angle_deg, dtype=float), measured_nm=measured, expected_nm=expected,
+        direction=direction, rms_error_nm=float(np.sqrt(np.mean(error**2))), max_abs_error_nm=float(np.abs(error).max()),
+        r2=r2, gain=float(gain), gain_std=float(np.sqrt(covariance[0, 0])), offset_nm=float(offset),
+        offset_std_nm=float(np.sqrt(covariance[1, 1])), rms_after_correction_nm=float(np.sqrt(np.mean(corrected**2))),
+        hysteresis_nm=hysteresis, tolerance_nm=tolerance_nm,
+    )

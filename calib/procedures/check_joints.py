@@ -1,0 +1,260 @@
+"""`calib check-joints`, `calib gravity`, `calib shoulder-coupling`, `calib simulate joints`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import __version__
+from ..checks import Check, exit_code
+from ..dynamics import ARM_JOINTS, MAIN_JOINTS, ArmModel, load_arm
+from ..errors import DataError, InputFileError, OptionError
+from ..io import (
+    check_outputs_do_not_overwrite_inputs,
+    describe_input,
+    dumps_json,
+    numeric_columns,
+    read_table,
+    row_label,
+    CSV_CHUNK_ROWS,
+    write_csv_chunks,
+    write_json_atomic,
+    write_text_atomic,
+)
+from ..joints import JointCheck, check_joint
+from . import Outcome
+
+SCHEMA = "calib.check-joints/1"
+REQUIRED = ["joint", *[f"q_{j}" for j in MAIN_JOINTS], "tau_measured_nm"]
+
+
+def parse_gravity(text: str | None) -> tuple[float, float, float]:
+    """'gx,gy,gz' in m/s^2 (root frame)."""
+    if text is None:
+        return (0.0, 0.0, -9.81)
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(np.isfinite(values)):
+        raise OptionError(f"--gravity '{text}': expected three numbers gx,gy,gz in m/s^2")
+    return values  # type: ignore[return-value]
+
+
+def parse_posture(text: str) -> dict[str, float]:
+    """'shoulder_pitch=-30,elbow=45' -> {short name: degrees}."""
+    posture: dict[str, float] = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep:
+            raise OptionError(f"--q '{item}': expected NAME=DEGREES")
+        if name not in ARM_JOINTS:
+            raise OptionError(f"--q: unknown joint '{name}'; use {', '.join(ARM_JOINTS)}")
+        try:
+            posture[name] = float(value)
+        except ValueError:
+            raise OptionError(f"--q {name}: '{value.strip()}' is not a number of degrees") from None
+        if not np.isfinite(posture[name]):
+            raise OptionError(f"--q {name}: the angle must be finite")
+    return posture
+
+
+def _arm(model: str | None, urdf: Path | None, side: str, gravity: str | None) -> ArmModel:
+    if model is not None and urdf is not None:
+        raise OptionError("give either --model or --urdf, not both")
+    return load_arm(model_name=model, urdf=urdf, side=side, gravity=parse_gravity(gravity))
+
+
+def _postures_rad(frame: pd.DataFrame, path: Path, what: str, arm: ArmModel) -> tuple[np.ndarray, np.ndarray]:
+    """Posture matrix in degrees and radians (rows x arm joints); absent wrist columns are 0."""
+    columns = [f"q_{j}" for j in arm.joints]
+    present = [c for c in columns if c in frame.columns]
+    values = numeric_columns(frame, path, what, present)
+    degrees = np.zeros((len(frame), len(columns)))
+    for k, column in enumerate(columns):
+        if column in present:
+            degrees[:, k] = values[:, present.index(column)]
+    return degrees, np.deg2rad(degrees)
+
+
+def out_of_range_rows(arm: ArmModel, q_rad: np.ndarray) -> list[tuple[int, str, float]]:
+    """(row, joint, degrees) for every angle outside the URDF limits (1e-6 rad slack)."""
+    outside = (q_rad < arm.lower_rad - 1e-6) | (q_rad > arm.upper_rad + 1e-6)
+    rows, cols = np.nonzero(outside)
+    return [(int(r), arm.joints[c], float(np.rad2deg(q_rad[r, c]))) for r, c in zip(rows, cols)]
+
+
+def run_gravity(
+    *, q: str | None = None, postures: Path | None = None, out: Path | None = None, model: str | None = None,
+    urdf: Path | None = None, side: str = "right", gravity: str | None = None, as_json: bool = False,
+) -> Outcome:
+    """Gravity torque of every arm joint for one posture (--q) or a file of postures."""
+    if (q is None) == (postures is None):
+        raise OptionError("give either --q NAME=DEG,... or --postures FILE")
+    if postures is not None and out is None:
+        raise OptionError("--postures needs --out FILE for the torques")
+    arm = _arm(model, urdf, side, gravity)
+    if q is not None:
+        posture = parse_posture(q)
+        missing = [name for name in posture if name not in arm.joints]
+        if missing:
+            raise OptionError(f"--q: the model has no joint {arm.full_name(missing[0])}")
+        degrees = np.array([[posture.get(j, 0.0) for j in arm.joints]])
+        torque = arm.gravity_torques(np.deg2rad(degrees))[0]
+        if as_json:
+            document = {"model": arm.label, "side": side, "q_deg": {j: float(d) for j, d in zip(arm.joints, degrees[0])},
+                        "torque_nm": {j: float(t) for j, t in zip(arm.joints, torque)}}
+            return Outcome(exit_code=0, lines=(dumps_json(document).rstrip("\n"),))
+        lines = [f"{arm.label} {side} arm, gravity torques (N m):"]
+        lines += [f"  {j:<15} q = {d:8.3f} deg   tau = {t:10.5f} N m" for j, d, t in zip(arm.joints, degrees[0], torque)]
+        return Outcome(exit_code=0, lines=tuple(lines))
+    postures, out = Path(postures), Path(out)
+    check_outputs_do_not_overwrite_inputs([postures], [out])
+    frame = read_table(postures, "postures", [])
+    unknown = [c for c in frame.columns if c.startswith("q_") and c[2:] not in arm.joints]
+    if unknown:
+        raise InputFileError(f"postures file {postures}: column {unknown[0]} names no arm joint of the model; "
+                             f"use q_ followed by one of {', '.join(arm.joints)}")
+    if not any(f"q_{j}" in frame.columns for j in arm.joints):
+        raise InputFileError(f"postures file {postures}: no q_<joint> column; expected some of "
+                             + ", ".join(f"q_{j}" for j in arm.joints))
+    numeric_columns(frame, postures, "postures", [c for c in frame.columns if c.startswith("q_")])  # refuse bad values
+
+    def chunks():
+        # Chunked so that memory holds the input table plus one chunk of work, not a copy of it all.
+        for start in range(0, len(frame), CSV_CHUNK_ROWS):
+            chunk = frame.iloc[start : start + CSV_CHUNK_ROWS]
+            _, q_rad = _postures_rad(chunk, postures, "postures", arm)
+            torque = arm.gravity_torques(q_rad)
+            yield chunk.assign(**{f"tau_{joint}": torque[:, k] for k, joint in enumerate(arm.joints)})
+
+    write_csv_chunks(out, chunks())
+    return Outcome(exit_code=0, lines=(f"wrote {out} ({len(frame)} postures, {arm.label} {side} arm)",))
+
+
+def read_sweeps(path: Path, arm: ArmModel):
+    """(frame, joint names, postures deg, postures rad, measured N m, direction or None)."""
+    frame = read_table(path, "sweeps", REQUIRED, text_columns=["joint"])
+    names = frame["joint"].astype(str).to_numpy()
+    bad = np.flatnonzero(~np.isin(names, arm.joints))
+    if bad.size:
+        row = int(bad[0])
+        raise InputFileError(f"sweeps file {path}, {row_label(path, row)}, column joint: unknown joint '{names[row]}'; "
+                             f"use one of {', '.join(arm.joints)}")
+    degrees, q_rad = _postures_rad(frame, path, "sweeps", arm)
+    measured = numeric_columns(frame, path, "sweeps", ["tau_measured_nm"])[:, 0]
+    direction = None
+    if "direction" in frame.columns:
+        direction = numeric_columns(frame, path, "sweeps", ["direction"])[:, 0]
+        bad = np.flatnonzero(~np.isin(direction, [1.0, -1.0]))
+        if bad.size:
+            row = int(bad[0])
+            raise InputFileError(f"sweeps file {path}, {row_label(path, row)}, column direction: "
+                                 f"{direction[row]:g}; use +1 or -1 (the way the joint moved to reach the posture)")
+    return frame, names, degrees, q_rad, measured, direction
+
+
+def run_check_joints(
+    sweeps_path: Path,
+    *,
+    model: str | None = None,
+    urdf: Path | None = None,
+    side: str = "right",
+    gravity: str | None = None,
+    tolerance_nm: float = 0.3,
+    allow_out_of_range: bool = False,
+    out_dir: Path = Path("reports/check-joints"),
+    write_report: bool = True,
+) -> Outcome:
+    """Compare every swept joint's sensor with the model's gravity torques."""
+    sweeps_path, out_dir = Path(sweeps_path), Path(out_dir)
+    if not tolerance_nm > 0:
+        raise OptionError("--tolerance-nm must be positive")
+    check_outputs_do_not_overwrite_inputs([sweeps_path], [out_dir / n for n in ("result.json", "report.html")])
+    arm = _arm(model, urdf, side, gravity)
+    frame, names, degrees, q_rad, measured, direction = read_sweeps(sweeps_path, arm)
+    outside = out_of_range_rows(arm, q_rad)
+    if outside and not allow_out_of_range:
+        listed = ", ".join(f"{row_label(sweeps_path, r)} {j} = {d:.2f} deg" for r, j, d in outside[:4])
+        more = f" and {len(outside) - 4} more" if len(outside) > 4 else ""
+        limits = "; ".join(f"{j} {np.rad2deg(lo):.1f}..{np.rad2deg(hi):.1f}"
+                           for j, lo, hi in zip(arm.joints, arm.lower_rad, arm.upper_rad) if j in {o[1] for o in outside})
+        raise DataError(f"sweeps file {sweeps_path}: posture(s) outside the URDF joint limits: {listed}{more} "
+                        f"(limits in deg: {limits}); pass --allow-out-of-range to use them")
+    expected_all = arm.gravity_torques(q_rad)
+    results: list[JointCheck] = []
+    for k, joint in enumerate(arm.joints):
+        rows = names == joint
+        if not rows.any():
+            continue
+        results.append(check_joint(
+            joint, degrees[rows, k], measured[rows], expected_all[rows, k], postures_deg=degrees[rows],
+            direction=None if direction is None else direction[rows], tolerance_nm=tolerance_nm,
+        ))
+    checks = [Check(f"{r.name} RMS error", r.rms_error_nm, tolerance_nm, "N m", r.passed,
+                    f"gain {r.gain:.4g} +- {r.gain_std:.2g}, offset {r.offset_nm:.3g} +- {r.offset_std_nm:.2g} N m, "
+                    f"RMS after correction {r.rms_after_correction_nm:.3g} N m") for r in results]
+    code = exit_code(checks)
+    inputs = [describe_input(sweeps_path)]
+    parameters = {"model": arm.label, "side": side, "gravity_m_per_s2": ",".join(f"{g:g}" for g in arm.gravity_m_per_s2),
+                  "tolerance_nm": tolerance_nm, "allow_out_of_range": allow_out_of_range,
+                  "other_joints": "held at 0 (wrist joints unless given in the file)"}
+    document = {"schema": SCHEMA, "version": __version__, "model": arm.label, "side": side,
+                "inputs": [i.summary() for i in inputs], "parameters": parameters, "pass": code == 0,
+                "joints": [r.summary() for r in results], "checks": [c.summary() for c in checks]}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out_dir / "result.json", document)
+    report = None
+    if write_report:
+        from ..report import joints_report
+
+        report = joints_report(results, checks, inputs, parameters, out_dir, code == 0)
+    lines = [f"{arm.label} {side} arm, {len(frame)} samples; tolerance {tolerance_nm:g} N m RMS",
+             f"{'joint':<15} {'n':>4} {'RMS err':>8} {'max err':>8} {'R2':>7} {'gain':>14} {'offset N m':>16} "
+             f"{'RMS corr.':>9} {'hyst.':>7}  result"]
+    for r in results:
+        hysteresis = "–" if r.hysteresis_nm is None else f"{r.hysteresis_nm:.3f}"
+        lines.append(f"{r.name:<15} {r.n:>4} {r.rms_error_nm:>8.3f} {r.max_abs_error_nm:>8.3f} {r.r2:>7.4f} "
+                     f"{r.gain:>7.4f}+-{r.gain_std:<6.4f} {r.offset_nm:>8.3f}+-{r.offset_std_nm:<6.3f} "
+                     f"{r.rms_after_correction_nm:>9.3f} {hysteresis:>7}  {'pass' if r.passed else 'FAIL'}")
+    lines.append("PASS: every joint within tolerance" if code == 0 else
+                 "FAIL: " + ", ".join(r.name for r in results if not r.passed) + " outside tolerance")
+    lines.append(f"wrote {out_dir / 'result.json'}" + (f", {report}" if report else ""))
+    failing = [r.name for r in results if not r.passed]
+    return Outcome(exit_code=code, lines=tuple(lines), out_dir=out_dir, report=report, title="Joint torque sensors",
+                   summary=f"{len(results)} joints vs {arm.label} gravity; "
+                           + (f"outside {tolerance_nm:g} N m: {', '.join(failing)}" if failing else "all within tolerance"))
+
+
+def run_shoulder_coupling(r: float | None = None, as_json: bool = False) -> Outcome:
+    from ..coupling import PULLEY_RATIO, shoulder_coupling
+
+    coupling = shoulder_coupling(PULLEY_RATIO if r is None else r)
+    if as_json:
+        return Outcome(exit_code=0, lines=(dumps_json(coupling.summary()).rstrip("\n"),))
+
+    def block(title: str, matrix: np.ndarray) -> list[str]:
+        return [title] + ["  [" + " ".join(f"{v:9.5f}" for v in row) + " ]" for row in matrix]
+
+    lines = [f"shoulder cable differential, r = {coupling.r:.6g} (1/r = {1 / coupling.r:.6g}); theta = (pitch, roll, yaw)"]
+    lines += block("T (motor angles phi = T theta):", coupling.T)
+    lines += block("T^T (joint torques tau = T^T xi):", coupling.T_transpose)
+    lines += block("T^-T (motor torques xi = T^-T tau):", coupling.T_inverse_transpose)
+    lines += block("T^-1 (encoder mapping theta = T^-1 phi):", coupling.T_inverse)
+    ti = coupling.T_inverse
+    lines.append(f"yaw = {ti[2, 0]:+.5g} phi1 {ti[2, 1]:+.5g} phi2 {ti[2, 2]:+.5g} phi3 (from the motor encoders)")
+    return Outcome(exit_code=0, lines=tuple(lines))
+
+
+def run_simulate_joints(out_dir: Path, *, seed: int = 0, model: str | None = None, side: str = "right") -> Outcome:
+    from ..synth import simulate_joint_sweeps
+
+    out_dir = Path(out_dir)
+    frame, truth = simulate_joint_sweeps(seed=seed, model_name=model, side=side)
+    write_text_atomic(out_dir / "sweeps.csv", frame.to_csv(index=False, lineterminator="\n"))
+    write_json_atomic(out_dir / "truth.json", {"schema": "calib.simulate-joints/1", "version": __version__, **truth})
+    return Outcome(exit_code=0, lines=(f"wrote {out_dir / 'sweeps.csv'} ({len(frame)} samples), {out_dir / 'truth.json'}",),
+                   out_dir=out_dir)

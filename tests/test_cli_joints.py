@@ -1,0 +1,170 @@
+"""`calib check-joints` and `calib gravity` end to end, truth recovery and refusals."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from helpers import assert_refused, write_csv
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    from calib.procedures.check_joints import run_simulate_joints
+
+    out = tmp_path_factory.mktemp("joints")
+    run_simulate_joints(out, seed=3)
+    return out
+
+
+@pytest.fixture
+def sweeps(sim):
+    return pd.read_csv(sim / "sweeps.csv")
+
+
+def _check(run_cli, tmp_path, frame, *extra):
+    path = write_csv(tmp_path / "sweeps.csv", frame)
+    return run_cli("check-joints", path, "--out", tmp_path / "out", *extra)
+
+
+def test_gain_and_offset_are_recovered_within_their_standard_errors():
+    """Without the unmodelled payload the readings are gain G + offset + band + noise:
+    the fit recovers gain and offset within 4 standard errors, the band as hysteresis."""
+    from calib.procedures.check_joints import run_check_joints
+    from calib.synth import DEFAULT_JOINT_TRUTH, simulate_joint_sweeps
+
+    for seed in (0, 1):
+        frame, truth = simulate_joint_sweeps(seed=seed, payload=None)
+        import tempfile
+        from pathlib import Path
+
+        with tempfile.TemporaryDirectory() as folder:
+            path = Path(folder) / "s.csv"
+            frame.to_csv(path, index=False)
+            outcome = run_check_joints(path, out_dir=Path(folder) / "out", write_report=False)
+            document = json.loads((Path(folder) / "out" / "result.json").read_text())
+        assert outcome.exit_code in (0, 1)
+        for joint in document["joints"]:
+            gain, offset, band, _ = DEFAULT_JOINT_TRUTH[joint["name"]]
+            assert abs(joint["gain"] - gain) < 4 * joint["gain_std"], joint
+            assert abs(joint["offset_nm"] - offset) < 4 * joint["offset_std_nm"], joint
+            noise = truth["joints"][joint["name"]]["noise_nm"]
+            # Mean of ~20 differences of two readings each: sigma = noise sqrt(2 / 20).
+            assert joint["hysteresis_nm"] == pytest.approx(band, abs=5 * noise * np.sqrt(2 / 15))
+
+
+def test_demo_like_sweep_fails_at_the_elbow_only(run_cli, sim, tmp_path):
+    result = run_cli("check-joints", sim / "sweeps.csv", "--out", tmp_path / "out")
+    assert result.exit_code == 1, result.output
+    document = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert document["schema"] == "calib.check-joints/1" and document["model"] == "iCubGenova04"
+    verdicts = {j["name"]: j["pass"] for j in document["joints"]}
+    assert verdicts == {"shoulder_pitch": True, "shoulder_roll": True, "shoulder_yaw": True, "elbow": False}
+    for joint in document["joints"]:
+        for key in ("n", "rms_error_nm", "max_abs_error_nm", "r2", "gain", "gain_std", "offset_nm", "offset_std_nm",
+                    "rms_after_correction_nm", "hysteresis_nm", "pass"):
+            assert key in joint
+    for name in ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow"):
+        assert (tmp_path / "out" / f"joint_{name}.png").is_file()
+    html = (tmp_path / "out" / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 4
+
+
+def test_result_is_byte_identical(run_cli, sim, tmp_path):
+    for name in ("a", "b"):
+        run_cli("check-joints", sim / "sweeps.csv", "--out", tmp_path / name, "--no-report")
+    assert (tmp_path / "a" / "result.json").read_bytes() == (tmp_path / "b" / "result.json").read_bytes()
+
+
+def test_without_direction_there_is_no_hysteresis(run_cli, sweeps, tmp_path):
+    result = _check(run_cli, tmp_path, sweeps.drop(columns=["direction"]), "--no-report")
+    assert result.exit_code == 1
+    document = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert all(j["hysteresis_nm"] is None for j in document["joints"])
+
+
+def test_gravity_command_single_posture_and_file(run_cli, tmp_path):
+    single = run_cli("gravity", "--q", "shoulder_pitch=-30,shoulder_roll=20,shoulder_yaw=0,elbow=45", "--json")
+    assert single.exit_code == 0, single.output
+    document = json.loads(single.stdout)
+    assert set(document) == {"model", "side", "q_deg", "torque_nm"}
+    assert set(document["torque_nm"]) == {"shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_prosup",
+                                          "wrist_pitch", "wrist_yaw"}
+    postures = pd.DataFrame({"q_shoulder_pitch": [-30.0, 0.0], "q_shoulder_roll": [20.0, 10.0],
+                             "q_shoulder_yaw": [0.0, 5.0], "q_elbow": [45.0, 90.0]})
+    write_csv(tmp_path / "postures.csv", postures)
+    result = run_cli("gravity", "--postures", tmp_path / "postures.csv", "--out", tmp_path / "torques.csv")
+    assert result.exit_code == 0, result.output
+    torques = pd.read_csv(tmp_path / "torques.csv")
+    assert list(torques.columns[:4]) == list(postures.columns)
+    for joint, value in document["torque_nm"].items():
+        assert torques[f"tau_{joint}"].iloc[0] == pytest.approx(value, abs=1e-12)
+    left = json.loads(run_cli("gravity", "--q", "elbow=45", "--side", "left", "--json").stdout)
+    assert left["side"] == "left"
+
+
+def test_gravity_option_flips_the_torques(run_cli):
+    down = json.loads(run_cli("gravity", "--q", "elbow=45", "--json").stdout)["torque_nm"]
+    up = json.loads(run_cli("gravity", "--q", "elbow=45", "--json", "--gravity", "0,0,9.81").stdout)["torque_nm"]
+    for joint in down:
+        assert up[joint] == pytest.approx(-down[joint], abs=1e-12)
+
+
+# ---------------------------------------------------------------------------------------
+# refusals
+
+
+def test_unknown_joint_name(run_cli, sweeps, tmp_path):
+    frame = sweeps.copy()
+    frame.loc[4, "joint"] = "knee"
+    assert_refused(_check(run_cli, tmp_path, frame), "row 5", "unknown joint 'knee'", "shoulder_pitch")
+
+
+def test_unknown_model_lists_the_available_ones(run_cli, sweeps, tmp_path):
+    assert_refused(_check(run_cli, tmp_path, sweeps, "--model", "iCubNowhere"), "unknown model 'iCubNowhere'",
+                   "iCubGenova04")
+
+
+def test_bad_urdf_and_urdf_without_arm(run_cli, sweeps, tmp_path):
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='x'><link name='a'/><joint name='j' type='revolute'><parent link='a'/>"
+                   "<child link='b'/></joint></robot>")
+    assert_refused(_check(run_cli, tmp_path, sweeps, "--urdf", bad), "bad.urdf", "does not load")
+    no_arm = tmp_path / "no_arm.urdf"
+    no_arm.write_text("<robot name='x'><link name='a'/><link name='b'/><joint name='j' type='revolute'>"
+                      "<parent link='a'/><child link='b'/><axis xyz='0 0 1'/>"
+                      "<limit lower='-1' upper='1' effort='1' velocity='1'/></joint></robot>")
+    assert_refused(_check(run_cli, tmp_path, sweeps, "--urdf", no_arm), "lacks the right arm joint(s) r_shoulder_pitch")
+    assert_refused(_check(run_cli, tmp_path, sweeps, "--urdf", tmp_path / "missing.urdf"), "does not exist")
+
+
+def test_missing_column_nan_and_non_numeric(run_cli, sweeps, tmp_path):
+    assert_refused(_check(run_cli, tmp_path, sweeps.drop(columns=["q_elbow"])), "missing column(s) q_elbow")
+    frame = sweeps.copy()
+    frame.loc[9, "tau_measured_nm"] = np.nan
+    assert_refused(_check(run_cli, tmp_path, frame), "row 10", "tau_measured_nm", "NaN")
+    frame = sweeps.astype({"q_shoulder_roll": object})
+    frame.loc[2, "q_shoulder_roll"] = "ten"
+    assert_refused(_check(run_cli, tmp_path, frame), "row 3", "q_shoulder_roll", "'ten'")
+
+
+def test_out_of_range_postures_are_refused_unless_allowed(run_cli, sweeps, tmp_path):
+    frame = sweeps.copy()
+    frame.loc[0, "q_elbow"] = 170.0
+    assert_refused(_check(run_cli, tmp_path, frame), "row 1 (line 2) elbow = 170.00 deg", "--allow-out-of-range")
+    allowed = _check(run_cli, tmp_path, frame, "--allow-out-of-range", "--no-report")
+    assert allowed.exit_code in (0, 1), allowed.output
+
+
+def test_bad_direction_side_gravity_and_q(run_cli, sweeps, tmp_path):
+    frame = sweeps.copy()
+    frame.loc[6, "direction"] = 0
+    assert_refused(_check(run_cli, tmp_path, frame), "row 7", "direction")
+    assert_refused(_check(run_cli, tmp_path, sweeps, "--side", "middle"), "--side")
+    assert_refused(_check(run_cli, tmp_path, sweeps, "--gravity", "0,0"), "--gravity")
+    assert_refused(run_cli("gravity", "--q", "knee=3"), "unknown joint 'knee'")
+    assert_refused(run_cli("gravity", "--q", "elbow=abc"), "not a number")
+    assert_refused(run_cli("gravity"), "--q")
