@@ -165,6 +165,40 @@ def shoulder_coupling(
     _run(lambda: run_shoulder_coupling(r, as_json=json_output))
 
 
+@app.command("ft-insitu")
+def ft_insitu(
+    log: Path = typer.Argument(..., help="Log CSV/Parquet: q_<joint> [deg], ch0..ch5 [counts] [, temperature_c, payload, time_s]."),
+    prior: Path = typer.Option(..., "--prior", help="The sensor's current firmware matrix (.txt or .dat)."),
+    model: Optional[str] = typer.Option(None, "--model", help=MODEL_HELP),
+    urdf: Optional[Path] = typer.Option(None, "--urdf", help=URDF_HELP),
+    side: str = typer.Option("right", "--side", help="right or left arm."),
+    gravity: Optional[str] = typer.Option(None, "--gravity", help="gx,gy,gz in the root frame [m/s^2]."),
+    payloads: Optional[Path] = typer.Option(None, "--payloads", help="YAML: label -> {mass_kg, frame, com_m}."),
+    temperature: bool = typer.Option(False, "--temperature", help="Fit a temperature coefficient per axis (needs temperature_c)."),
+    lam: Optional[float] = typer.Option(None, "--lambda", help="Regularisation towards the prior [counts^2] (default: chosen on the held-out part)."),
+    lambda_sweep: bool = typer.Option(False, "--lambda-sweep", help="Choose lambda on the held-out part and plot the curve."),
+    holdout: float = typer.Option(0.2, "--holdout", help="Held-out fraction at the end of each recording."),
+    evaluate_only: bool = typer.Option(False, "--evaluate-only", help="Fit only the offset: how well does the prior explain the log?"),
+    tolerance_n: float = typer.Option(1.0, "--tolerance-n", help="Pass limit: RMS force error per axis [N]."),
+    tolerance_nm: float = typer.Option(0.1, "--tolerance-nm", help="Pass limit: RMS torque error per axis [N m]."),
+    t0: float = typer.Option(20.0, "--t0", help="Reference temperature of the temperature terms [C]."),
+    allow_saturated: bool = typer.Option(False, "--allow-saturated", help="Use samples at the ADC rails."),
+    noise_correction: bool = typer.Option(True, "--noise-correction/--no-noise-correction",
+                                          help="Correct the fit for the noise of the raw counts (errors in variables)."),
+    serial: Optional[str] = typer.Option(None, "--serial", help="Sensor serial, used in the firmware file names."),
+    out: Path = typer.Option(Path("reports/ft-insitu"), "--out", help="Output folder."),
+    no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html."),
+) -> None:
+    """Calibrate or validate the mounted arm FT sensor from the arm's own weight (model-based)."""
+    from calib.procedures.ft_insitu import InsituOptions, run_ft_insitu
+
+    options = InsituOptions(temperature=temperature, lam=lam, lambda_sweep=lambda_sweep, holdout=holdout,
+                            evaluate_only=evaluate_only, tolerance_n=tolerance_n, tolerance_nm=tolerance_nm, t0_c=t0,
+                            allow_saturated=allow_saturated, noise_correction=noise_correction)
+    _run(lambda: run_ft_insitu(log, prior, model=model, urdf=urdf, side=side, gravity=gravity, payloads_path=payloads,
+                               options=options, serial=serial, out_dir=out, write_report=not no_report))
+
+
 @app.command("truss-loads")
 def truss_loads(
     truss: Path = typer.Argument(..., help="Truss YAML: cases with name, mass_kg, direction, point_m [, weight]."),
@@ -218,6 +252,20 @@ def simulate_joints(
     from calib.procedures.check_joints import run_simulate_joints
 
     _run(lambda: run_simulate_joints(out, seed=seed, model=model, side=side))
+
+
+@simulate_app.command("insitu")
+def simulate_insitu(
+    out: Path = typer.Option(..., "--out", help="Output folder for log.csv, payloads.yaml, matrix_PRIOR.txt, truth.json."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    rows: int = typer.Option(20000, "--rows", help="Rows of the log (split over the payload recordings)."),
+    model: Optional[str] = typer.Option(None, "--model", help=MODEL_HELP),
+    side: str = typer.Option("right", "--side", help="right or left arm."),
+) -> None:
+    """Synthetic in-situ log of the mounted FT sensor with payloads and temperature drift, with truth."""
+    from calib.procedures.ft_insitu import run_simulate_insitu
+
+    _run(lambda: run_simulate_insitu(out, seed=seed, rows=rows, model=model, side=side))
 
 
 @firmware_app.command("show")

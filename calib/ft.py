@@ -125,7 +125,7 @@ def reduce_samples(case_labels: Sequence[str] | np.ndarray, counts: np.ndarray) 
     )
 
 
-def _describe_directions(null_vectors: np.ndarray, names: Sequence[str]) -> list[str]:
+def describe_directions(null_vectors: np.ndarray, names: Sequence[str]) -> list[str]:
     """Readable form of unexcited directions, e.g. 'tz' or '0.71 fx - 0.71 ty'."""
     described = []
     for vector in null_vectors:
@@ -153,7 +153,7 @@ def _unexcited(matrix: np.ndarray, names: Sequence[str], relative_tol: float) ->
     s_full[: len(s)] = s
     small = s_full <= relative_tol * max(s_full.max(), 1e-300)
     rank = int((~small).sum())
-    return rank, _describe_directions(vt[small], names)
+    return rank, describe_directions(vt[small], names)
 
 
 def validate_load_set(

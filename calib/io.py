@@ -244,10 +244,10 @@ def write_csv_chunks(path: Path, chunks: Iterable[pd.DataFrame]) -> Path:
     with atomic_output(path) as handle:
         writer = None
         for chunk in chunks:
-            batch = pa.RecordBatch.from_pandas(chunk, preserve_index=False)
+            table = pa.Table.from_pandas(chunk, preserve_index=False)
             if writer is None:
-                writer = pa_csv.CSVWriter(handle, batch.schema, write_options=options)
-            writer.write_batch(batch)
+                writer = pa_csv.CSVWriter(handle, table.schema, write_options=options)
+            writer.write_table(table)
         if writer is not None:
             writer.close()
     return Path(path)

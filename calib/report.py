@@ -391,3 +391,122 @@ def joints_report(results, checks, inputs, parameters, out_dir: Path, passed: bo
         outputs=["result.json", *[f.filename for f in figures], "report.html"],
     )
     return render_report(doc, out_dir)
+
+
+# --------------------------------------------------------------------------------------
+# ft-insitu figures and report
+
+MAX_PLOTTED_POINTS = 4000
+
+
+def _decimation(n: int) -> np.ndarray:
+    return np.arange(0, n, max(1, n // MAX_PLOTTED_POINTS))
+
+
+def insitu_report(expected, predictions, held, payload, time_s, lambda_curve, lam, checks, inputs, parameters,
+                  identifiability, rms, out_dir: Path, passed: bool) -> Path:
+    from .procedures.ft_insitu import MODEL_TITLES as titles
+    colors = {"prior": LOAD_COLOR, "prior_offset": LOO_COLOR, "new": RESIDUAL_COLOR}
+    n = len(expected)
+    keep = _decimation(n)
+    x = time_s if time_s is not None else np.arange(n)
+    x_label = "time [s]" if time_s is not None else "row"
+    figures = []
+
+    figure = _new_figure(11, 8, top=0.9, bottom=0.08, hspace=0.35, wspace=0.25, right=0.98)
+    axes = figure.subplots(3, 2, sharex=True)
+    for k, ax in enumerate(axes.T.ravel()):
+        ax.plot(x[keep], expected[keep, k], "-", color="black", linewidth=0.8, label="expected (model)")
+        for name in ("prior_offset", "new"):
+            if name in predictions:
+                ax.plot(x[keep], predictions[name][keep, k], "-", color=colors[name], linewidth=0.6, alpha=0.8,
+                        label=titles[name])
+        if held.any():
+            ax.fill_between(x[keep], 0, 1, where=held[keep], transform=ax.get_xaxis_transform(), color="#f2e6b3",
+                            alpha=0.5, linewidth=0, label="held out")
+        ax.set_ylabel(f"{AXES[k]} [{AXIS_UNITS[k]}]")
+    for ax in axes[-1]:
+        ax.set_xlabel(x_label)
+    axes[0, 0].legend(fontsize=7, loc="upper right")
+    figure.suptitle("Sensor wrench: expected from the model against the calibrated readings")
+    figures.append(save_figure(
+        figure, out_dir, "insitu_timeseries.png", "Expected and measured wrench over the log",
+        "Black: the wrench the model says the sensor must feel (weight of the arm beyond the sensor plus payloads). "
+        "Blue: the prior matrix with its offset re-estimated; red: the new fit; shaded: held-out rows, not used in "
+        "the fit. Curves that leave the black line on the held-out part mean a matrix that does not generalise.",
+    ))
+
+    figure = _new_figure(11, 7, top=0.9, bottom=0.09, hspace=0.45, wspace=0.25)
+    axes = figure.subplots(2, 3)
+    rows = held if held.any() else np.ones(n, bool)
+    for k, ax in enumerate(axes.ravel()):
+        for name in ("prior_offset", "new"):
+            if name in predictions:
+                error = predictions[name][rows, k] - expected[rows, k]
+                ax.hist(error, bins=50, color=colors[name], alpha=0.6, label=f"{titles[name]} ({rms[name][k]:.3g})")
+        ax.set_xlabel(f"{AXES[k]} error [{AXIS_UNITS[k]}]")
+        ax.set_ylabel("rows [count]")
+        ax.legend(fontsize=6)
+    figure.suptitle("Error distribution on the " + ("held-out rows" if held.any() else "log") + " (RMS in the legend)")
+    figures.append(save_figure(
+        figure, out_dir, "insitu_errors.png", "Error histograms",
+        "Distribution of calibrated minus expected wrench per component. A narrow peak at zero is a good matrix; "
+        "an offset peak is a bias (offset or temperature); a wide or double peak, a matrix or model error.",
+    ))
+
+    figure = _new_figure(11, 4, top=0.85, bottom=0.15, wspace=0.3)
+    axes = figure.subplots(1, 3)
+    labels = list(dict.fromkeys(np.asarray(payload)[keep].tolist()))
+    palette = [LOO_COLOR, RESIDUAL_COLOR, "#2da44e", "#8250df", "#bf8700", LOAD_COLOR]
+    for ax, (a, b) in zip(axes, ((0, 1), (0, 2), (1, 2))):
+        for index, label in enumerate(labels):
+            rows_label = keep[np.asarray(payload)[keep] == label]
+            ax.plot(expected[rows_label, a], expected[rows_label, b], ".", markersize=2,
+                    color=palette[index % len(palette)], label=str(label))
+        ax.set_xlabel(f"{AXES[a]} [N]")
+        ax.set_ylabel(f"{AXES[b]} [N]")
+        ax.set_aspect("equal", adjustable="datalim")
+    axes[0].legend(fontsize=7, markerscale=4)
+    figure.suptitle("Force space covered by the log (expected forces, by payload)")
+    figures.append(save_figure(
+        figure, out_dir, "insitu_force_space.png", "Force space of the log",
+        "Each payload's weight traces a sphere of constant radius in force space; the log identifies the matrix "
+        "only along the directions it covers. Arcs instead of spheres, or one radius only, mean directions the "
+        "fit must take from the prior.",
+    ))
+
+    if lambda_curve:
+        figure = _new_figure(7, 4, left=0.12, bottom=0.15, top=0.88)
+        ax = figure.subplots()
+        values = np.array(lambda_curve)
+        positive = values[:, 0] > 0
+        ax.semilogx(values[positive, 0], values[positive, 1], "o-", color=LOO_COLOR, markersize=4)
+        if (~positive).any():
+            ax.axhline(values[~positive, 1][0], color=LOAD_COLOR, linestyle="--", label="lambda = 0")
+        if lam:
+            ax.axvline(lam, color=RESIDUAL_COLOR, linestyle=":", label=f"chosen {lam:.3g}")
+        ax.set_xlabel("lambda [counts²]")
+        ax.set_ylabel("held-out error / prior-with-offset error [1]")
+        ax.legend(fontsize=8)
+        ax.set_title("Choice of the regularisation towards the prior")
+        figures.append(save_figure(
+            figure, out_dir, "insitu_lambda.png", "Lambda curve",
+            "Held-out squared error of the fit relative to the prior with its offset re-estimated, against lambda. "
+            "Small lambda trusts the log, large lambda returns the prior; the chosen value is the minimum. A flat "
+            "curve means the log and the prior agree; a minimum far below 1, that the prior was off.",
+        ))
+
+    rows_table = [[f"{axis} [{AXIS_UNITS[k]}]", *[rms[name][k] if name in rms else None for name in ("prior", "prior_offset", "new")]]
+                  for k, axis in enumerate(AXES)]
+    tables = [Table("RMS error per component", ["component", titles["prior"], titles["prior_offset"], titles["new"]],
+                    rows_table, "On the held-out rows (the last part of each recording) when there are any.")]
+    doc = ReportDoc(
+        title="FT sensor calibration in situ", command="calib ft-insitu", passed=passed, inputs=inputs,
+        parameters=parameters, checks=checks, tables=tables, figures=figures,
+        notes=["Model f = C v + b + k (T - T0), least squares regularised towards the prior matrix. Sign convention: "
+               "the expected reading is the weight of everything beyond the sensor (the upper arm carried on the "
+               "sensor frame, forearm, hand, payloads), in the sensor frame, torque about its origin.",
+               identifiability],
+        outputs=["result.json", *[f.filename for f in figures], "report.html"],
+    )
+    return render_report(doc, out_dir)

@@ -26,6 +26,7 @@ def run_demo(out_dir: Path = Path("reports")) -> Outcome:
     from ..report import IndexEntry, render_index
     from .check_joints import run_check_joints
     from .fit_temperature import run_fit_temperature
+    from .ft_insitu import InsituOptions, run_ft_insitu
     from .ft_matrix import run_ft_matrix, run_truss_loads
 
     out_dir = Path(out_dir)
@@ -42,6 +43,12 @@ def run_demo(out_dir: Path = Path("reports")) -> Outcome:
     outcomes.append(("fit-temperature", thermal))
     joints = run_check_joints(data / "joints" / "sweeps.csv", out_dir=out_dir / "check-joints")
     outcomes.append(("check-joints", joints))
+    insitu_data = data / "insitu"
+    insitu_run = run_ft_insitu(insitu_data / "log.csv", insitu_data / "matrix_PRIOR.txt",
+                               payloads_path=insitu_data / "payloads.yaml", serial="SN000",
+                               options=InsituOptions(temperature=True, lambda_sweep=True),
+                               out_dir=out_dir / "ft-insitu")
+    outcomes.append(("ft-insitu", insitu_run))
 
     entries = []
     for name, outcome in outcomes:

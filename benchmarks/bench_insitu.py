@@ -1,0 +1,92 @@
+"""Benchmark of `calib ft-insitu` on a 1,000,000-row log.
+
+Not a test. Prints, measured in the same run:
+- the expected-wrench computation and the solve (normal equations accumulated in chunks,
+  the lambda sweep, the noise estimate), timed in this process;
+- the whole command (a fresh process, report included) against reading the file alone
+  with pandas (a fresh process), in time and peak resident memory.
+Goals (issue 5): the solve under 1 s; the whole command under 3x the bare read plus the
+expected-wrench time; peak memory under 3x the bare read's.
+
+    python benchmarks/bench_insitu.py [--rows 1000000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def measure(command: list[str]) -> tuple[float, float]:
+    start = time.perf_counter()
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(process.pid, 0)
+    elapsed = time.perf_counter() - start
+    if os.waitstatus_to_exitcode(status) not in (0, 1):
+        raise SystemExit(f"{command} failed: {process.stderr.read().decode()}")
+    return elapsed, usage.ru_maxrss / 1024.0
+
+
+def main() -> None:
+    from calib import insitu
+    from calib.dynamics import load_arm, sensor_load
+    from calib.firmware import format_matrix_txt
+    from calib.io import write_csv_atomic
+    from calib.synth import simulate_insitu_log
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rows", type=int, default=1_000_000)
+    args = parser.parse_args()
+    workdir = Path(tempfile.mkdtemp(prefix="bench_insitu_"))
+    try:
+        log, payload_text, prior, _ = simulate_insitu_log(seed=1, rows=args.rows)
+        path = workdir / "log.csv"
+        write_csv_atomic(path, log)
+        (workdir / "payloads.yaml").write_text(payload_text)
+        (workdir / "matrix_PRIOR.txt").write_text(format_matrix_txt(prior))
+        print(f"{len(log):,} rows, {path.stat().st_size / 2**20:.0f} MiB of CSV")
+
+        arm = load_arm()
+        load = sensor_load(arm)
+        q = np.deg2rad(log[[f"q_{j}" for j in arm.joints]].to_numpy())
+        start = time.perf_counter()
+        wrench = load.expected_wrench(q)
+        wrench_s = time.perf_counter() - start
+        counts = log[[f"ch{k}" for k in range(6)]].to_numpy(dtype=float)
+        temperature = log["temperature_c"].to_numpy()
+        start = time.perf_counter()
+        held, recording = insitu.holdout_mask(log["payload"].to_numpy(), log["time_s"].to_numpy(), 0.2)
+        noise = insitu.noise_counts(counts, recording)
+        scale = insitu.column_scale(counts, temperature, 20.0)
+        train = insitu.accumulate(counts, temperature, 20.0, wrench, ~held, scale)
+        test = insitu.accumulate(counts, temperature, 20.0, wrench, held, scale)
+        for lam in [0.0, *np.logspace(3, 13, 21)]:
+            test.sse(insitu.solve(train, prior.matrix, lam, noise_var_counts=noise**2))
+        solve_s = time.perf_counter() - start
+        del log, q, wrench, counts
+
+        read_t, read_m = measure([sys.executable, "-c", f"import pandas as pd; pd.read_csv({str(path)!r})"])
+        calib_exe = str(Path(sys.executable).with_name("calib"))
+        run_t, run_m = measure([calib_exe, "ft-insitu", str(path), "--prior", str(workdir / "matrix_PRIOR.txt"),
+                                "--payloads", str(workdir / "payloads.yaml"), "--temperature", "--lambda-sweep",
+                                "--out", str(workdir / "out")])
+        print(f"expected wrench (in process): {wrench_s:6.2f} s")
+        print(f"solve with lambda sweep (in process): {solve_s:6.2f} s (goal < 1 s)")
+        print(f"bare pandas read: {read_t:6.2f} s  {read_m:6.0f} MiB")
+        print(f"calib ft-insitu:  {run_t:6.2f} s  {run_m:6.0f} MiB")
+        print(f"time ratio against read + expected wrench: {run_t / (read_t + wrench_s):.2f} (goal < 3); "
+              f"memory ratio against the read: {run_m / read_m:.2f} (goal < 3)")
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

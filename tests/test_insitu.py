@@ -1,0 +1,277 @@
+"""In-situ FT calibration: expected wrench, truth recovery, regularisation limits, hold-out."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from helpers import assert_refused, write_csv
+from calib import insitu
+from calib.dynamics import batch_joint_placements, load_arm, sensor_load
+from calib.firmware import format_matrix_txt
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return load_arm()
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    from calib.procedures.ft_insitu import run_simulate_insitu
+
+    out = tmp_path_factory.mktemp("insitu")
+    run_simulate_insitu(out, seed=4, rows=12000)
+    return out
+
+
+def test_batch_kinematics_equal_pinocchio(arm):
+    import pinocchio as pin
+
+    rng = np.random.default_rng(0)
+    q = rng.uniform(arm.lower_rad, arm.upper_rad, (30, len(arm.joints)))
+    rotations, translations = batch_joint_placements(arm, q)
+    for k in range(30):
+        pin.forwardKinematics(arm.model, arm.data, arm.configuration(q[k : k + 1])[0])
+        for j in range(1, arm.model.njoints):
+            np.testing.assert_allclose(rotations[k, j], arm.data.oMi[j].rotation, atol=1e-13)
+            np.testing.assert_allclose(translations[k, j], arm.data.oMi[j].translation, atol=1e-13)
+
+
+def test_expected_wrench_agrees_with_idyntree_kinematics_and_link_inertias(arm):
+    """Independent computation: iDynTree's link placements and the URDF link inertias
+    (iDynTree keeps every link, fixed joints included) summed over the links below the
+    sensor's child link; weight in the sensor (= child link) frame, torque about its origin."""
+    import idyntree.bindings as idt
+
+    load = sensor_load(arm)
+    rng = np.random.default_rng(7)
+    q = rng.uniform(arm.lower_rad, arm.upper_rad, (25, len(arm.joints)))
+    ours = load.expected_wrench(q)
+    loader = idt.ModelLoader()
+    assert loader.loadModelFromFile(str(arm.urdf))
+    model = loader.model().copy()
+    kin_dyn = idt.KinDynComputations()
+    kin_dyn.loadRobotModel(model)
+    traversal = idt.Traversal()
+    model.computeFullTreeTraversal(traversal)
+    child = model.getLinkIndex("r_upper_arm")
+
+    def below(link):
+        while True:
+            if link == child:
+                return True
+            parent = traversal.getParentLinkFromLinkIndex(link)
+            if parent is None:
+                return False
+            link = parent.getIndex()
+
+    distal = [i for i in range(model.getNrOfLinks()) if below(i)]
+    n = model.getNrOfDOFs()
+    names = [model.getJointName(k) for k in range(n)]
+    g = np.array([0.0, 0.0, -9.81])
+    for k in range(25):
+        joints = np.zeros(n)
+        for i, short in enumerate(arm.joints):
+            joints[names.index(arm.full_name(short))] = q[k, i]
+        kin_dyn.setRobotState(np.eye(4), joints, np.zeros(6), np.zeros(n), g)
+        sensor = kin_dyn.getWorldTransform("r_upper_arm").asHomogeneousTransform().toNumPy()
+        force, torque = np.zeros(3), np.zeros(3)
+        for link in distal:
+            inertia = model.getLink(link).getInertia()
+            transform = kin_dyn.getWorldTransform(link).asHomogeneousTransform().toNumPy()
+            com = transform[:3, :3] @ inertia.getCenterOfMass().toNumPy() + transform[:3, 3]
+            force += inertia.getMass() * g
+            torque += np.cross(com - sensor[:3, 3], inertia.getMass() * g)
+        reference = np.concatenate([sensor[:3, :3].T @ force, sensor[:3, :3].T @ torque])
+        np.testing.assert_allclose(ours[k], reference, atol=1e-12)
+    assert np.linalg.norm(ours[0, :3]) == pytest.approx(load.total_mass_kg * 9.81, rel=1e-12)
+
+
+def test_payload_adds_its_weight(arm):
+    load = sensor_load(arm)
+    q = np.zeros((1, len(arm.joints)))
+    payload = load.point_mass_in_frame("r_hand", 0.7, (0.0, 0.0, 0.0))
+    difference = load.expected_wrench(q, [[payload]]) - load.expected_wrench(q)
+    assert np.linalg.norm(difference[0, :3]) == pytest.approx(0.7 * 9.81, rel=1e-12)
+
+
+def _fit(sim, tmp_path, **options):
+    from calib.procedures.ft_insitu import InsituOptions, run_ft_insitu
+
+    outcome = run_ft_insitu(sim / "log.csv", sim / "matrix_PRIOR.txt", payloads_path=sim / "payloads.yaml",
+                            options=InsituOptions(**options), out_dir=tmp_path / "out", write_report=False)
+    return outcome, json.loads((tmp_path / "out" / "result.json").read_text())
+
+
+def test_recovers_matrix_offset_and_temperature_terms(sim, tmp_path):
+    outcome, result = _fit(sim, tmp_path, temperature=True, lam=0.0)
+    truth = json.loads((sim / "truth.json").read_text())
+    true_matrix = np.array(truth["matrix"])
+    z = (np.array(result["matrix"]) - true_matrix) / np.array(result["matrix_std_error"])
+    assert np.abs(z).max() < 4.5, np.abs(z).max()  # 36 entries; the noise correction removes the dilution bias
+    np.testing.assert_allclose(result["temperature_coefficients"], truth["temperature_coefficients"],
+                               atol=0.01, rtol=0.1)
+    np.testing.assert_allclose(result["offset"], truth["offset"], atol=1.5)  # counts; noise 4 per row
+    np.testing.assert_allclose(result["noise_counts"], np.sqrt(truth["noise_lsb"] ** 2 + 1 / 12), rtol=0.05)
+    assert result["identifiable"] is True and outcome.exit_code == 0
+
+
+def test_without_noise_correction_the_matrix_is_diluted(sim, tmp_path):
+    _, corrected = _fit(sim, tmp_path, temperature=True, lam=0.0)
+    _, plain = _fit(sim, tmp_path, temperature=True, lam=0.0, noise_correction=False)
+    truth = np.array(json.loads((sim / "truth.json").read_text())["matrix"])
+    error = lambda r: np.abs(np.array(r["matrix"]) - truth).sum()  # noqa: E731
+    assert error(corrected) < 0.5 * error(plain)
+
+
+def _equations(seed=0, n=3000):
+    rng = np.random.default_rng(seed)
+    counts = rng.normal(0, 3000, (n, 6)) + 500
+    temperature = rng.uniform(20, 40, n)
+    wrench = counts @ rng.normal(0, 0.01, (6, 6)).T + rng.normal(0, 0.1, (n, 6))
+    scale = insitu.column_scale(counts, temperature, 20.0)
+    equations = insitu.accumulate(counts, temperature, 20.0, wrench, np.ones(n, bool), scale)
+    return counts, temperature, wrench, equations
+
+
+def test_lambda_zero_is_ordinary_least_squares():
+    counts, temperature, wrench, equations = _equations()
+    prior = np.random.default_rng(1).normal(0, 0.01, (6, 6))
+    beta = insitu.solve(equations, prior, 0.0)
+    x = insitu.regressor(counts, temperature, 20.0)
+    reference, *_ = np.linalg.lstsq(x, wrench, rcond=None)
+    np.testing.assert_allclose(beta, reference, rtol=1e-8, atol=1e-12)
+
+
+def test_lambda_to_infinity_returns_the_prior():
+    counts, temperature, wrench, equations = _equations()
+    prior = np.random.default_rng(1).normal(0, 0.01, (6, 6))
+    beta = insitu.solve(equations, prior, 1e20)
+    np.testing.assert_allclose(beta[:6].T, prior, rtol=1e-6, atol=1e-12)
+    # Offset and temperature are not penalised: they are the least squares with C = C_prior.
+    rest = np.column_stack([np.ones(len(counts)), temperature - 20.0])
+    reference, *_ = np.linalg.lstsq(rest, wrench - counts @ prior.T, rcond=None)
+    np.testing.assert_allclose(beta[6:], reference, rtol=1e-5, atol=1e-6)
+
+
+def test_held_out_rows_are_the_end_of_each_recording():
+    labels = np.array(["a"] * 10 + ["b"] * 5 + ["a"] * 5)
+    held, recording = insitu.holdout_mask(labels, None, 0.2)
+    assert recording.tolist() == [0] * 10 + [1] * 5 + [2] * 5
+    assert np.flatnonzero(held).tolist() == [8, 9, 14, 19]
+    time = np.concatenate([np.arange(10) * 0.01, 100 + np.arange(10) * 0.01])
+    held, recording = insitu.holdout_mask(np.array(["a"] * 20), time, 0.3)
+    assert recording.max() == 1  # split at the time gap
+    assert np.flatnonzero(held).tolist() == [7, 8, 9, 17, 18, 19]
+    for run in np.split(np.flatnonzero(held), np.flatnonzero(np.diff(np.flatnonzero(held)) > 1) + 1):
+        assert np.all(np.diff(run) == 1)  # contiguous blocks, never random rows
+    assert not insitu.holdout_mask(labels, None, 0.0)[0].any()
+
+
+def test_a_log_that_only_moves_the_shoulder_cannot_identify_every_direction(arm):
+    """Elbow and wrist fixed, no payload: the distal centre of mass is fixed in the sensor
+    frame, so the torque c x f never has a component along c."""
+    load = sensor_load(arm)
+    rng = np.random.default_rng(2)
+    q = np.zeros((2000, len(arm.joints)))
+    q[:, :3] = rng.uniform(arm.lower_rad[:3], arm.upper_rad[:3], (2000, 3))
+    q[:, 3] = np.deg2rad(60.0)
+    result = insitu.excitation(load.expected_wrench(q))
+    assert not result.identifiable and result.weak.sum() >= 1
+
+
+def test_evaluate_only_passes_with_the_true_matrix_and_fails_with_the_perturbed_one(run_cli, sim, tmp_path):
+    from calib.firmware import quantize
+
+    truth = json.loads((sim / "truth.json").read_text())
+    (tmp_path / "matrix_TRUE.txt").write_text(format_matrix_txt(quantize(np.array(truth["matrix"]))))
+    common = ["--payloads", sim / "payloads.yaml", "--evaluate-only", "--no-report", "--tolerance-n", "0.5",
+              "--tolerance-nm", "0.05"]
+    good = run_cli("ft-insitu", sim / "log.csv", "--prior", tmp_path / "matrix_TRUE.txt", *common, "--out", tmp_path / "a")
+    assert good.exit_code == 0, good.output
+    bad = run_cli("ft-insitu", sim / "log.csv", "--prior", sim / "matrix_PRIOR.txt", *common, "--out", tmp_path / "b")
+    assert bad.exit_code == 1, bad.output
+    assert not (tmp_path / "b" / "matrix_UNKNOWN.txt").exists()  # nothing to flash when only evaluating
+
+
+def test_cli_outputs_and_determinism(run_cli, sim, tmp_path):
+    for name in ("a", "b"):
+        result = run_cli("ft-insitu", sim / "log.csv", "--prior", sim / "matrix_PRIOR.txt", "--payloads",
+                         sim / "payloads.yaml", "--temperature", "--lambda-sweep", "--serial", "SN7",
+                         "--out", tmp_path / name, *(["--no-report"] if name == "b" else []))
+        assert result.exit_code == 0, result.output
+    assert (tmp_path / "a" / "result.json").read_bytes() == (tmp_path / "b" / "result.json").read_bytes()
+    document = json.loads((tmp_path / "a" / "result.json").read_text())
+    assert document["schema"] == "calib.ft-insitu/1"
+    for key in ("matrix", "offset", "temperature_coefficients", "lambda", "holdout_rms", "singular_values", "inputs"):
+        assert key in document
+    assert set(document["holdout_rms"]) == {"prior", "prior_offset", "new"}
+    for axis in ("fx", "tz"):
+        assert document["holdout_rms"]["new"][axis] < document["holdout_rms"]["prior_offset"][axis]
+    for name in ("matrix_SN7.txt", "calibrationDataSN7.dat", "report.html", "insitu_timeseries.png",
+                 "insitu_errors.png", "insitu_force_space.png", "insitu_lambda.png"):
+        assert (tmp_path / "a" / name).is_file(), name
+
+
+# ---------------------------------------------------------------------------------------
+# refusals
+
+
+@pytest.fixture
+def log(sim):
+    return pd.read_csv(sim / "log.csv")
+
+
+def _insitu(run_cli, sim, tmp_path, frame, *extra):
+    path = write_csv(tmp_path / "log.csv", frame)
+    return run_cli("ft-insitu", path, "--prior", sim / "matrix_PRIOR.txt", "--payloads", sim / "payloads.yaml",
+                   "--out", tmp_path / "out", "--no-report", *extra)
+
+
+def test_unknown_payload_label(run_cli, sim, tmp_path, log):
+    frame = log.copy()
+    frame.loc[20, "payload"] = "anvil"
+    assert_refused(_insitu(run_cli, sim, tmp_path, frame), "row 21", "unknown payload 'anvil'")
+
+
+def test_payload_frame_not_in_the_model(run_cli, sim, tmp_path, log):
+    payloads = tmp_path / "p.yaml"
+    payloads.write_text("bottle: {mass_kg: 0.5, frame: r_tentacle, com_m: [0, 0, 0]}\n")
+    path = write_csv(tmp_path / "log.csv", log)
+    result = run_cli("ft-insitu", path, "--prior", sim / "matrix_PRIOR.txt", "--payloads", payloads, "--out", tmp_path / "o")
+    assert_refused(result, "payload bottle", "'r_tentacle' is not a frame")
+    payloads.write_text("bottle: {mass_kg: 0.5, frame: l_hand, com_m: [0, 0, 0]}\n")
+    result = run_cli("ft-insitu", path, "--prior", sim / "matrix_PRIOR.txt", "--payloads", payloads, "--out", tmp_path / "o")
+    assert_refused(result, "not distal")
+
+
+def test_missing_columns_nan_and_saturation(run_cli, sim, tmp_path, log):
+    assert_refused(_insitu(run_cli, sim, tmp_path, log.drop(columns=["ch4"])), "missing column(s) ch4")
+    assert_refused(_insitu(run_cli, sim, tmp_path, log.drop(columns=["temperature_c"]), "--temperature"),
+                   "missing column(s) temperature_c")
+    frame = log.copy()
+    frame.loc[33, "q_elbow"] = np.nan
+    assert_refused(_insitu(run_cli, sim, tmp_path, frame), "row 34", "q_elbow", "NaN")
+    frame = log.copy()
+    frame.loc[[5, 6], "ch2"] = 32767
+    assert_refused(_insitu(run_cli, sim, tmp_path, frame), "saturated", "row 6 (line 7) ch2", "--allow-saturated")
+
+
+def test_bad_prior_and_too_few_rows(run_cli, sim, tmp_path, log):
+    bad = tmp_path / "prior.txt"
+    bad.write_text("nonsense\n")
+    path = write_csv(tmp_path / "log.csv", log)
+    assert_refused(run_cli("ft-insitu", path, "--prior", bad, "--payloads", sim / "payloads.yaml"), "prior.txt")
+    assert_refused(_insitu(run_cli, sim, tmp_path, log.iloc[:7], "--temperature", "--holdout", "0"),
+                   "only 7 training row(s)", "at least 8")
+
+
+def test_bad_options(run_cli, sim, tmp_path, log):
+    assert_refused(_insitu(run_cli, sim, tmp_path, log, "--holdout", "1.5"), "--holdout")
+    assert_refused(_insitu(run_cli, sim, tmp_path, log, "--lambda", "-1"), "--lambda")
+    assert_refused(_insitu(run_cli, sim, tmp_path, log, "--lambda-sweep", "--holdout", "0"), "--holdout")
