@@ -24,3 +24,7 @@ class DataError(CalibError):
 
 class OptionError(CalibError):
     """A command-line option has an invalid value."""
+
+
+class OutputError(CalibError):
+    """An output cannot be written where the user asked (a file in the way, no permission)."""

@@ -22,7 +22,7 @@ from typing import Any, BinaryIO, Iterable, Iterator, Sequence
 import numpy as np
 import pandas as pd
 
-from .errors import CalibError, InputFileError, OptionError
+from .errors import CalibError, InputFileError, OptionError, OutputError
 
 TABLE_SUFFIXES = (".csv", ".parquet", ".pq")
 
@@ -93,7 +93,7 @@ def read_table(
     except CalibError:
         raise
     except pd.errors.EmptyDataError:
-        raise InputFileError(f"{what} file {path} is empty") from None
+        raise InputFileError(f"{what} file {path} has no columns: is it a CSV file?") from None
     except (ValueError, OSError, UnicodeDecodeError, pd.errors.ParserError) as exc:
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise InputFileError(f"{what} file {path} could not be read as {suffix[1:]}: {detail}") from None
@@ -184,6 +184,35 @@ def check_outputs_do_not_overwrite_inputs(inputs: Iterable[Path], outputs: Itera
             raise OptionError(f"output {output} would overwrite an input file; choose another --out")
 
 
+def _make_dir(folder: Path) -> None:
+    for parent in (folder, *folder.parents):
+        if parent.exists() and not parent.is_dir():
+            raise OutputError(f"cannot create output folder {folder}: {parent} is a file; choose another --out")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create output folder {folder}: {exc.strerror or exc}") from None
+
+
+def prepare_output_dir(out_dir: Path, inputs: Iterable[Path], names: Iterable[str]) -> Path:
+    """Check, before any work, that `out_dir` can hold the outputs `names` without
+    replacing an input, and create it."""
+    out_dir = Path(out_dir)
+    check_outputs_do_not_overwrite_inputs(inputs, [out_dir / name for name in names])
+    _make_dir(out_dir)
+    return out_dir
+
+
+def prepare_output_file(path: Path, inputs: Iterable[Path]) -> Path:
+    """The same for a single output file."""
+    path = Path(path)
+    check_outputs_do_not_overwrite_inputs(inputs, [path])
+    if path.is_dir():
+        raise OutputError(f"output {path} is a folder; give a file name")
+    _make_dir(path.parent)
+    return path
+
+
 def _default_file_mode() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -194,18 +223,23 @@ def _default_file_mode() -> int:
 def atomic_output(path: Path) -> Iterator[BinaryIO]:
     """A binary file handle whose content replaces `path` only when the block succeeds."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    _make_dir(path.parent)
+    try:
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
     try:
         with os.fdopen(fd, "wb") as handle:
             yield handle
         os.chmod(tmp_name, _default_file_mode())  # mkstemp creates 0600
         os.replace(tmp_name, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp_name)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError):
+            raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
         raise
 
 

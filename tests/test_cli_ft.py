@@ -285,3 +285,11 @@ def test_demo_runs_on_the_shipped_data(run_cli, tmp_path):
     index = (tmp_path / "reports" / "index.html").read_text()
     assert "ft-matrix/report.html" in index
     assert (tmp_path / "reports" / "ft-matrix" / "matrix_SN000.txt").is_file()
+
+
+def test_an_output_folder_that_is_a_file_is_refused(run_cli, data, tmp_path, truss_path):
+    loads, raw = data
+    blocker = tmp_path / "blocker"
+    blocker.write_text("not a folder")
+    assert_refused(_ft(run_cli, tmp_path, loads, raw, "--out", blocker), "blocker is a file")
+    assert_refused(run_cli("truss-loads", truss_path, "--out", tmp_path), "is a folder")

@@ -12,7 +12,8 @@ from ..checks import Check, exit_code
 from ..dynamics import ARM_JOINTS, MAIN_JOINTS, ArmModel, load_arm
 from ..errors import DataError, InputFileError, OptionError
 from ..io import (
-    check_outputs_do_not_overwrite_inputs,
+    prepare_output_dir,
+    prepare_output_file,
     describe_input,
     dumps_json,
     numeric_columns,
@@ -112,7 +113,7 @@ def run_gravity(
         lines += [f"  {j:<15} q = {d:8.3f} deg   tau = {t:10.5f} N m" for j, d, t in zip(arm.joints, degrees[0], torque)]
         return Outcome(exit_code=0, lines=tuple(lines))
     postures, out = Path(postures), Path(out)
-    check_outputs_do_not_overwrite_inputs([postures], [out])
+    prepare_output_file(out, [postures])
     frame = read_table(postures, "postures", [])
     unknown = [c for c in frame.columns if c.startswith("q_") and c[2:] not in arm.joints]
     if unknown:
@@ -173,7 +174,7 @@ def run_check_joints(
     sweeps_path, out_dir = Path(sweeps_path), Path(out_dir)
     if not tolerance_nm > 0:
         raise OptionError("--tolerance-nm must be positive")
-    check_outputs_do_not_overwrite_inputs([sweeps_path], [out_dir / n for n in ("result.json", "report.html")])
+    prepare_output_dir(out_dir, [sweeps_path], ("result.json", "report.html"))
     arm = _arm(model, urdf, side, gravity)
     frame, names, degrees, q_rad, measured, direction = read_sweeps(sweeps_path, arm)
     outside = out_of_range_rows(arm, q_rad)
@@ -205,7 +206,6 @@ def run_check_joints(
     document = {"schema": SCHEMA, "version": __version__, "model": arm.label, "side": side,
                 "inputs": [i.summary() for i in inputs], "parameters": parameters, "pass": code == 0,
                 "joints": [r.summary() for r in results], "checks": [c.summary() for c in checks]}
-    out_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out_dir / "result.json", document)
     report = None
     if write_report:

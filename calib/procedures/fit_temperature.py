@@ -13,7 +13,7 @@ from .. import __version__
 from ..checks import Check, exit_code
 from ..errors import DataError, InputFileError, OptionError
 from ..io import (
-    check_outputs_do_not_overwrite_inputs,
+    prepare_output_dir,
     describe_input,
     numeric_columns,
     read_table,
@@ -230,7 +230,7 @@ def run_fit_temperature(
     if not 1 <= spec.adc_bits <= 32:
         raise OptionError("--adc-bits must be between 1 and 32")
     sensitivity_map = parse_sensitivities(list(sensitivities))
-    check_outputs_do_not_overwrite_inputs([sweep_path], [out_dir / n for n in ("result.json", "resistors.csv", "report.html")])
+    prepare_output_dir(out_dir, [sweep_path], ("result.json", "resistors.csv", "report.html"))
 
     frame = read_sweep(sweep_path)
     channels = _gauge_fits(frame, sweep_path, t0_c, max_linearity_c, max_hysteresis_c)
@@ -267,7 +267,6 @@ def run_fit_temperature(
         "schema": SCHEMA, "version": __version__, "inputs": [i.summary() for i in inputs], "parameters": parameters,
         "pass": code == 0, "channels": channel_summaries, "checks": [c.summary() for c in checks],
     }
-    out_dir.mkdir(parents=True, exist_ok=True)
     write_csv_atomic(out_dir / "resistors.csv", bill_of_materials(results))
     write_json_atomic(out_dir / "result.json", document)
     report = None

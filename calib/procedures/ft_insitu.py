@@ -13,7 +13,7 @@ from ..errors import DataError, InputFileError, OptionError
 from ..firmware import DEFAULT_SERIAL, check_serial, format_calibration_dat, format_matrix_txt, quantize, read_firmware_file
 from ..ft import ADC_MAX, ADC_MIN
 from ..io import (
-    check_outputs_do_not_overwrite_inputs,
+    prepare_output_dir,
     describe_input,
     numeric_columns,
     read_table,
@@ -158,7 +158,7 @@ def run_ft_insitu(
     file_serial = serial or DEFAULT_SERIAL
     inputs_paths = [log_path, prior_path] + ([Path(payloads_path)] if payloads_path else [])
     outputs = ["result.json", "report.html", f"matrix_{file_serial}.txt", f"calibrationData{file_serial}.dat"]
-    check_outputs_do_not_overwrite_inputs(inputs_paths, [out_dir / n for n in outputs])
+    prepare_output_dir(out_dir, inputs_paths, outputs)
 
     prior = read_firmware_file(prior_path)
     prior_offset = np.zeros(6) if prior.tare is None else prior.tare.astype(float)
@@ -261,7 +261,6 @@ def run_ft_insitu(
         "q15": None if firmware is None else firmware.q.tolist(),
         "checks": [c.summary() for c in checks],
     }
-    out_dir.mkdir(parents=True, exist_ok=True)
     if firmware is not None:
         write_text_atomic(out_dir / f"matrix_{file_serial}.txt", format_matrix_txt(firmware), newline="\r\n")
         write_text_atomic(out_dir / f"calibrationData{file_serial}.dat", format_calibration_dat(firmware, file_serial))

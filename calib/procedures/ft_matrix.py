@@ -33,7 +33,8 @@ from ..ft import (
     reduce_samples,
 )
 from ..io import (
-    check_outputs_do_not_overwrite_inputs,
+    prepare_output_dir,
+    prepare_output_file,
     describe_input,
     numeric_columns,
     read_table,
@@ -153,7 +154,7 @@ def run_ft_matrix(
     if write_report:
         output_names += ["report.html", "loads_residuals.png", "residual_squared.png", "matrix_heatmap.png", "noise.png"]
     inputs = [loads_path, raw_path] + ([Path(prior_path)] if prior_path else [])
-    check_outputs_do_not_overwrite_inputs(inputs, [out_dir / name for name in output_names])
+    prepare_output_dir(out_dir, inputs, output_names)
 
     loads = read_loads(loads_path)
     means = read_raw(raw_path, allow_saturated)
@@ -230,7 +231,6 @@ def run_ft_matrix(
         "checks": [check.summary() for check in checks],
     }
 
-    out_dir.mkdir(parents=True, exist_ok=True)
     matrix_frame = pd.DataFrame(fit.matrix, columns=list(CHANNELS))
     matrix_frame.insert(0, "component", list(AXES))
     write_csv_atomic(out_dir / "calibration_matrix.csv", matrix_frame)
@@ -350,7 +350,7 @@ def run_truss_loads(truss_path: Path, out_path: Path | None) -> tuple[str, Path 
     """Loads CSV text for a truss file; written to `out_path` when given."""
     truss_path = Path(truss_path)
     if out_path is not None:
-        check_outputs_do_not_overwrite_inputs([truss_path], [Path(out_path)])
+        prepare_output_file(Path(out_path), [truss_path])
     frame = load_truss(truss_path).to_frame()
     text = frame.to_csv(index=False, lineterminator="\n")
     if out_path is not None:
