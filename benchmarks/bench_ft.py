@@ -11,12 +11,9 @@ on both sides); the best of `--repeat` runs is kept.
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import pandas as pd
@@ -26,16 +23,7 @@ from calib.procedures.ft_matrix import default_truss_path
 from calib.synth import simulate_ft_samples
 from calib.truss import load_truss
 
-
-def measure(command: list[str]) -> tuple[float, float]:
-    """Wall time (s) and peak RSS (MiB) of one child process."""
-    start = time.perf_counter()
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(process.pid, 0)
-    elapsed = time.perf_counter() - start
-    if os.waitstatus_to_exitcode(status) not in (0, 1):
-        raise SystemExit(f"{command} failed: {process.stderr.read().decode()}")
-    return elapsed, usage.ru_maxrss / 1024.0
+from _measure import measure
 
 
 def best(command: list[str], repeat: int) -> tuple[float, float]:

@@ -11,16 +11,15 @@ issue 4: within 1.5x), and peak resident memory against the posture table's size
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from _measure import measure
 
 BARE_LOOP = """
 import sys, numpy as np, pandas as pd, pinocchio as pin, icub_models
@@ -36,16 +35,6 @@ out = np.empty((len(frame), 4))
 for k in range(len(frame)):
     out[k] = pin.computeGeneralizedGravity(model, data, q[k])[idx_v]
 """
-
-
-def measure(command: list[str]) -> tuple[float, float]:
-    start = time.perf_counter()
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(process.pid, 0)
-    elapsed = time.perf_counter() - start
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"{command} failed: {process.stderr.read().decode()}")
-    return elapsed, usage.ru_maxrss / 1024.0
 
 
 def main() -> None:

@@ -11,25 +11,14 @@ the same file measured in the same run, and the peak resident memory of each.
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 from calib.synth import simulate_thermal_sweep
 
-
-def measure(command: list[str]) -> tuple[float, float]:
-    start = time.perf_counter()
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(process.pid, 0)
-    elapsed = time.perf_counter() - start
-    if os.waitstatus_to_exitcode(status) not in (0, 1):
-        raise SystemExit(f"{command} failed: {process.stderr.read().decode()}")
-    return elapsed, usage.ru_maxrss / 1024.0
+from _measure import measure
 
 
 def main() -> None:

@@ -447,6 +447,10 @@ def _powers(r_a: np.ndarray, r_b: np.ndarray, rs: float, gp: float, topology: st
     return float(np.max(p_rs)), (None if gp == 0 else float(np.max(p_rp)))
 
 
+def _ohm(value: float | None) -> str:
+    return "none" if value is None else f"{value:.4g} ohm"
+
+
 def compensate_channel(
     sensor: str,
     channel: str,
@@ -475,16 +479,6 @@ def compensate_channel(
     closed = closed_form(a, b, spec.topology, spec.objective)
     rs, gp, solver = fit_resistors(t, r_a, r_b, a_is_upper, spec.topology, spec.objective, closed)
     feasible, reason, alternative = closed.feasible, closed.reason, ""
-    if not feasible:
-        if spec.objective == "match":
-            steeper, flatter = (a, b) if abs(a.alpha_per_c) >= abs(b.alpha_per_c) else (b, a)
-            drift_alt = closed_form(steeper, flatter, spec.topology, "drift")
-            if drift_alt.feasible:
-                alternative = (f"--objective drift: a shunt Rp = {drift_alt.rp_ohm:.4g} ohm across gauge {steeper.name} "
-                               "alone equalises the relative "
-                               "slopes (zero drift), leaving the offset to the DAC")
-        best = f"best within the bounds: Rs = {rs:.4g} ohm, Rp = " + ("none" if gp == 0 else f"{1 / gp:.4g} ohm")
-        alternative = f"{alternative}; {best}" if alternative else best
     rs_series = snap(rs, spec.series) if spec.series != "none" else rs
     rp = None if gp == 0 else 1.0 / gp
     rp_series = snap(rp, spec.series) if (rp is not None and spec.series != "none") else rp
@@ -514,6 +508,18 @@ def compensate_channel(
     power_rs, power_rp = _powers(r_a, r_b, rs_series, gp_series, spec.topology, spec.excitation_v)
 
     drift_before = float(drift_slope(t, before) * UV)
+    if not feasible:
+        if spec.objective == "match":
+            drift_spec = CompensationSpec(**{**spec.__dict__, "objective": "drift"})
+            fallback = compensate_channel(sensor, channel, upper, lower, drift_spec, sensitivity_uv_per_v_per_unit)
+            if fallback.feasible:
+                alternative = (f"--objective drift: a shunt of {_ohm(fallback.rp_series_ohm)} ({spec.series}) across gauge "
+                               f"{fallback.compensated_gauge} alone leaves {fallback.drift_after_series:.3g} uV/V/C of drift "
+                               f"(from {fallback.drift_before:.3g}) and an offset of "
+                               f"{fallback.offset_after_series_uv_per_v:.4g} uV/V for the DAC")
+        best = (f"best within the bounds for this objective: Rs = {rs:.4g} ohm, Rp = "
+                + ("none" if gp == 0 else f"{1 / gp:.4g} ohm") + f", drift {drift_slope(t, after) * UV:.3g} uV/V/C")
+        alternative = f"{alternative}; {best}" if alternative else best
     drift_series = float(drift_slope(t, series_output) * UV)
     counts_before = counts_after = None
     if spec.amp_gain is not None:

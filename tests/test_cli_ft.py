@@ -45,6 +45,9 @@ def test_ft_matrix_writes_every_output_and_recovers_the_truth(run_cli, sim_ft_di
                 "loo_rms", "quantization_rms", "condition_number", "rank_loads", "n_cases", "noise_bits"):
         assert key in result_json, key
     assert result_json["n_cases"] == 24 and result_json["rank_loads"] == 6
+    # 200 samples of N(0, 4^2) (+ rounding) per case: std within +-20 % and about 14 effective bits.
+    assert np.allclose(result_json["case_std_counts"], 4.01, rtol=0.2)
+    assert np.allclose(result_json["case_effective_bits"], 14.0, atol=0.3)
     z = (np.array(result_json["matrix"]) - np.array(truth["matrix"])) / np.array(result_json["matrix_std_error"])
     assert np.abs(z).max() < 4.0
     assert [item["name"] for item in result_json["inputs"]] == ["loads.csv", "raw.csv"]

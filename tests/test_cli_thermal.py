@@ -63,6 +63,7 @@ def test_simulated_sweep_shows_the_infeasible_channel_and_the_hysteretic_gauge(r
     assert {"sensor", "channel", "position", "value_ohm", "series", "tolerance_pct", "power_w"} <= set(bom.columns)
     from calib.parts import decade_values
 
+    assert "ch4" not in set(bom.channel[bom.sensor == "ft"])  # nothing to solder on an infeasible channel
     e96 = decade_values("E96")
     mantissa = bom.value_ohm / 10 ** np.floor(np.log10(bom.value_ohm))
     assert all(np.isclose(m, e96).any() for m in mantissa)

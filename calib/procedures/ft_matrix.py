@@ -225,6 +225,8 @@ def run_ft_matrix(
         "noise_counts": means.pooled_noise_counts.tolist(),
         "noise_bits": means.noise_bits.tolist(),
         "samples_per_case": means.n_samples[order].tolist(),
+        "case_std_counts": means.std_counts[order].tolist(),
+        "case_effective_bits": means.effective_bits()[order].tolist(),
         "n_tare_samples": means.n_tare,
         "dof": fit.dof,
         "prior": prior_summary,
@@ -288,8 +290,12 @@ def _summary_lines(fit: FTFit, firmware: FirmwareMatrix, quantization_rms, check
     return lines
 
 
-def _write_report(fit, means, firmware, checks, quantization_rms, prior_summary, input_files, parameters, out_dir, output_names, code):
+def _write_report(fit, means, firmware, checks, quantization_rms, prior_summary, input_files, parameters, out_dir,
+                  output_names, code):
     from ..report import ReportDoc, Table, ft_figures, render_report
+
+    case_rows = [means.cases.index(case) for case in fit.cases]
+    effective = means.effective_bits()
 
     figures = ft_figures(fit.cases, fit.loads, fit.residual, fit.loo_residual, fit.matrix,
                          means.pooled_noise_counts, out_dir)
@@ -323,6 +329,11 @@ def _write_report(fit, means, firmware, checks, quantization_rms, prior_summary,
                for k, ch in enumerate(CHANNELS)]),
         Table("Residual per case", ["case", *[f"{a} [{u}]" for a, u in zip(AXES, AXIS_UNITS)], "leverage"],
               [[case, *fit.residual[i], fit.leverage[i]] for i, case in enumerate(fit.cases)]),
+        Table("Samples per case: noise and effective resolution",
+              ["case", "samples", *[f"{ch} std [counts]" for ch in CHANNELS], "worst effective bits"],
+              [[case, int(means.n_samples[k]), *means.std_counts[k], float(np.nanmin(effective[k])) if np.isfinite(effective[k]).any() else None]
+               for case, k in zip(fit.cases, case_rows)],
+              "Standard deviation of the samples of each case and channel; effective resolution 16 - log2(std)."),
     ]
     if prior_summary:
         tables.append(Table(
