@@ -52,7 +52,6 @@ def main() -> None:
             calib_cmd = [calib_exe, "ft-matrix", "--loads", str(workdir / "loads.csv"), "--raw", str(raw_path),
                          "--out", str(workdir / "out")]
             read_t, read_m = best(read_cmd, args.repeat)
-            rows = 25 * per_case
             for variant, extra in (("", []), (", --no-report", ["--no-report"])):
                 calib_t, calib_m = best(calib_cmd + extra, args.repeat)
                 name = f"{label}{variant}"

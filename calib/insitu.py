@@ -23,7 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import AXES
 from .errors import DataError
 
 CHUNK_ROWS = 65536

@@ -7,10 +7,14 @@ arguments give the same files byte for byte.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .ft import ADC_MAX, ADC_MIN
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 # Three-spoke FT sensor (iCub style): gauges ch1, ch2, ch5 sense in-plane bending of the
 # spokes at 0, 120 and 240 degrees (fx, fy, tz); ch0, ch3, ch4 sense out-of-plane
@@ -115,6 +119,13 @@ INFEASIBLE_CHANNEL = ("ft", "ch4")
 HYSTERETIC_GAUGE = ("joint_elbow", "bridge", "sg2")
 
 
+def _gauge_resistance(t_c: float, leg_down: bool, r0: float, alpha: float, beta: float, extra_c: float,
+                      t0: float) -> float:
+    """R0 (1 + alpha dT + beta dT^2), reading `extra_c` degrees high on the down leg."""
+    dt = t_c - t0
+    return r0 * (1 + alpha * dt + beta * dt**2 + (alpha * extra_c if leg_down else 0.0))
+
+
 def simulate_thermal_sweep(
     seed: int = 0,
     time_series: bool = False,
@@ -127,7 +138,7 @@ def simulate_thermal_sweep(
     hysteresis_c: float = 0.15,
     infeasible: tuple[str, str] | None = INFEASIBLE_CHANNEL,
     hysteretic: tuple[str, str, str] | None = HYSTERETIC_GAUGE,
-) -> tuple["pd.DataFrame", dict]:
+) -> tuple[pd.DataFrame, dict]:
     """A climate-chamber sweep of half-bridge gauge pairs (thesis procedure), with truth.
 
     Per channel two semiconductor gauges sg1, sg2: R0 about 1 kOhm (+-2 %), alpha 0.5 to
@@ -166,14 +177,11 @@ def simulate_thermal_sweep(
             truth_gauges[name] = {"r0_ohm": r0, "alpha_per_c": alpha, "beta_per_c2": beta, "tau_s": tau,
                                   "down_leg_offset_c": extra_c}
 
-            def resistance(t_c, leg_down):
-                dt = t_c - t0
-                return r0 * (1 + alpha * dt + beta * dt**2 + (alpha * extra_c if leg_down else 0.0))
-
-            previous = resistance(set_points_c[0], False)
+            gauge = (r0, alpha, beta, extra_c, t0)
+            previous = _gauge_resistance(set_points_c[0], False, *gauge)
             for step, set_point in enumerate(set_points_c):
                 down = step > peak
-                target = resistance(set_point, down)
+                target = _gauge_resistance(set_point, down, *gauge)
                 if time_series:
                     times = np.arange(0.0, step_s, sample_s)
                     values = target + (previous - target) * np.exp(-times / tau)
@@ -226,7 +234,7 @@ def simulate_joint_sweeps(
     truth: dict | None = None,
     payload: tuple[float, tuple[float, float, float]] | None = FOREARM_PAYLOAD,
     effective_bits: float = 13.0,
-) -> tuple["pd.DataFrame", dict]:
+) -> tuple[pd.DataFrame, dict]:
     """Static sweeps of each main arm joint over its URDF range, both ways, with truth.
 
     The other joints rest at a nominal posture per swept joint. Readings = gain G(q) + offset +

@@ -1,0 +1,35 @@
+"""The installed package: entry point, module names, and a light `calib --help`."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from helpers import run_console_script
+
+
+def test_help_imports_no_heavy_library(tmp_path):
+    code = ("import sys, calib.cli; heavy = ('matplotlib', 'pinocchio', 'pandas', 'numpy', 'scipy', 'pyarrow'); "
+            "print(','.join(m for m in heavy if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == ""
+
+
+def test_no_bare_cli_module_is_installed(tmp_path):
+    code = "import importlib.util; print(importlib.util.find_spec('cli'))"
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "None"
+
+
+def test_console_script_help_and_version(tmp_path):
+    done = run_console_script("--help", cwd=tmp_path)
+    assert done.returncode == 0
+    for command in ("demo", "ft-matrix", "fit-temperature", "check-joints", "ft-insitu", "gravity", "simulate"):
+        assert command in done.stdout
+    version = run_console_script("--version", cwd=tmp_path)
+    assert version.returncode == 0 and version.stdout.startswith("calib ")
+
+
+def test_usage_errors_exit_2_without_traceback(tmp_path):
+    done = run_console_script("ft-matrix", "--loads", "x.csv", cwd=tmp_path)  # --raw missing
+    assert done.returncode == 2 and "Traceback" not in done.stderr and "--raw" in done.stderr
