@@ -1,0 +1,38 @@
+"""Property tests (hypothesis) of the pieces every command relies on."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from calib.firmware import format_calibration_dat, format_matrix_txt, parse_calibration_dat, parse_matrix_txt, quantize
+from calib.parts import decade_values, snap
+
+entries = st.floats(min_value=-0.05, max_value=0.05, allow_nan=False, allow_subnormal=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(arrays(np.float64, (6, 6), elements=entries).filter(lambda m: np.all(np.abs(m).sum(axis=1) > 1e-6)))
+def test_quantised_rows_never_overflow_and_files_round_trip(matrix):
+    firmware = quantize(matrix)
+    assert np.all(firmware.row_abs_sum <= 32767)
+    assert np.all((1 <= firmware.full_scale) & (firmware.full_scale <= 65535))
+    assert np.all(np.abs(firmware.matrix - matrix) <= 0.5 * firmware.full_scale[:, None] / 32768**2 + 1e-18)
+    back = parse_matrix_txt(format_matrix_txt(firmware), "matrix_X.txt")
+    assert np.array_equal(back.q, firmware.q) and np.array_equal(back.full_scale, firmware.full_scale)
+    dat = parse_calibration_dat(format_calibration_dat(firmware, "X"), "x.dat")
+    assert np.array_equal(dat.q, firmware.q) and np.array_equal(dat.full_scale, firmware.full_scale)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(min_value=1e-2, max_value=1e8), st.sampled_from(["E24", "E48", "E96", "E192"]))
+def test_snapping_returns_a_catalogue_value_no_farther_than_half_a_step(value, series):
+    snapped = snap(value, series)
+    mantissa = snapped / 10 ** np.floor(np.log10(snapped) + 1e-12)
+    assert np.isclose(mantissa, decade_values(series)).any()
+    # The widest step of the series on a log scale bounds the snapping error.
+    values = decade_values(series)
+    widest = np.max(np.diff(np.log(np.append(values, 10.0))))
+    assert abs(np.log(snapped / value)) <= widest / 2 + 1e-9
