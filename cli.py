@@ -205,14 +205,9 @@ def truss_loads(
     out: Optional[Path] = typer.Option(None, "--out", help="Loads CSV to write (default: print to stdout)."),
 ) -> None:
     """Compute the load of every truss case (F = m g u, T = p x F) as a loads CSV."""
-    from calib.procedures import Outcome
     from calib.procedures.ft_matrix import run_truss_loads
 
-    def action() -> Outcome:
-        text, path = run_truss_loads(truss, out)
-        return Outcome(exit_code=0, lines=(f"wrote {path}",) if path else (text.rstrip("\n"),))
-
-    _run(action)
+    _run(lambda: run_truss_loads(truss, out))
 
 
 @simulate_app.command("ft")
@@ -274,16 +269,9 @@ def firmware_show(
     json_output: bool = typer.Option(False, "--json", help="Print JSON instead of text."),
 ) -> None:
     """Print the physical matrix, the full scales and whether any row can overflow (exit 1 if so)."""
-    from calib.io import dumps_json
-    from calib.procedures import Outcome
     from calib.procedures.ft_matrix import show_firmware
 
-    def action() -> Outcome:
-        firmware, lines = show_firmware(file)
-        code = 1 if firmware.overflow_rows.size else 0
-        return Outcome(exit_code=code, lines=(dumps_json(firmware.summary()).rstrip("\n"),) if json_output else tuple(lines))
-
-    _run(action)
+    _run(lambda: show_firmware(file, as_json=json_output))
 
 
 def main() -> None:

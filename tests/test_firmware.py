@@ -133,6 +133,11 @@ def test_firmware_show_prints_a_real_file(run_cli):
     assert result.exit_code == 0, result.output
     assert "no row can overflow" in result.stdout
     assert "FS" in result.stdout
+    import json
+
+    document = json.loads(run_cli("firmware", "show", REAL_FILES[0], "--json").stdout)
+    assert document["overflow_rows"] == [] and len(document["full_scale"]) == 6
+    np.testing.assert_allclose(document["matrix"], read_firmware_file(REAL_FILES[0]).matrix)
 
 
 def test_firmware_show_exits_1_on_an_overflowing_file(run_cli, tmp_path):

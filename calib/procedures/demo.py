@@ -35,7 +35,7 @@ def run_demo(out_dir: Path = Path("reports")) -> Outcome:
     lines: list[str] = []
 
     loads_path = out_dir / "truss" / "loads.csv"
-    run_truss_loads(data / "ft" / "truss_icub_v3.yaml", loads_path)
+    run_truss_loads(data / "ft" / "truss_icub_v3.yaml", loads_path)  # writes the file
     lines.append(f"truss-loads: wrote {loads_path} from truss_icub_v3.yaml")
     ft = run_ft_matrix(loads_path, data / "ft" / "raw.csv", serial="SN000", out_dir=out_dir / "ft-matrix")
     outcomes.append(("ft-matrix", ft))

@@ -357,8 +357,8 @@ def _write_report(fit, means, firmware, checks, quantization_rms, prior_summary,
     return render_report(doc, out_dir)
 
 
-def run_truss_loads(truss_path: Path, out_path: Path | None) -> tuple[str, Path | None]:
-    """Loads CSV text for a truss file; written to `out_path` when given."""
+def run_truss_loads(truss_path: Path, out_path: Path | None) -> Outcome:
+    """Loads CSV of a truss file: written to `out_path` when given, else printed."""
     truss_path = Path(truss_path)
     if out_path is not None:
         prepare_output_file(Path(out_path), [truss_path])
@@ -366,7 +366,8 @@ def run_truss_loads(truss_path: Path, out_path: Path | None) -> tuple[str, Path 
     text = frame.to_csv(index=False, lineterminator="\n")
     if out_path is not None:
         write_text_atomic(Path(out_path), text)
-    return text, out_path
+        return Outcome(exit_code=0, lines=(f"wrote {out_path}",))
+    return Outcome(exit_code=0, lines=(text.rstrip("\n"),))
 
 
 def run_simulate_ft(
@@ -414,9 +415,17 @@ def default_truss_path() -> Path:
     return datasets_dir() / "ft" / "truss_icub_v3.yaml"
 
 
-def show_firmware(path: Path) -> tuple[FirmwareMatrix, list[str]]:
-    """Read a firmware file and describe it: physical matrix, full scales, overflow."""
+def show_firmware(path: Path, as_json: bool = False) -> Outcome:
+    """Read a firmware file and describe it: physical matrix, full scales, overflow.
+
+    Exit code 1 when some row can overflow the board's accumulator.
+    """
+    from ..io import dumps_json
+
     firmware = read_firmware_file(Path(path))
+    code = 1 if firmware.overflow_rows.size else 0
+    if as_json:
+        return Outcome(exit_code=code, lines=(dumps_json(firmware.summary()).rstrip("\n"),))
     lines = [
         f"{Path(path).name}: serial {firmware.serial or 'unknown'}"
         + (f", file version {firmware.file_version}" if firmware.file_version else "")
@@ -432,4 +441,4 @@ def show_firmware(path: Path) -> tuple[FirmwareMatrix, list[str]]:
         lines.append("OVERFLOW possible in row(s): " + ", ".join(AXES[i] for i in overflow) + " (sum |q| > 32767)")
     else:
         lines.append("no row can overflow (every sum |q| <= 32767)")
-    return firmware, lines
+    return Outcome(exit_code=code, lines=tuple(lines))
