@@ -280,8 +280,7 @@ class SensorLoad:
                                      None if payload_masses is None else payload_masses[k : k + WRENCH_CHUNK_ROWS])
                 for k in range(0, q_rad.shape[0], WRENCH_CHUNK_ROWS)])
         n = q_rad.shape[0]
-        rotations, translations = batch_joint_placements(self.arm, q_rad)
-        column = {j: j for j in range(rotations.shape[1])}
+        rotations, translations = batch_joint_placements(self.arm, q_rad)  # indexed by joint id
         frame = self.arm.model.frames[self.sensor_frame_id]
         parent = frame.parentJoint
         sensor_rotation = rotations[:, parent] @ frame.placement.rotation
@@ -290,8 +289,8 @@ class SensorLoad:
         moment = np.zeros((n, 3))  # sum m_i p_i in the world frame
 
         def accumulate(point: PointMass, rows: np.ndarray | slice):
-            c = column[point.joint_id]
-            world = np.einsum("nij,j->ni", rotations[rows, c], point.position_m) + translations[rows, c]
+            j = point.joint_id
+            world = np.einsum("nij,j->ni", rotations[rows, j], point.position_m) + translations[rows, j]
             mass[rows] += point.mass_kg
             moment[rows] += point.mass_kg * world
 

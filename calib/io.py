@@ -234,10 +234,8 @@ def atomic_output(path: Path) -> Iterator[BinaryIO]:
         os.chmod(tmp_name, _default_file_mode())  # mkstemp creates 0600
         os.replace(tmp_name, path)
     except BaseException as exc:
-        try:
+        with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp_name)
-        except FileNotFoundError:
-            pass
         if isinstance(exc, OSError):
             raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
         raise

@@ -270,7 +270,6 @@ class SolverInfo:
 
 
 def fit_resistors(
-    temperature_c: np.ndarray,
     r_a_ohm: np.ndarray,
     r_b_ohm: np.ndarray,
     a_is_upper: bool,
@@ -387,10 +386,6 @@ class ChannelResult:
     load_drift_per_c: float | None = None
     sensitivity_uv_per_v_per_unit: float | None = None
 
-    @property
-    def gauges_ok(self) -> bool:
-        return all(g.ok for g in self.gauges)
-
     def summary(self) -> dict:
         return {
             "sensor": self.sensor,
@@ -477,7 +472,7 @@ def compensate_channel(
         return bridge_output(arm, r_b) if a_is_upper else bridge_output(r_b, arm)
 
     closed = closed_form(a, b, spec.topology, spec.objective)
-    rs, gp, solver = fit_resistors(t, r_a, r_b, a_is_upper, spec.topology, spec.objective, closed)
+    rs, gp, solver = fit_resistors(r_a, r_b, a_is_upper, spec.topology, spec.objective, closed)
     feasible, reason, alternative = closed.feasible, closed.reason, ""
     rs_series = snap(rs, spec.series) if spec.series != "none" else rs
     rp = None if gp == 0 else 1.0 / gp

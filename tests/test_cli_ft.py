@@ -13,7 +13,7 @@ from calib import AXES, CHANNELS
 
 
 @pytest.fixture
-def data(sim_ft_dir, tmp_path):
+def data(sim_ft_dir):
     """Fresh copies of the simulated loads and raw frames for a test to spoil."""
     loads = pd.read_csv(sim_ft_dir / "loads.csv", dtype={"case": str})
     raw = pd.read_csv(sim_ft_dir / "raw.csv", dtype={"case": str})

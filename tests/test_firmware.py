@@ -112,7 +112,7 @@ def test_overflowing_file_is_detected():
 
 @needs_shared
 @pytest.mark.parametrize("path", REAL_FILES, ids=lambda p: p.name)
-def test_real_icub_files_are_read_and_requantised_identically(path, tmp_path):
+def test_real_icub_files_are_read_and_requantised_identically(path):
     firmware = read_firmware_file(path)
     assert firmware.gain == 1
     assert firmware.overflow_rows.size == 0

@@ -59,7 +59,7 @@ def test_closed_form_and_least_squares_agree_for_linear_gauges(topology):
     b = _linear_gauge("b", 990.0, 0.0080)
     closed = closed_form(a, b, topology, "match")
     assert closed.feasible
-    rs, gp, info = fit_resistors(SET_POINTS, a.resistance_ohm, b.resistance_ohm, True, topology, "match", closed)
+    rs, gp, info = fit_resistors(a.resistance_ohm, b.resistance_ohm, True, topology, "match", closed)
     assert info.status > 0
     arm_cf = effective_resistance(a.resistance_ohm, closed.rs_ohm, closed.gp_siemens, topology)
     arm_ls = effective_resistance(a.resistance_ohm, rs, gp, topology)
@@ -137,7 +137,7 @@ def test_span_factor_and_power_follow_from_the_circuit():
     assert result.power_rp_w == pytest.approx(np.max(v_parallel**2 / result.rp_series_ohm), rel=1e-9)
 
 
-def _parameter_std(t, r_a, r_b, rs, gp, noise_ohm):
+def _parameter_std(r_a, gp, noise_ohm):
     """Standard errors of (Rs, Gp) from the noise of both gauges' readings (Gauss-Newton).
 
     Residual e = Reff(R_A) - R_B; its noise is noise (1 + (dReff/dR_A)^2)^1/2 with
@@ -178,9 +178,8 @@ def test_recovery_of_the_simulated_truth():
                                        infer_legs(g.temperature_c.to_numpy())) for n, g in g_clean.items()}
             true_result = compensate_channel("s", "c", clean_fits["sg1"], clean_fits["sg2"], CompensationSpec(series="none"))
             assert true_result.compensated_gauge == result.compensated_gauge
-            a, b = fits[result.compensated_gauge], fits[result.reference_gauge]
-            rs_std, gp_std = _parameter_std(a.temperature_c, a.resistance_ohm, b.resistance_ohm, result.rs_ohm,
-                                            1 / result.rp_ohm, noise)
+            a = fits[result.compensated_gauge]
+            rs_std, gp_std = _parameter_std(a.resistance_ohm, 1 / result.rp_ohm, noise)
             assert result.rs_ohm == pytest.approx(true_result.rs_ohm, abs=5 * rs_std)
             assert 1 / result.rp_ohm == pytest.approx(1 / true_result.rp_ohm, abs=5 * gp_std)
             assert abs(result.drift_after) < 0.01 * abs(result.drift_before)
