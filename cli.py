@@ -23,7 +23,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 simulate_app = typer.Typer(help="Write synthetic datasets with known ground truth.", no_args_is_help=True)
-firmware_app = typer.Typer(help="Read iCub strain-board calibration files.", no_args_is_help=True)
+firmware_app = typer.Typer(help="Read and compare iCub strain-board calibration files.", no_args_is_help=True)
 app.add_typer(simulate_app, name="simulate")
 app.add_typer(firmware_app, name="firmware")
 
@@ -59,25 +59,34 @@ def demo(out: Path = typer.Option(Path("reports"), "--out", help="Folder for the
 
 @app.command("ft-matrix")
 def ft_matrix(
-    loads: Path = typer.Option(..., "--loads", help="Loads CSV/Parquet: case, fx, fy, fz, tx, ty, tz [N, N m], optional weight."),
-    raw: Path = typer.Option(..., "--raw", help="Raw CSV/Parquet: case, ch0..ch5 (ADC counts), one row per sample; case 'tare' = unloaded."),
+    loads: Optional[Path] = typer.Option(None, "--loads", help="Loads CSV/Parquet: case, fx, fy, fz, tx, ty, tz (N, N m), optional weight."),
+    raw: Optional[Path] = typer.Option(None, "--raw", help="Raw CSV/Parquet: case, ch0..ch5 (signed ADC counts) [, group], one row per sample; case 'tare' = unloaded."),
+    truss: Optional[Path] = typer.Option(None, "--truss", help="Truss YAML giving the loads (instead of --loads) and the archive layout (default with --workbench: the shipped iCub V3 cross)."),
+    workbench: Optional[Path] = typer.Option(None, "--workbench", help="Workbench acquisition folder: output1.dat, output3.dat .. output88.dat, each starting with its own tare."),
+    block_samples: int = typer.Option(1000, "--block-samples", help="Samples per block in the workbench files."),
     offset: Optional[str] = typer.Option(None, "--offset", help="tare | fit | none (default: tare when tare rows exist, else fit)."),
-    serial: Optional[str] = typer.Option(None, "--serial", help="Sensor serial, used in the firmware file names."),
-    prior: Optional[Path] = typer.Option(None, "--prior", help="Existing firmware matrix (.txt or .dat) to compare with."),
+    serial: Optional[str] = typer.Option(None, "--serial", help="Sensor serial, used in the firmware file names (default: the register file's)."),
+    prior: Optional[Path] = typer.Option(None, "--prior", help="The sensor's current firmware file (.txt or .dat) to compare with; a .dat also gives the registers of the new .dat."),
+    amplifier_registers: Optional[Path] = typer.Option(None, "--amplifier-registers", help="The sensor's calibrationData<SN>.dat whose amplifier registers (or DAC offsets) and tare the new .dat keeps."),
     out: Path = typer.Option(Path("reports/ft-matrix"), "--out", help="Output folder."),
-    allow_saturated: bool = typer.Option(False, "--allow-saturated", help="Use samples at the ADC rails."),
+    allow_saturated: bool = typer.Option(False, "--allow-saturated", help="Use saturated samples (ADC rails; outside 1000..64000 for the workbench archive)."),
     max_residual_pct: float = typer.Option(1.0, "--max-residual-pct", help="Pass limit: residual RMS per component, % of its applied range."),
     max_loo_pct: float = typer.Option(2.0, "--max-loo-pct", help="Pass limit: leave-one-out RMS per component, % of its range."),
-    min_effective_bits: float = typer.Option(12.0, "--min-effective-bits", help="Pass limit: effective ADC resolution per channel."),
+    max_quantization_pct: float = typer.Option(0.1, "--max-quantization-pct", help="Pass limit: extra RMS error of the Q1.15 firmware matrix, % of range (or the residual RMS if larger)."),
+    min_effective_bits: float = typer.Option(12.0, "--min-effective-bits", help="Pass limit: effective ADC resolution per channel (bits)."),
+    write_firmware_on_fail: bool = typer.Option(False, "--write-firmware-on-fail", help="Write the firmware files even when a check fails."),
     no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html (batch use)."),
 ) -> None:
     """Compute the 6x6 FT calibration matrix from truss load cases and write the iCub firmware files."""
     from calib.ft import FTLimits
     from calib.procedures.ft_matrix import run_ft_matrix
 
-    limits = FTLimits(max_residual_pct=max_residual_pct, max_loo_pct=max_loo_pct, min_effective_bits=min_effective_bits)
-    _run(lambda: run_ft_matrix(loads, raw, offset=offset, serial=serial, prior_path=prior, out_dir=out,
-                               allow_saturated=allow_saturated, limits=limits, write_report=not no_report))
+    limits = FTLimits(max_residual_pct=max_residual_pct, max_loo_pct=max_loo_pct, min_effective_bits=min_effective_bits,
+                      max_quantization_pct=max_quantization_pct)
+    _run(lambda: run_ft_matrix(loads, raw, truss_path=truss, workbench_dir=workbench, block_samples=block_samples,
+                               offset=offset, serial=serial, prior_path=prior, registers_path=amplifier_registers,
+                               out_dir=out, allow_saturated=allow_saturated, limits=limits,
+                               write_report=not no_report, write_firmware_on_fail=write_firmware_on_fail))
 
 
 @app.command("fit-temperature")
@@ -186,6 +195,8 @@ def ft_insitu(
     noise_correction: bool = typer.Option(True, "--noise-correction/--no-noise-correction",
                                           help="Correct the fit for the noise of the raw counts (errors in variables)."),
     serial: Optional[str] = typer.Option(None, "--serial", help="Sensor serial, used in the firmware file names."),
+    amplifier_registers: Optional[Path] = typer.Option(None, "--amplifier-registers", help="The sensor's calibrationData<SN>.dat whose registers and tare the new .dat keeps (when --prior is a .txt)."),
+    write_firmware_on_fail: bool = typer.Option(False, "--write-firmware-on-fail", help="Write the firmware files even when a check fails."),
     out: Path = typer.Option(Path("reports/ft-insitu"), "--out", help="Output folder."),
     no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html."),
 ) -> None:
@@ -196,7 +207,8 @@ def ft_insitu(
                             evaluate_only=evaluate_only, tolerance_n=tolerance_n, tolerance_nm=tolerance_nm, t0_c=t0,
                             allow_saturated=allow_saturated, noise_correction=noise_correction)
     _run(lambda: run_ft_insitu(log, prior, model=model, urdf=urdf, side=side, gravity=gravity, payloads_path=payloads,
-                               options=options, serial=serial, out_dir=out, write_report=not no_report))
+                               options=options, serial=serial, registers_path=amplifier_registers, out_dir=out,
+                               write_report=not no_report, write_firmware_on_fail=write_firmware_on_fail))
 
 
 @app.command("truss-loads")
@@ -217,11 +229,13 @@ def simulate_ft(
     samples_per_case: int = typer.Option(1000, "--samples-per-case", help="ADC samples per case (and in the tare block)."),
     noise_lsb: float = typer.Option(4.0, "--noise-lsb", help="Gaussian noise RMS in ADC counts."),
     truss: Optional[Path] = typer.Option(None, "--truss", help="Truss YAML (default: the shipped iCub V3 cross)."),
+    workbench: bool = typer.Option(False, "--workbench", help="Write the workbench acquisition archive (output*.dat, a tare per file) instead of raw.csv."),
 ) -> None:
     """Synthetic truss calibration from a known three-spoke sensor matrix and offset."""
     from calib.procedures.ft_matrix import run_simulate_ft
 
-    _run(lambda: run_simulate_ft(out, seed=seed, samples_per_case=samples_per_case, noise_lsb=noise_lsb, truss_path=truss))
+    _run(lambda: run_simulate_ft(out, seed=seed, samples_per_case=samples_per_case, noise_lsb=noise_lsb, truss_path=truss,
+                                 workbench=workbench))
 
 
 @simulate_app.command("thermal")
@@ -268,10 +282,22 @@ def firmware_show(
     file: Path = typer.Argument(..., help="matrix_<SERIAL>.txt or calibrationData<SERIAL>.dat"),
     json_output: bool = typer.Option(False, "--json", help="Print JSON instead of text."),
 ) -> None:
-    """Print the physical matrix, the full scales and whether any row can overflow (exit 1 if so)."""
-    from calib.procedures.ft_matrix import show_firmware
+    """Print the physical matrix, the full scales and each row's overflow verdict (exit 1 if one can overflow)."""
+    from calib.procedures.firmware import show_firmware
 
     _run(lambda: show_firmware(file, as_json=json_output))
+
+
+@firmware_app.command("compare")
+def firmware_compare(
+    a: Path = typer.Argument(..., help="First firmware file (.txt or .dat), e.g. the file you flashed."),
+    b: Path = typer.Argument(..., help="Second firmware file, e.g. what was read back from the board."),
+    json_output: bool = typer.Option(False, "--json", help="Print JSON instead of text."),
+) -> None:
+    """Compare two firmware files entry by entry (exit 0 equal, 1 different)."""
+    from calib.procedures.firmware import compare_firmware_files
+
+    _run(lambda: compare_firmware_files(a, b, as_json=json_output))
 
 
 def main() -> None:

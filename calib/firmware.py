@@ -1,53 +1,109 @@
 """iCub strain-board calibration files (domain.md section 4, *iCub tools*).
 
-The board computes per axis i, in fixed point, count_i = sum_j q_ij v_j / 32768 with
-q_ij a signed Q1.15 coefficient, and the host driver converts with
-f_i = count_i FS_i / 32768, FS_i the integer full scale (N or N m). Hence
+The board computes per axis i, in fixed point, count_i = sum_j q_ij x_j / 32768 with
+q_ij a signed Q1.15 coefficient and x_j = adc_j - 32768 - tare_j the channel's signed
+reading, and the host driver converts with f_i = count_i FS_i / 32768, FS_i the integer
+full scale (N or N m). Hence
 
     C_ij = q_ij FS_i / 32768^2.
 
-This module writes and reads with exactly that convention (the driver's, 32768; the
-public MATLAB tool uses 32767 in one place, a difference of at most one count).
-No output can overflow iff sum_j |q_ij| <= 32767 for every row, so FS_i is chosen as the
-smallest integer for which the rounded coefficients satisfy that (smallest FS = finest
+Writing: FS_i is the smallest integer for which the rounded coefficients satisfy
+sum_j |q_ij| <= 32767 (no output can overflow, whatever the input; smallest FS = finest
 resolution), and must fit 16 bits (1..65535).
+
+Reading: files in service are not all of that form. The public MATLAB tool chooses
+FS_i = ceil(32767 sum_j |C_ij|) (C per count/32767), which leaves rows at sum |q| =
+32768..32769; the strain2 firmware converts only samples with every channel within
+1000..64000 (|adc - 32768| <= 31768), so with no tare a row cannot overflow while
+sum |q| <= 32767 * 32768 / 31768 = 33798. Each row gets one of three verdicts (see
+:func:`row_verdicts`); only "can overflow" is a defect.
 
 Files:
 - ``matrix_<SERIAL>.txt``: 36 lines of q_ij (row-major) as upper-case 16-bit
   two's-complement hex without leading zeros, a line ``1`` (matrix gain), 6 lines of
-  full scales in decimal. Written with CRLF like the MATLAB tool; LF is read too.
+  full scales in decimal. Written with CRLF like the MATLAB tool; LF, lower-case hex and
+  trailing blank lines are read too, and the MATLAB tool's token ``10000`` (its
+  conversion of a tiny negative coefficient) is read as the 0x0000 the updater sends.
 - ``calibrationData<SERIAL>.dat`` (firmware updater): header lines followed by values,
   version 3 for strain2 boards (amplifier registers) and version 2 for strain1 (DAC
-  offsets); LF endings.
+  offsets); LF endings. A .dat is written only with the registers (or offsets) and tare
+  read from the sensor's own .dat: invented registers would reprogram the amplifiers.
 """
 
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .errors import InputFileError, DataError, OptionError
+from . import AXES, CHANNELS
+from .errors import DataError, InputFileError, OptionError
 
 Q15 = 32768
 Q15_ROW_LIMIT = 32767
 FULL_SCALE_MAX = 65535
+ADC_MID = 32768
+UNSATURATED_MIN, UNSATURATED_MAX = 1000, 64000  # strain2 raw range it converts (unsigned counts)
 SERIAL_PATTERN = re.compile(r"^[A-Za-z0-9_.-]{1,32}$")
 DEFAULT_SERIAL = "UNKNOWN"
+MAX_FILE_BYTES = 64 * 1024  # a real file is under 1 KiB
+BOARD_TYPES = {3: "strain2"}  # file version -> the board type it must name
+DAC_OFFSET_MAX = 0x3FF
+
+SAFE_ANY_INPUT = "safe for any input"
+SAFE_UNSATURATED = "safe within the unsaturated input range"
+CAN_OVERFLOW = "can overflow"
+VERDICT_KEYS = {SAFE_ANY_INPUT: "safe_any_input", SAFE_UNSATURATED: "safe_unsaturated", CAN_OVERFLOW: "can_overflow"}
+
+_HEX16 = re.compile(r"^[0-9A-Fa-f]{1,4}$")
+_REGISTER = re.compile(r"^0x[0-9A-Fa-f]{1,2}$")
+_DECIMAL = re.compile(r"^[+-]?[0-9]{1,10}$")
+MATLAB_TOKEN = "10000"
 
 
 def check_serial(serial: str) -> str:
     """Serial numbers become file names: letters, digits, '_', '-', '.' only."""
     if not SERIAL_PATTERN.match(serial) or serial in (".", ".."):
-        raise OptionError(f"serial '{serial}' is not usable in a file name; use letters, digits, '_', '-' or '.'")
+        raise OptionError(f"serial '{serial}' is not usable in a file name; use 1 to 32 letters, digits, '_', '-' or '.'")
     return serial
+
+
+def entry_name(row: int, channel: int) -> str:
+    """'fy/ch1': the label of coefficient q[row, channel]."""
+    return f"{AXES[row]}/{CHANNELS[channel]}"
+
+
+def _max_deviation(tare: np.ndarray | None, low: int, high: int) -> np.ndarray:
+    """Largest |x_j| = |adc_j - 32768 - tare_j| over adc_j in low..high (unsigned counts)."""
+    t = np.zeros(6, dtype=np.int64) if tare is None else np.asarray(tare, dtype=np.int64)
+    return np.maximum(np.abs(low - ADC_MID - t), np.abs(high - ADC_MID - t))
+
+
+def row_verdicts(q: np.ndarray, tare: np.ndarray | None = None) -> list[str]:
+    """Overflow verdict of each row of a Q1.15 matrix (domain.md section 4).
+
+    The board's output count_i = sum_j q_ij x_j / 32768 fits 16 bits for every input
+    when sum_j |q_ij| max|x_j| <= 32767 * 32768, max|x_j| taken over all ADC values
+    (0..65535) or over the range the strain2 firmware converts (1000..64000). With no
+    tare these are sum |q| <= 32767 and sum |q| <= 33798. Exact integer arithmetic.
+    """
+    q = np.abs(np.asarray(q, dtype=np.int64))
+    limit = Q15_ROW_LIMIT * Q15
+    any_input = q @ _max_deviation(tare, 0, 0xFFFF)
+    unsaturated = q @ _max_deviation(tare, UNSATURATED_MIN, UNSATURATED_MAX)
+    return [SAFE_ANY_INPUT if a <= limit else SAFE_UNSATURATED if u <= limit else CAN_OVERFLOW
+            for a, u in zip(any_input, unsaturated)]
 
 
 @dataclass(frozen=True)
 class FirmwareMatrix:
-    """A calibration as the board stores it: Q1.15 integers and integer full scales."""
+    """A calibration as the board stores it: Q1.15 integers and integer full scales.
+
+    `warnings` are what reading the file noticed without refusing it (each names its
+    line); `source` is the file it was read from.
+    """
 
     q: np.ndarray  # (6, 6) int64, each in [-32768, 32767]
     full_scale: np.ndarray  # (6,) int64, 1..65535
@@ -58,10 +114,16 @@ class FirmwareMatrix:
     tare: np.ndarray | None = None
     amplifier_registers: np.ndarray | None = None  # (6, 6) bytes (strain2)
     dac_offsets: np.ndarray | None = None  # (6,) (strain1)
+    warnings: tuple[str, ...] = field(default=())
+    source: str | None = None
+
+    @property
+    def kind(self) -> str:
+        return "dat" if self.file_version is not None else "txt"
 
     @property
     def matrix(self) -> np.ndarray:
-        """Physical matrix C (N or N m per count): q_ij FS_i / 32768^2."""
+        """Physical matrix C (N or N m per count): q_ij FS_i / 32768^2 (the gain is not used)."""
         return self.q.astype(float) * self.full_scale.astype(float)[:, None] / float(Q15) ** 2
 
     @property
@@ -69,17 +131,43 @@ class FirmwareMatrix:
         return np.abs(self.q).sum(axis=1)
 
     @property
+    def verdicts(self) -> list[str]:
+        return row_verdicts(self.q, self.tare)
+
+    @property
     def overflow_rows(self) -> np.ndarray:
-        """Rows whose output can overflow the board's 16-bit accumulator."""
-        return np.flatnonzero(self.row_abs_sum > Q15_ROW_LIMIT)
+        """Rows whose output can overflow the board's 16-bit output within its input range."""
+        return np.array([i for i, v in enumerate(self.verdicts) if v == CAN_OVERFLOW], dtype=np.int64)
 
     @property
     def resolution(self) -> np.ndarray:
         """One output count of axis i, FS_i / 32768 (N or N m)."""
         return self.full_scale.astype(float) / Q15
 
+    def notes(self) -> list[str]:
+        """What a reader should know about this file beyond the numbers."""
+        notes = list(self.warnings)
+        verdicts = self.verdicts
+        unsaturated = [AXES[i] for i, v in enumerate(verdicts) if v == SAFE_UNSATURATED]
+        if unsaturated:
+            sums = ", ".join(f"{AXES[i]} {int(self.row_abs_sum[i])}" for i, v in enumerate(verdicts) if v == SAFE_UNSATURATED)
+            matlab = all(32768 <= self.row_abs_sum[i] <= 32769 for i, v in enumerate(verdicts) if v == SAFE_UNSATURATED)
+            notes.append(
+                f"row(s) {', '.join(unsaturated)} have sum |q| above 32767 ({sums}): safe, because the strain2 "
+                "firmware converts only inputs within 1000..64000"
+                + (" (rows at 32768..32769 are the signature of the reference MATLAB tool, "
+                   "FS = ceil(32767 sum |C|); such files are in service)" if matlab else "")
+            )
+        if self.gain != 1:
+            notes.append(f"matrix gain {self.gain}: the iCub driver ignores the gain; the physical matrix above does not use it")
+        if self.tare is not None and np.any(self.tare != 0):
+            notes.append("overflow verdicts account for the file's tare")
+        return notes
+
     def summary(self) -> dict:
+        verdicts = self.verdicts
         return {
+            "file": self.source,
             "serial": self.serial,
             "file_version": self.file_version,
             "board_type": self.board_type,
@@ -88,7 +176,12 @@ class FirmwareMatrix:
             "full_scale": self.full_scale.tolist(),
             "matrix": self.matrix.tolist(),
             "row_abs_sum": self.row_abs_sum.tolist(),
+            "row_verdict": [VERDICT_KEYS[v] for v in verdicts],
             "overflow_rows": self.overflow_rows.tolist(),
+            "tare": None if self.tare is None else self.tare.tolist(),
+            "amplifier_registers": None if self.amplifier_registers is None else self.amplifier_registers.tolist(),
+            "dac_offsets": None if self.dac_offsets is None else self.dac_offsets.tolist(),
+            "notes": self.notes(),
         }
 
 
@@ -99,13 +192,21 @@ def quantize(matrix: np.ndarray, serial: str | None = None) -> FirmwareMatrix:
     raised until the rounded row also satisfies sum_j |q_ij| <= 32767.
     """
     matrix = np.asarray(matrix, dtype=float)
+    if not np.all(np.isfinite(matrix)):
+        raise DataError("the calibration matrix has non-finite entries: no firmware file can hold it")
     row_sum = np.abs(matrix).sum(axis=1)
     q = np.zeros((6, 6), dtype=np.int64)
     full_scale = np.zeros(6, dtype=np.int64)
     for i in range(6):
         if row_sum[i] == 0:
-            raise DataError(f"row {i} of the calibration matrix is all zeros: no full scale can be chosen")
-        fs = max(1, int(np.ceil(float(Q15) ** 2 * row_sum[i] / Q15_ROW_LIMIT - 1e-9)))
+            raise DataError(f"row {AXES[i]} of the calibration matrix is all zeros: no full scale can be chosen")
+        start = float(Q15) ** 2 * row_sum[i] / Q15_ROW_LIMIT
+        if start > FULL_SCALE_MAX:
+            raise DataError(
+                f"row {AXES[i]} of the calibration matrix needs a full scale of {start:.6g}, which does not fit "
+                f"16 bits (max {FULL_SCALE_MAX}): the sensor's counts are too coarse for this range"
+            )
+        fs = max(1, int(np.ceil(start - 1e-9)))
         while True:
             row = np.round(matrix[i] * float(Q15) ** 2 / fs).astype(np.int64)
             if np.abs(row).sum() <= Q15_ROW_LIMIT:
@@ -113,7 +214,7 @@ def quantize(matrix: np.ndarray, serial: str | None = None) -> FirmwareMatrix:
             fs += 1
         if fs > FULL_SCALE_MAX:
             raise DataError(
-                f"row {i} of the calibration matrix needs a full scale of {fs}, which does not fit "
+                f"row {AXES[i]} of the calibration matrix needs a full scale of {fs}, which does not fit "
                 f"16 bits (max {FULL_SCALE_MAX}): the sensor's counts are too coarse for this range"
             )
         q[i], full_scale[i] = row, fs
@@ -128,134 +229,325 @@ def _from_u16(value: int) -> int:
     return value - 0x10000 if value >= 0x8000 else value
 
 
+def hex16(value: int) -> str:
+    """A coefficient as the matrix file writes it: 16-bit two's complement, upper case."""
+    return f"{_to_u16(value):X}"
+
+
 def format_matrix_txt(firmware: FirmwareMatrix) -> str:
     """Text of ``matrix_<SERIAL>.txt`` with LF line ends (write it with CRLF)."""
-    lines = [f"{_to_u16(v):X}" for v in firmware.q.ravel()]
+    lines = [hex16(v) for v in firmware.q.ravel()]
     lines.append(str(firmware.gain))
     lines.extend(str(int(v)) for v in firmware.full_scale)
     return "\n".join(lines) + "\n"
 
 
-def format_calibration_dat(
-    firmware: FirmwareMatrix,
-    serial: str,
-    amplifier_registers: np.ndarray | None = None,
-    tare: np.ndarray | None = None,
-) -> str:
-    """Text of ``calibrationData<SERIAL>.dat``, version 3 (strain2)."""
-    registers = np.zeros((6, 6), dtype=int) if amplifier_registers is None else np.asarray(amplifier_registers, dtype=int)
-    tare = np.zeros(6, dtype=int) if tare is None else np.asarray(tare, dtype=int)
-    lines = ["File version:", "3", "Board type:", "strain2", "Serial number:", serial, "Amplifier registers:"]
-    lines += [" ".join(f"0x{int(b):02x}" for b in row) for row in registers]
+def format_calibration_dat(firmware: FirmwareMatrix, serial: str, board: FirmwareMatrix) -> str:
+    """Text of ``calibrationData<SERIAL>.dat`` for the new matrix of `firmware`.
+
+    Everything that is not the matrix (file version, board type, amplifier registers or
+    DAC offsets, tare) is copied from `board`, the sensor's own .dat as read by
+    :func:`read_firmware_file`: calib never writes register values it did not read.
+    """
+    if board.file_version not in (2, 3):
+        raise OptionError(f"{board.source or 'the register file'} is not a calibrationData .dat file: "
+                          "the amplifier registers can only come from the sensor's own .dat")
+    lines = ["File version:", str(board.file_version)]
+    if board.file_version == 3:
+        lines += ["Board type:", str(board.board_type), "Serial number:", serial, "Amplifier registers:"]
+        lines += [" ".join(f"0x{int(b):02x}" for b in row) for row in board.amplifier_registers]
+    else:
+        lines += ["Serial number:", serial, "Offsets:"]
+        lines += [str(int(v)) for v in board.dac_offsets]
     lines.append("Calibration matrix:")
     lines += [f"{_to_u16(v):x}" for v in firmware.q.ravel()]
     lines += ["Matrix gain:", str(firmware.gain), "Tare:"]
-    lines += [str(int(v)) for v in tare]
+    lines += [str(int(v)) for v in board.tare]
     lines.append("Full scale values:")
     lines += [str(int(v)) for v in firmware.full_scale]
     return "\n".join(lines) + "\n"
 
 
-def _hex16(token: str, path: Path, line: int) -> int:
-    try:
-        value = int(token, 16)
-    except ValueError:
-        raise InputFileError(f"firmware file {path}, line {line}: '{token}' is not a hexadecimal number") from None
-    if not 0 <= value <= 0xFFFF:
-        raise InputFileError(f"firmware file {path}, line {line}: '{token}' does not fit 16 bits")
-    return _from_u16(value)
+@dataclass(frozen=True)
+class FirmwareFiles:
+    """The firmware files of a new matrix: name -> (text, newline), and what was not written."""
+
+    files: dict[str, tuple[str, str]]
+    withheld: tuple[str, ...]
+
+    def names(self) -> list[str]:
+        return list(self.files)
 
 
-def _decimal(token: str, path: Path, line: int) -> int:
-    try:
-        return int(token)
-    except ValueError:
-        raise InputFileError(f"firmware file {path}, line {line}: '{token}' is not a whole number") from None
+def firmware_files(firmware: FirmwareMatrix, serial: str, board: FirmwareMatrix | None,
+                   withhold_reason: str | None = None) -> FirmwareFiles:
+    """`matrix_<SERIAL>.txt` always and `calibrationData<SERIAL>.dat` when `board` (the
+    sensor's own .dat) gives its registers; nothing when `withhold_reason` is given."""
+    txt, dat = f"matrix_{serial}.txt", f"calibrationData{serial}.dat"
+    if withhold_reason:
+        return FirmwareFiles({}, (f"{txt} and {dat} not written: {withhold_reason}",))
+    files = {txt: (format_matrix_txt(firmware), "\r\n")}
+    withheld: tuple[str, ...] = ()
+    if board is not None and board.file_version in (2, 3):
+        files[dat] = (format_calibration_dat(firmware, serial, board), "\n")
+    else:
+        withheld = (f"{dat} not written: its amplifier registers (strain2) or DAC offsets (strain1) must come from "
+                    "the sensor's own calibrationData .dat (--prior calibrationData<SN>.dat or --amplifier-registers "
+                    "FILE.dat); calib does not invent them",)
+    return FirmwareFiles(files, withheld)
 
 
-def _check_full_scale(full_scale: np.ndarray, path: Path) -> None:
-    bad = [int(v) for v in full_scale if not 0 < v <= FULL_SCALE_MAX]
-    if bad:
-        raise InputFileError(f"firmware file {path}: full scale(s) {bad} outside 1..{FULL_SCALE_MAX}")
+def board_source(prior: FirmwareMatrix | None, registers_path: Path | None) -> FirmwareMatrix | None:
+    """The sensor's own .dat that a new .dat takes its registers and tare from, if any."""
+    if registers_path is not None:
+        board = read_firmware_file(Path(registers_path))
+        if board.kind != "dat":
+            raise OptionError(f"--amplifier-registers {registers_path} is a matrix .txt; give the sensor's "
+                              "calibrationData<SN>.dat, which holds its amplifier registers")
+        return board
+    if prior is not None and prior.kind == "dat":
+        return prior
+    return None
+
+
+def resolve_serial(serial: str | None, board: FirmwareMatrix | None) -> str:
+    """--serial, else the serial of the register file, else UNKNOWN; refuses a register
+    file of another sensor."""
+    if serial is not None:
+        check_serial(serial)
+    if board is not None and board.serial:
+        if serial is not None and serial != board.serial:
+            raise OptionError(
+                f"the amplifier registers come from {board.source} of serial {_shown(board.serial)}, not {serial}: "
+                "give the .dat of this sensor, or the matching --serial")
+        serial = serial or check_serial(board.serial)
+    return serial or DEFAULT_SERIAL
+
+
+
+# --------------------------------------------------------------------------------------
+# reading
+
+
+class _Lines:
+    """The non-blank lines of a file with their 1-based line numbers."""
+
+    def __init__(self, text: str, path: Path):
+        self.path = path
+        self.items = [(k + 1, line.strip()) for k, line in enumerate(text.splitlines()) if line.strip()]
+
+    def error(self, line: int | None, message: str) -> InputFileError:
+        where = f", line {line}" if line is not None else ""
+        return InputFileError(f"firmware file {self.path}{where}: {message}")
+
+
+def _shown(token: str) -> str:
+    from .io import shown
+
+    return shown(token)
+
+
+def _hex16(token: str, lines: _Lines, line: int, warnings: list[str] | None = None) -> int:
+    if warnings is not None and token == MATLAB_TOKEN:
+        warnings.append(f"line {line}: '10000' (0x10000, the MATLAB tool's form of a tiny negative coefficient) "
+                        "read as 0, the low 16 bits the firmware updater sends")
+        return 0
+    if not _HEX16.match(token):
+        raise lines.error(line, f"'{_shown(token)}' is not a 16-bit hexadecimal coefficient (1 to 4 hex digits, no prefix)")
+    return _from_u16(int(token, 16))
+
+
+def _decimal(token: str, lines: _Lines, line: int, what: str) -> int:
+    if not _DECIMAL.match(token):
+        raise lines.error(line, f"{what} '{_shown(token)}' is not a whole number")
+    return int(token)
+
+
+def _check_full_scale(full_scale: np.ndarray, numbers: list[int], lines: _Lines) -> None:
+    for value, line in zip(full_scale, numbers):
+        if not 0 < value <= FULL_SCALE_MAX:
+            raise lines.error(line, f"full scale {int(value)} outside 1..{FULL_SCALE_MAX}")
 
 
 def parse_matrix_txt(text: str, path: Path) -> FirmwareMatrix:
-    lines = [(k + 1, line.strip()) for k, line in enumerate(text.splitlines()) if line.strip()]
-    if len(lines) != 43:
-        raise InputFileError(
-            f"firmware file {path}: expected 43 non-empty lines (36 coefficients, gain, 6 full scales), found {len(lines)}"
-        )
-    q = np.array([_hex16(token, path, n) for n, token in lines[:36]], dtype=np.int64).reshape(6, 6)
-    gain = _decimal(lines[36][1], path, lines[36][0])
-    full_scale = np.array([_decimal(token, path, n) for n, token in lines[37:]], dtype=np.int64)
-    _check_full_scale(full_scale, path)
+    lines = _Lines(text, Path(path))
+    items = lines.items
+    if len(items) != 43:
+        raise lines.error(None, f"expected 43 non-empty lines (36 coefficients, gain, 6 full scales), found {len(items)}")
+    warnings: list[str] = []
+    q = np.array([_hex16(token, lines, n, warnings) for n, token in items[:36]], dtype=np.int64).reshape(6, 6)
+    gain = _decimal(items[36][1], lines, items[36][0], "matrix gain")
+    full_scale = np.array([_decimal(token, lines, n, "full scale") for n, token in items[37:]], dtype=np.int64)
+    _check_full_scale(full_scale, [n for n, _ in items[37:]], lines)
     serial = None
     match = re.match(r"matrix_(.+)\.txt$", Path(path).name)
     if match:
         serial = match.group(1)
-    return FirmwareMatrix(q=q, full_scale=full_scale, gain=gain, serial=serial)
+    return FirmwareMatrix(q=q, full_scale=full_scale, gain=gain, serial=serial, warnings=tuple(warnings),
+                          source=Path(path).name)
 
 
 def parse_calibration_dat(text: str, path: Path) -> FirmwareMatrix:
-    """Read a firmware-updater file, version 2 (strain1) or 3 (strain2)."""
-    lines = [(k + 1, line.strip()) for k, line in enumerate(text.splitlines()) if line.strip()]
+    """Read a firmware-updater file, version 2 (strain1) or 3 (strain2), strictly."""
+    lines = _Lines(text, Path(path))
+    items = lines.items
     position = 0
 
     def take(count: int, header: str) -> list[tuple[int, str]]:
         nonlocal position
-        if position >= len(lines) or lines[position][1] != header:
-            found = lines[position][1] if position < len(lines) else "end of file"
-            where = lines[position][0] if position < len(lines) else len(text.splitlines())
-            raise InputFileError(f"firmware file {path}, line {where}: expected '{header}', found '{found}'")
-        values = lines[position + 1 : position + 1 + count]
+        if position >= len(items) or items[position][1] != header:
+            found = _shown(items[position][1]) if position < len(items) else "end of file"
+            where = items[position][0] if position < len(items) else len(text.splitlines())
+            raise lines.error(where, f"expected '{header}', found '{found}'")
+        values = items[position + 1: position + 1 + count]
         if len(values) < count:
-            raise InputFileError(f"firmware file {path}: section '{header}' has fewer than {count} values")
+            raise lines.error(items[position][0], f"section '{header}' has fewer than {count} values")
+        for n, token in values:
+            if token.endswith(":"):
+                raise lines.error(n, f"section '{header}' has fewer than {count} values (found '{_shown(token)}')")
         position += 1 + count
         return values
 
     n, token = take(1, "File version:")[0]
-    version = _decimal(token, path, n)
+    version = _decimal(token, lines, n, "file version")
     board_type = None
     registers = offsets = None
     if version == 3:
-        board_type = take(1, "Board type:")[0][1]
+        n, board_type = take(1, "Board type:")[0]
+        if board_type != BOARD_TYPES[3]:
+            raise lines.error(n, f"board type '{_shown(board_type)}' with file version 3; the firmware updater "
+                                 f"accepts only '{BOARD_TYPES[3]}'")
         serial = take(1, "Serial number:")[0][1]
         rows = take(6, "Amplifier registers:")
         registers = np.zeros((6, 6), dtype=np.int64)
         for k, (n, row) in enumerate(rows):
             tokens = row.split()
-            if len(tokens) != 6:
-                raise InputFileError(f"firmware file {path}, line {n}: expected six register bytes, found '{row}'")
-            registers[k] = [_hex16(t, path, n) & 0xFF for t in tokens]
+            if len(tokens) != 6 or not all(_REGISTER.match(t) for t in tokens):
+                raise lines.error(n, f"expected six register bytes as 0x00..0xff, found '{_shown(row)}'")
+            registers[k] = [int(t, 16) for t in tokens]
     elif version == 2:
         serial = take(1, "Serial number:")[0][1]
-        offsets = np.array([_decimal(t, path, n) for n, t in take(6, "Offsets:")], dtype=np.int64)
+        offsets = np.array([_decimal(t, lines, n, "DAC offset") for n, t in take(6, "Offsets:")], dtype=np.int64)
+        for value, (n, _) in zip(offsets, items[position - 6: position]):
+            if not 0 <= value <= DAC_OFFSET_MAX:
+                raise lines.error(n, f"DAC offset {int(value)} outside 0..{DAC_OFFSET_MAX}")
     else:
-        raise InputFileError(f"firmware file {path}: unsupported file version {version} (2 and 3 are known)")
-    q = np.array([_hex16(t, path, n) for n, t in take(36, "Calibration matrix:")], dtype=np.int64).reshape(6, 6)
+        raise lines.error(n, f"unsupported file version {version} (2 and 3 are known)")
+    q = np.array([_hex16(t, lines, n) for n, t in take(36, "Calibration matrix:")], dtype=np.int64).reshape(6, 6)
     n, token = take(1, "Matrix gain:")[0]
-    gain = _decimal(token, path, n)
-    tare = np.array([_decimal(t, path, n) for n, t in take(6, "Tare:")], dtype=np.int64)
-    full_scale = np.array([_decimal(t, path, n) for n, t in take(6, "Full scale values:")], dtype=np.int64)
-    _check_full_scale(full_scale, path)
+    gain = _decimal(token, lines, n, "matrix gain")
+    tare_items = take(6, "Tare:")
+    tare = np.array([_decimal(t, lines, n, "tare") for n, t in tare_items], dtype=np.int64)
+    for value, (n, _) in zip(tare, tare_items):
+        if not -32768 <= value <= 32767:
+            raise lines.error(n, f"tare {int(value)} does not fit a signed 16-bit value")
+    fs_items = take(6, "Full scale values:")
+    full_scale = np.array([_decimal(t, lines, n, "full scale") for n, t in fs_items], dtype=np.int64)
+    _check_full_scale(full_scale, [n for n, _ in fs_items], lines)
+    if position < len(items):
+        n, token = items[position]
+        raise lines.error(n, f"unexpected '{_shown(token)}' after the last section (Full scale values)")
     return FirmwareMatrix(
         q=q, full_scale=full_scale, gain=gain, serial=serial, board_type=board_type,
         file_version=version, tare=tare, amplifier_registers=registers, dac_offsets=offsets,
+        source=Path(path).name,
     )
 
 
 def read_firmware_file(path: Path) -> FirmwareMatrix:
     """Read either file format; the content, not the name, decides which."""
+    from .io import read_small_text
+
     path = Path(path)
-    if not path.is_file():
-        raise InputFileError(f"firmware file {path} does not exist")
-    try:
-        text = path.read_bytes().decode("ascii")
-    except UnicodeDecodeError:
-        raise InputFileError(f"firmware file {path} is not a text file") from None
+    text = read_small_text(path, "firmware", MAX_FILE_BYTES)
     first = next((line.strip() for line in text.splitlines() if line.strip()), "")
     if not first:
         raise InputFileError(f"firmware file {path} is empty")
     if first == "File version:":
         return parse_calibration_dat(text, path)
     return parse_matrix_txt(text, path)
+
+
+# --------------------------------------------------------------------------------------
+# comparing
+
+
+@dataclass(frozen=True)
+class Difference:
+    """One entry that differs between two files (values as the files show them)."""
+
+    entry: str
+    a: str
+    b: str
+    relative_change: float | None = None  # of the physical matrix entry, when it applies
+
+    def text(self) -> str:
+        change = f" ({100 * self.relative_change:+.3g} % of C)" if self.relative_change is not None else ""
+        return f"{self.entry}: {self.a} vs {self.b}{change}"
+
+    def summary(self) -> dict:
+        return {"entry": self.entry, "a": self.a, "b": self.b, "relative_change": self.relative_change}
+
+
+@dataclass(frozen=True)
+class FirmwareComparison:
+    """Entry-by-entry comparison of two firmware files.
+
+    `matrix_relative_change` is max |C_b - C_a| / max |C_a| per row (fx..tz): the change
+    of the physical matrix relative to the row's largest entry. `not_compared` lists
+    sections only one file has (a .txt has no registers or tare).
+    """
+
+    differences: tuple[Difference, ...]
+    matrix_relative_change: tuple[float, ...]
+    not_compared: tuple[str, ...]
+
+    @property
+    def equal(self) -> bool:
+        return not self.differences
+
+    def summary(self) -> dict:
+        return {
+            "equal": self.equal,
+            "differences": [d.summary() for d in self.differences],
+            "matrix_relative_change": dict(zip(AXES, self.matrix_relative_change)),
+            "not_compared": list(self.not_compared),
+        }
+
+
+def compare_firmware(a: FirmwareMatrix, b: FirmwareMatrix) -> FirmwareComparison:
+    """Compare q, full scales, gain and, when both files have them, the board sections."""
+    differences: list[Difference] = []
+    matrix_a, matrix_b = a.matrix, b.matrix
+    for i, j in zip(*np.nonzero(a.q != b.q)):
+        c_a, c_b = matrix_a[i, j], matrix_b[i, j]
+        change = float((c_b - c_a) / abs(c_a)) if c_a != 0 else None
+        differences.append(Difference(entry_name(i, j), hex16(a.q[i, j]), hex16(b.q[i, j]), change))
+    for i in np.flatnonzero(a.full_scale != b.full_scale):
+        differences.append(Difference(f"full scale {AXES[i]}", str(int(a.full_scale[i])), str(int(b.full_scale[i])),
+                                      float((b.full_scale[i] - a.full_scale[i]) / a.full_scale[i])))
+    if a.gain != b.gain:
+        differences.append(Difference("matrix gain", str(a.gain), str(b.gain)))
+    not_compared = []
+    sections = (("tare", lambda f: f.tare, lambda k: CHANNELS[k]),
+                ("DAC offset", lambda f: f.dac_offsets, lambda k: CHANNELS[k]),
+                ("amplifier register", lambda f: f.amplifier_registers, lambda k: f"{CHANNELS[k // 6]} byte {k % 6}"))
+    for name, get, label in sections:
+        va, vb = get(a), get(b)
+        if va is None and vb is None:
+            continue
+        if va is None or vb is None:
+            not_compared.append(f"{name}s (only {'B' if va is None else 'A'} has them)")
+            continue
+        fmt = (lambda v: f"0x{int(v):02x}") if name == "amplifier register" else (lambda v: str(int(v)))
+        for k in np.flatnonzero(np.ravel(va) != np.ravel(vb)):
+            differences.append(Difference(f"{name} {label(int(k))}", fmt(np.ravel(va)[k]), fmt(np.ravel(vb)[k])))
+    for name in ("file_version", "board_type", "serial"):
+        va, vb = getattr(a, name), getattr(b, name)
+        if a.kind == b.kind == "dat" and va != vb:
+            differences.append(Difference(name.replace("_", " "), str(va), str(vb)))
+    scale = np.abs(matrix_a).max(axis=1)
+    change = np.abs(matrix_b - matrix_a).max(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        row_change = np.where(scale > 0, change / scale, np.where(change > 0, np.inf, 0.0))
+    return FirmwareComparison(tuple(differences), tuple(float(v) for v in row_change), tuple(not_compared))

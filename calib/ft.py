@@ -30,22 +30,55 @@ TARE_CASE = "tare"
 
 
 @dataclass(frozen=True)
+class Tare:
+    """The unloaded samples of one group (a workbench file), or of the whole file."""
+
+    group: str | None
+    mean_counts: np.ndarray  # (6,)
+    std_counts: np.ndarray  # (6,), ddof=1 (NaN for one sample)
+    n_samples: int
+
+    @property
+    def std_error_counts(self) -> np.ndarray | None:
+        return self.std_counts / np.sqrt(self.n_samples) if self.n_samples > 1 else None
+
+
+@dataclass(frozen=True)
 class CaseMeans:
     """Samples reduced to one row per case.
 
     `mean_counts`, `std_counts` are (cases x 6) in ADC counts (std with ddof=1, NaN for a
-    single sample); `tare_*` describe the unloaded rows (case ``tare``), or are None.
-    `pooled_noise_counts` is the within-case standard deviation pooled over all cases.
+    single sample). `tares` are the unloaded rows (case ``tare``): one for the whole
+    input, or one per group when the input is grouped (a workbench archive, where each
+    file is re-mounted on the cross and has its own tare); `case_groups` is each case's
+    group (None when ungrouped). `pooled_noise_counts` is the within-case standard
+    deviation pooled over all cases and tares.
     """
 
     cases: tuple[str, ...]
     mean_counts: np.ndarray
     std_counts: np.ndarray
     n_samples: np.ndarray
-    tare_mean_counts: np.ndarray | None
-    tare_std_counts: np.ndarray | None
-    n_tare: int
+    tares: tuple[Tare, ...]
+    case_groups: tuple[str | None, ...]
     pooled_noise_counts: np.ndarray
+
+    @property
+    def grouped(self) -> bool:
+        return any(group is not None for group in self.case_groups)
+
+    def case_tare(self, order: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None] | None:
+        """Each case's tare mean (cases x 6) and its standard error, or None without tares."""
+        if not self.tares:
+            return None
+        by_group = {tare.group: tare for tare in self.tares}
+        tares = [by_group[group] for group in self.case_groups]
+        mean = np.array([t.mean_counts for t in tares])
+        errors = [t.std_error_counts for t in tares]
+        error = None if any(e is None for e in errors) else np.array(errors)
+        if order is not None:
+            mean, error = mean[order], None if error is None else error[order]
+        return mean, error
 
     @property
     def noise_bits(self) -> np.ndarray:
@@ -68,29 +101,43 @@ def noise_bits(sigma_counts: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(sigma), np.nan, np.maximum(bits, 0.0))
 
 
-def find_saturated(case_labels: np.ndarray, counts: np.ndarray) -> list[tuple[str, str, int]]:
-    """(case, channel, number of samples) for every case/channel touching the ADC rails."""
-    rails = (counts <= ADC_MIN) | (counts >= ADC_MAX)
+def find_saturated(case_labels: np.ndarray, counts: np.ndarray, low: float = ADC_MIN,
+                   high: float = ADC_MAX) -> list[tuple[str, str, int, int]]:
+    """(case, channel, number of samples, first row) for every case/channel with samples
+    at or beyond `low` / `high` (the ADC rails, or the board's unsaturated range)."""
+    rails = (counts <= low) | (counts >= high)
     found = []
     if not rails.any():
         return found
     rows, cols = np.nonzero(rails)
     labels = np.asarray(pd.Series(case_labels).take(rows))
-    pairs: dict[tuple[str, int], int] = {}
-    for label, col in zip(labels, cols):
-        pairs[(str(label), int(col))] = pairs.get((str(label), int(col)), 0) + 1
-    for (label, col), n in pairs.items():
-        found.append((label, CHANNELS[col], n))
+    pairs: dict[tuple[str, int], list[int]] = {}
+    for label, col, row in zip(labels, cols, rows):
+        entry = pairs.setdefault((str(label), int(col)), [0, int(row)])
+        entry[0] += 1
+    for (label, col), (n, first) in pairs.items():
+        found.append((label, CHANNELS[col], n, first))
     return found
 
 
-def reduce_samples(case_labels: Sequence[str] | np.ndarray, counts: np.ndarray) -> CaseMeans:
+def reduce_samples(case_labels: Sequence[str] | np.ndarray, counts: np.ndarray,
+                   groups: Sequence[str] | np.ndarray | None = None) -> CaseMeans:
     """Average the samples of each case (in order of first appearance).
 
-    `counts` is (samples x 6). Means and standard deviations are computed in two passes
+    `counts` is (samples x 6). Rows whose case is ``tare`` are the unloaded sensor: one
+    tare for all rows, or with `groups` (one label per row) one tare per group that tares
+    that group's cases. Means and standard deviations are computed in two passes
     (deviations from the case mean) so that large offsets do not cost precision.
     """
-    codes, uniques = pd.factorize(pd.Series(case_labels), sort=False)
+    labels_series = pd.Series(case_labels).astype(str)
+    is_tare_row = (labels_series.str.lower() == TARE_CASE).to_numpy()
+    if groups is not None:
+        group_series = pd.Series(groups).astype(str)
+        # tare rows are keyed by their group, case rows by their case
+        keys = labels_series.where(~is_tare_row, TARE_CASE + "\x00" + group_series)
+    else:
+        keys = labels_series.where(~is_tare_row, TARE_CASE)
+    codes, uniques = pd.factorize(keys, sort=False)
     n_groups = len(uniques)
     n = np.bincount(codes, minlength=n_groups).astype(float)
     means = np.empty((n_groups, counts.shape[1]))
@@ -105,22 +152,43 @@ def reduce_samples(case_labels: Sequence[str] | np.ndarray, counts: np.ndarray) 
     std[n < 2] = np.nan
     dof = np.maximum(n - 1, 0).sum()
     pooled = np.sqrt(sq.sum(axis=0) / dof) if dof > 0 else np.full(counts.shape[1], np.nan)
-    labels = [str(u) for u in uniques]
-    is_tare = np.array([label.lower() == TARE_CASE for label in labels])
-    tare_mean = tare_std = None
-    n_tare = 0
-    if is_tare.any():
-        t = int(np.flatnonzero(is_tare)[0])
-        tare_mean, tare_std, n_tare = means[t], std[t], int(n[t])
+    keys_list = [str(u) for u in uniques]
+    is_tare = np.array([key == TARE_CASE or key.startswith(TARE_CASE + "\x00") for key in keys_list])
+    tares = []
+    for t in np.flatnonzero(is_tare):
+        group = keys_list[t].split("\x00", 1)[1] if "\x00" in keys_list[t] else None
+        tares.append(Tare(group=group, mean_counts=means[t], std_counts=std[t], n_samples=int(n[t])))
     keep = ~is_tare
+    cases = tuple(key for key, k in zip(keys_list, keep) if k)
+    if groups is not None:
+        case_codes = codes[~is_tare_row]
+        case_group_values = group_series.to_numpy()[~is_tare_row]
+        # a case must lie in one group only
+        pairs = pd.DataFrame({"code": case_codes, "group": case_group_values}).drop_duplicates()
+        doubled = pairs["code"].duplicated(keep=False)
+        if doubled.any():
+            code = int(pairs["code"][doubled].iloc[0])
+            found = sorted(pairs["group"][pairs["code"] == code].astype(str))
+            raise DataError(f"case '{keys_list[code]}' appears in groups {', '.join(found[:4])}; "
+                            "each case belongs to one group (one tare)")
+        group_of = dict(zip(pairs["code"].astype(int), pairs["group"].astype(str)))
+        case_groups = tuple(group_of[int(k)] for k in np.flatnonzero(keep))
+        tared = {tare.group for tare in tares}
+        untared = sorted({g for g in case_groups if g not in tared})
+        if untared:
+            raise DataError(f"group '{untared[0]}' has cases but no 'tare' rows; each group needs its own tare")
+        unused = sorted(tared - set(case_groups))
+        if unused:
+            raise DataError(f"group '{unused[0]}' has 'tare' rows but no cases; remove it or add its cases")
+    else:
+        case_groups = tuple(None for _ in cases)
     return CaseMeans(
-        cases=tuple(label for label, k in zip(labels, keep) if k),
+        cases=cases,
         mean_counts=means[keep],
         std_counts=std[keep],
         n_samples=n[keep].astype(int),
-        tare_mean_counts=tare_mean,
-        tare_std_counts=tare_std,
-        n_tare=n_tare,
+        tares=tuple(tares),
+        case_groups=case_groups,
         pooled_noise_counts=pooled,
     )
 
@@ -363,10 +431,29 @@ class FTLimits:
     max_residual_pct: float = 1.0
     max_loo_pct: float = 2.0
     min_effective_bits: float = 12.0
+    max_quantization_pct: float = 0.1
+
+    def validate(self) -> None:
+        """Refuse limits that are not finite numbers in their meaningful range."""
+        from .errors import OptionError
+
+        for name, value, low, high in (("max-residual-pct", self.max_residual_pct, 0, 100),
+                                       ("max-loo-pct", self.max_loo_pct, 0, 100),
+                                       ("max-quantization-pct", self.max_quantization_pct, 0, 100)):
+            if not (np.isfinite(value) and low < value <= high):
+                raise OptionError(f"--{name} must be a number in ({low}, {high}], not {value}")
+        if not (np.isfinite(self.min_effective_bits) and 0 <= self.min_effective_bits <= ADC_BITS):
+            raise OptionError(f"--min-effective-bits must be a number in [0, {ADC_BITS}], not {self.min_effective_bits}")
 
 
-def assess(fit: FTFit, means: CaseMeans, limits: FTLimits) -> list[Check]:
-    """The validation checks of an FT calibration, one per axis or channel."""
+def assess(fit: FTFit, means: CaseMeans, limits: FTLimits, quantization_rms: np.ndarray | None = None) -> list[Check]:
+    """The validation checks of an FT calibration, one per axis or channel.
+
+    The quantisation check compares the extra RMS error of the Q1.15 firmware matrix with
+    the larger of the fit's own residual RMS and `max_quantization_pct` of the range: the
+    firmware must not lose what the calibration achieved (a sensor whose loads are tiny
+    against its counts gets full scale 1 and loses everything to rounding).
+    """
     checks = []
     res_pct = fit.percent_of_range(fit.residual_rms)
     loo_pct = fit.percent_of_range(fit.loo_rms)
@@ -386,6 +473,17 @@ def assess(fit: FTFit, means: CaseMeans, limits: FTLimits) -> list[Check]:
             detail=(f"{fit.loo_rms[k]:.4g} {AXIS_UNITS[k]}" if finite
                     else "some case is indispensable: without it C is undetermined"),
         ))
+    if quantization_rms is not None:
+        quant_pct = fit.percent_of_range(quantization_rms)
+        for k, axis in enumerate(AXES):
+            allowed_pct = max(float(res_pct[k]), limits.max_quantization_pct)
+            checks.append(Check(
+                name=f"firmware quantisation RMS {axis}",
+                value=float(quant_pct[k]), limit=allowed_pct, unit="% of range",
+                passed=bool(quant_pct[k] <= allowed_pct),
+                detail=(f"{quantization_rms[k]:.4g} {AXIS_UNITS[k]}; limit = the larger of the residual RMS and "
+                        f"{limits.max_quantization_pct:g} % of range"),
+            ))
     effective = ADC_BITS - means.noise_bits
     for k, channel in enumerate(CHANNELS):
         if not np.isfinite(effective[k]):

@@ -52,8 +52,10 @@ def require_file(path: Path, what: str) -> Path:
     path = Path(path)
     if not path.exists():
         raise InputFileError(f"{what} file {path} does not exist")
+    if path.is_dir():
+        raise InputFileError(f"{what} file {path} is a folder; give the path of a file")
     if not path.is_file():
-        raise InputFileError(f"{what} file {path} is not a regular file")
+        raise InputFileError(f"{what} file {path} is not a regular file (a pipe or a device?); give the path of a file")
     return path
 
 
@@ -336,3 +338,38 @@ def read_yaml(path: Path, what: str) -> Any:
         raise InputFileError(f"{what} file {path}{where}: not valid YAML ({problem})") from None
     except UnicodeDecodeError:
         raise InputFileError(f"{what} file {path}: not a UTF-8 text file") from None
+
+
+SHOWN_MAX_CHARS = 80
+
+
+def shown(text: object, limit: int = SHOWN_MAX_CHARS) -> str:
+    """User text as it may appear in a message: control characters escaped, cut to `limit`.
+
+    A file's content must never drive the terminal (ESC sequences, NUL) nor flood it.
+    """
+    value = str(text)
+    cut = len(value) > limit
+    value = value[:limit]
+    escaped = "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in value)
+    return escaped + ("..." if cut else "")
+
+
+def read_small_text(path: Path, what: str, max_bytes: int) -> str:
+    """The ASCII/UTF-8 text of a small file (a BOM is accepted), refusing a larger one
+    without reading it all."""
+    path = require_file(path, what)
+    try:
+        with open(path, "rb") as handle:
+            data = handle.read(max_bytes + 1)
+    except OSError as exc:
+        raise InputFileError(f"{what} file {path} cannot be read: {exc.strerror or exc}") from None
+    if len(data) > max_bytes:
+        raise InputFileError(f"{what} file {path} is larger than {max_bytes} bytes: it is not a {what} file")
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise InputFileError(f"{what} file {path}, line {line}: not a text file (byte 0x{data[exc.start]:02x})") from None

@@ -107,6 +107,70 @@ def simulate_ft_samples(
     )
 
 
+CROSS_MASS_KG = 1.8  # the calibration cross itself, loading the sensor in every mounting
+CROSS_COM_M = (0.0, 0.0, 0.025)
+WORKBENCH_STEP = 8  # strain2: 13-bit conversions shifted left by 3
+
+
+@dataclass(frozen=True)
+class SyntheticArchive:
+    """A workbench acquisition archive: file name -> (samples x 7) integers, and its truth."""
+
+    files: dict[str, np.ndarray]
+    true_matrix: np.ndarray
+    true_offset_counts: np.ndarray  # signed counts, without the cross
+    tare_wrench: dict[str, np.ndarray]  # the cross's own wrench in each mounting (N, N m)
+
+
+def simulate_workbench_archive(
+    truss,
+    *,
+    matrix: np.ndarray | None = None,
+    offset_counts: np.ndarray | None = None,
+    block_samples: int = 1000,
+    noise_lsb: float = 4.0,
+    seed: int = 0,
+    cross_mass_kg: float = CROSS_MASS_KG,
+) -> SyntheticArchive:
+    """The 13-file archive of domain.md section 3 for a truss with a file/block layout.
+
+    In each file the sensor is mounted so that gravity pulls along the (mean) direction
+    of that file's hung weights, so the cross's own weight (`cross_mass_kg` at
+    CROSS_COM_M) adds a different wrench in every file: block 0 (the tare) reads
+    C^-1 f_cross + offset, block k reads C^-1 (f_case + f_cross) + offset, plus noise,
+    quantised to multiples of 8 counts, as unsigned offset-binary 0..65535. Column 1 is
+    a sample counter.
+    """
+    from .truss import hung_weight_wrench
+
+    matrix = three_spoke_matrix() if matrix is None else np.asarray(matrix, dtype=float)
+    offset = DEFAULT_OFFSET_COUNTS if offset_counts is None else np.asarray(offset_counts, dtype=float)
+    rng = np.random.default_rng(seed)
+    index = {case: k for k, case in enumerate(truss.cases)}
+    files, tare_wrench = {}, {}
+    counter = 0
+    for name, cases in truss.files().items():
+        rows = [index[c] for c in cases]
+        direction = truss.wrench[rows, :3].sum(axis=0)
+        direction = direction / np.linalg.norm(direction)
+        cross = hung_weight_wrench(np.array([cross_mass_kg]), direction[None, :], np.array([CROSS_COM_M]),
+                                   truss.g_m_per_s2)[0]
+        wrench = np.vstack([cross, truss.wrench[rows] + cross])
+        ideal = np.linalg.solve(matrix, wrench.T).T + offset
+        samples = np.repeat(ideal, block_samples, axis=0) + noise_lsb * rng.standard_normal((len(wrench) * block_samples, 6))
+        unsigned = np.clip(WORKBENCH_STEP * np.rint((samples + 32768) / WORKBENCH_STEP), 0, 65535 - 65535 % WORKBENCH_STEP)
+        sample_counter = counter + np.arange(len(unsigned))
+        counter += len(unsigned)
+        files[name] = np.column_stack([sample_counter, unsigned]).astype(np.int64)
+        tare_wrench[name] = cross
+    return SyntheticArchive(files=files, true_matrix=matrix, true_offset_counts=offset, tare_wrench=tare_wrench)
+
+
+def format_archive_file(values: np.ndarray) -> str:
+    """One archive file's text: 7 space-separated integers per line."""
+    return "\n".join(" ".join(str(int(v)) for v in row) for row in values) + "\n"
+
+
 # --------------------------------------------------------------------------------------
 # thermal sweeps (procedure 1)
 

@@ -39,7 +39,7 @@ def run_cli(tmp_path, monkeypatch):
 
 @pytest.fixture(scope="session")
 def truss_path() -> Path:
-    from calib.procedures.demo import datasets_dir
+    from calib.resources import datasets_dir
 
     return datasets_dir() / "ft" / "truss_icub_v3.yaml"
 

@@ -32,8 +32,10 @@ def test_ft_matrix_writes_every_output_and_recovers_the_truth(run_cli, sim_ft_di
                      "--serial", "SN042", "--out", out)
     assert result.exit_code == 0, result.output
     assert "PASS" in result.stdout
+    assert not (out / "calibrationDataSN042.dat").exists()  # no register source: no .dat
+    assert "calibrationDataSN042.dat not written" in result.stdout
     for name in ("result.json", "calibration_matrix.csv", "residuals.csv", "matrix_SN042.txt",
-                 "calibrationDataSN042.dat", "report.html", "loads_residuals.png", "residual_squared.png",
+                 "report.html", "loads_residuals.png", "residual_squared.png",
                  "matrix_heatmap.png", "noise.png"):
         assert (out / name).is_file(), name
     result_json = json.loads((out / "result.json").read_text())
@@ -188,7 +190,7 @@ def test_saturated_samples_name_case_and_channel(run_cli, data, tmp_path):
     loads, raw = data
     index = raw.index[raw["case"] == "17"][:3]
     raw.loc[index, "ch4"] = 32767
-    assert_refused(_ft(run_cli, tmp_path, loads, raw), "saturated", "case 17 ch4 (3 samples)", "--allow-saturated")
+    assert_refused(_ft(run_cli, tmp_path, loads, raw), "saturated", "case 17 ch4 (3 samples, first row", "--allow-saturated")
     allowed = _ft(run_cli, tmp_path, loads, raw, "--allow-saturated")
     assert allowed.exit_code in (0, 1), allowed.output
 
@@ -286,7 +288,9 @@ def test_demo_runs_on_the_shipped_data(run_cli, tmp_path):
     assert result.exit_code == 0, result.output
     index = (tmp_path / "reports" / "index.html").read_text()
     assert "ft-matrix/report.html" in index
-    assert (tmp_path / "reports" / "ft-matrix" / "matrix_SN000.txt").is_file()
+    # the demo calibrates the shipped workbench archive, with the sensor's own .dat as prior
+    for name in ("matrix_SIM.txt", "calibrationDataSIM.dat"):
+        assert (tmp_path / "reports" / "ft-matrix" / name).is_file(), name
 
 
 def test_an_output_folder_that_is_a_file_is_refused(run_cli, data, tmp_path, truss_path):

@@ -71,7 +71,9 @@ def test_calibration_dat_round_trip(seed, tmp_path):
     registers = np.arange(36).reshape(6, 6) % 256
     tare = np.array([-5, 0, 7, 32767, -32768, 1])
     path = tmp_path / "calibrationDataSN1.dat"
-    path.write_text(format_calibration_dat(firmware, "SN1", amplifier_registers=registers, tare=tare))
+    board = FirmwareMatrix(q=np.zeros((6, 6), dtype=np.int64), full_scale=np.ones(6, dtype=np.int64), serial="SN1",
+                           board_type="strain2", file_version=3, tare=tare, amplifier_registers=registers)
+    path.write_text(format_calibration_dat(firmware, "SN1", board))
     back = read_firmware_file(path)
     np.testing.assert_array_equal(back.q, firmware.q)
     np.testing.assert_array_equal(back.full_scale, firmware.full_scale)
@@ -95,8 +97,11 @@ def test_version_2_dat_is_read():
 
 @pytest.mark.parametrize("text, fragment", [
     ("A9\n" * 10, "expected 43"),
-    ("ZZ\n" + "0\n" * 42, "not a hexadecimal"),
-    ("10000\n" + "0\n" * 35 + "1\n" + "10\n" * 6, "does not fit 16 bits"),
+    ("ZZ\n" + "0\n" * 42, "line 1: 'ZZ' is not a 16-bit hexadecimal"),
+    ("0\n" * 5 + "0x1F\n" + "0\n" * 30 + "1\n" + "10\n" * 6, "line 6: '0x1F' is not a 16-bit hexadecimal"),
+    ("1_2AB\n" + "0\n" * 35 + "1\n" + "10\n" * 6, "'1_2AB' is not a 16-bit hexadecimal"),
+    ("12345\n" + "0\n" * 35 + "1\n" + "10\n" * 6, "'12345' is not a 16-bit hexadecimal"),
+    ("0\n" * 36 + "1.5\n" + "10\n" * 6, "line 37: matrix gain '1.5' is not a whole number"),
     ("0\n" * 36 + "1\n" + "0\n" * 6, "outside 1..65535"),
 ])
 def test_malformed_matrix_txt_is_refused(text, fragment):
@@ -131,7 +136,7 @@ def test_real_icub_files_are_read_and_requantised_identically(path):
 def test_firmware_show_prints_a_real_file(run_cli):
     result = run_cli("firmware", "show", REAL_FILES[0])
     assert result.exit_code == 0, result.output
-    assert "no row can overflow" in result.stdout
+    assert "PASS: no row can overflow" in result.stdout
     assert "FS" in result.stdout
     import json
 
@@ -142,10 +147,10 @@ def test_firmware_show_prints_a_real_file(run_cli):
 
 def test_firmware_show_exits_1_on_an_overflowing_file(run_cli, tmp_path):
     path = tmp_path / "matrix_BAD.txt"
-    path.write_text("\n".join(["1770"] * 36 + ["1"] + ["100"] * 6) + "\n")  # 6 x 0x1770 = 36000 > 32767
+    path.write_text("\n".join(["1770"] * 36 + ["1"] + ["100"] * 6) + "\n")  # 6 x 0x1770 = 36000 > 33798
     result = run_cli("firmware", "show", path)
     assert result.exit_code == 1
-    assert "OVERFLOW" in result.stdout
+    assert "FAIL: row(s) fx, fy, fz, tx, ty, tz can overflow" in result.stdout
 
 
 def test_firmware_show_refuses_a_missing_file(run_cli, tmp_path):

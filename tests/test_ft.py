@@ -12,9 +12,10 @@ from calib.truss import load_truss
 
 def _fit(synthetic, truss, weights=None, offset_mode="tare"):
     means = reduce_samples(synthetic.cases, synthetic.counts.astype(float))
-    se = means.tare_std_counts / np.sqrt(means.n_tare)
+    (tare,) = means.tares
     return means, fit_ft_matrix(means.cases, truss.wrench, means.mean_counts, offset_mode=offset_mode,
-                                tare_counts=means.tare_mean_counts, tare_std_error_counts=se, weights=weights)
+                                tare_counts=tare.mean_counts, tare_std_error_counts=tare.std_error_counts,
+                                weights=weights)
 
 
 @pytest.fixture(scope="module")

@@ -212,7 +212,9 @@ def test_cli_outputs_and_determinism(run_cli, sim, tmp_path):
     assert set(document["holdout_rms"]) == {"prior", "prior_offset", "new"}
     for axis in ("fx", "tz"):
         assert document["holdout_rms"]["new"][axis] < document["holdout_rms"]["prior_offset"][axis]
-    for name in ("matrix_SN7.txt", "calibrationDataSN7.dat", "report.html", "insitu_timeseries.png",
+    assert not (tmp_path / "a" / "calibrationDataSN7.dat").exists()  # no register file given: no .dat
+    assert any("calibrationDataSN7.dat not written" in text for text in document["firmware_withheld"])
+    for name in ("matrix_SN7.txt", "report.html", "insitu_timeseries.png",
                  "insitu_errors.png", "insitu_force_space.png", "insitu_lambda.png"):
         assert (tmp_path / "a" / name).is_file(), name
 

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from calib.firmware import format_calibration_dat, format_matrix_txt, parse_calibration_dat, parse_matrix_txt, quantize
+from calib.firmware import FirmwareMatrix, format_calibration_dat, format_matrix_txt, parse_calibration_dat, parse_matrix_txt, quantize
 from calib.parts import decade_values, snap
 
 entries = st.floats(min_value=-0.05, max_value=0.05, allow_nan=False, allow_subnormal=False)
@@ -22,7 +22,10 @@ def test_quantised_rows_never_overflow_and_files_round_trip(matrix):
     assert np.all(np.abs(firmware.matrix - matrix) <= 0.5 * firmware.full_scale[:, None] / 32768**2 + 1e-18)
     back = parse_matrix_txt(format_matrix_txt(firmware), "matrix_X.txt")
     assert np.array_equal(back.q, firmware.q) and np.array_equal(back.full_scale, firmware.full_scale)
-    dat = parse_calibration_dat(format_calibration_dat(firmware, "X"), "x.dat")
+    board = FirmwareMatrix(q=firmware.q, full_scale=firmware.full_scale, serial="X", board_type="strain2",
+                           file_version=3, tare=np.zeros(6, dtype=np.int64),
+                           amplifier_registers=np.full((6, 6), 0x80, dtype=np.int64))
+    dat = parse_calibration_dat(format_calibration_dat(firmware, "X", board), "x.dat")
     assert np.array_equal(dat.q, firmware.q) and np.array_equal(dat.full_scale, firmware.full_scale)
 
 

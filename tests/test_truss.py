@@ -18,7 +18,7 @@ def test_shipped_truss_reproduces_table_5_1_within_its_rounding(truss_path):
     difference = np.abs(truss.wrench - table[list(AXES)].to_numpy())
     # The table prints two decimals: every entry must lie within half a unit of the last digit.
     assert difference.max() <= 0.005
-    assert truss.weights is not None and np.all(truss.weights[18:] == 0.3) and np.all(truss.weights[:18] == 1.0)
+    assert truss.weights is not None and np.all(truss.weights[18:] == 0.09) and np.all(truss.weights[:18] == 1.0)
 
 
 def test_hung_weight_wrench_matches_closed_form_cross_product():

@@ -4,18 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..resources import datasets_dir
 from . import Outcome
-
-
-def datasets_dir() -> Path:
-    """The shipped datasets: inside the installed package, or the source tree's folder."""
-    package = Path(__file__).resolve().parent.parent
-    for candidate in (package / "datasets", package.parent / "datasets"):
-        if (candidate / "README.md").is_file():
-            return candidate
-    from ..errors import InputFileError
-
-    raise InputFileError(f"the shipped datasets were not found next to {package}; reinstall calib")
 
 
 def run_demo(out_dir: Path = Path("reports")) -> Outcome:
@@ -37,7 +27,9 @@ def run_demo(out_dir: Path = Path("reports")) -> Outcome:
     loads_path = out_dir / "truss" / "loads.csv"
     run_truss_loads(data / "ft" / "truss_icub_v3.yaml", loads_path)  # writes the file
     lines.append(f"truss-loads: wrote {loads_path} from truss_icub_v3.yaml")
-    ft = run_ft_matrix(loads_path, data / "ft" / "raw.csv", serial="SN000", out_dir=out_dir / "ft-matrix")
+    archive = data / "ft" / "workbench"
+    ft = run_ft_matrix(workbench_dir=archive, prior_path=archive / "calibrationDataSIM.dat",
+                       out_dir=out_dir / "ft-matrix")
     outcomes.append(("ft-matrix", ft))
     thermal = run_fit_temperature(data / "thermal" / "sweep.csv", out_dir=out_dir / "fit-temperature")
     outcomes.append(("fit-temperature", thermal))

@@ -10,7 +10,7 @@ import numpy as np
 from .. import AXES, AXIS_UNITS, CHANNELS, __version__
 from ..checks import Check, exit_code
 from ..errors import DataError, InputFileError, OptionError
-from ..firmware import DEFAULT_SERIAL, check_serial, format_calibration_dat, format_matrix_txt, quantize, read_firmware_file
+from ..firmware import board_source, firmware_files, format_matrix_txt, quantize, read_firmware_file, resolve_serial
 from ..ft import ADC_MAX, ADC_MIN
 from ..io import (
     prepare_output_dir,
@@ -136,8 +136,10 @@ def run_ft_insitu(
     payloads_path: Path | None = None,
     options: InsituOptions = InsituOptions(),
     serial: str | None = None,
+    registers_path: Path | None = None,
     out_dir: Path = Path("reports/ft-insitu"),
     write_report: bool = True,
+    write_firmware_on_fail: bool = False,
 ) -> Outcome:
     """Calibrate (or, with evaluate_only, validate) the mounted arm FT sensor from a log."""
     from .. import insitu
@@ -154,13 +156,13 @@ def run_ft_insitu(
         raise OptionError("--lambda-sweep chooses lambda on the held-out part: --holdout must be above 0")
     if not (options.tolerance_n > 0 and options.tolerance_nm > 0):
         raise OptionError("--tolerance-n and --tolerance-nm must be positive")
-    serial = check_serial(serial) if serial else None
-    file_serial = serial or DEFAULT_SERIAL
-    inputs_paths = [log_path, prior_path] + ([Path(payloads_path)] if payloads_path else [])
-    outputs = ["result.json", "report.html", f"matrix_{file_serial}.txt", f"calibrationData{file_serial}.dat"]
-    prepare_output_dir(out_dir, inputs_paths, outputs)
-
+    inputs_paths = [log_path, prior_path] + [Path(p) for p in (payloads_path, registers_path) if p]
+    prepare_output_dir(out_dir, inputs_paths, ["result.json", "report.html"])
     prior = read_firmware_file(prior_path)
+    board = board_source(prior, registers_path)
+    file_serial = resolve_serial(serial, board)
+    prepare_output_dir(out_dir, inputs_paths, [f"matrix_{file_serial}.txt", f"calibrationData{file_serial}.dat"])
+
     prior_offset = np.zeros(6) if prior.tare is None else prior.tare.astype(float)
     arm = _arm(model, urdf, side, gravity)
     load = sensor_load(arm)
@@ -261,9 +263,14 @@ def run_ft_insitu(
         "q15": None if firmware is None else firmware.q.tolist(),
         "checks": [c.summary() for c in checks],
     }
-    if firmware is not None:
-        write_text_atomic(out_dir / f"matrix_{file_serial}.txt", format_matrix_txt(firmware), newline="\r\n")
-        write_text_atomic(out_dir / f"calibrationData{file_serial}.dat", format_calibration_dat(firmware, file_serial))
+    written = firmware_files(firmware, file_serial, board,
+                             None if code == 0 or write_firmware_on_fail else
+                             "a validation check failed (pass --write-firmware-on-fail to write them anyway)"
+                             ) if firmware is not None else None
+    document["firmware_files"] = written.names() if written else []
+    document["firmware_withheld"] = list(written.withheld) if written else []
+    for name, (text, newline) in (written.files.items() if written else ()):
+        write_text_atomic(out_dir / name, text, newline=newline)
     write_json_atomic(out_dir / "result.json", document)
     report = None
     if write_report:
@@ -280,7 +287,8 @@ def run_ft_insitu(
     lines.append(identifiability)
     lines.append("PASS: every component within tolerance" if code == 0 else
                  "FAIL: " + "; ".join(f"{c.name} = {c.value:.4g} {c.unit} (limit {c.limit:g})" for c in checks if not c.passed))
-    lines.append(f"wrote {out_dir / 'result.json'}" + (f", {out_dir / outputs[2]}, {out_dir / outputs[3]}" if firmware else "")
+    lines.extend(f"note: {text}" for text in (written.withheld if written else ()))
+    lines.append(f"wrote {out_dir / 'result.json'}" + "".join(f", {out_dir / name}" for name in document["firmware_files"])
                  + (f", {report}" if report else ""))
     title = "FT sensor in situ" + (" (evaluation)" if options.evaluate_only else "")
     return Outcome(exit_code=code, lines=tuple(lines), out_dir=out_dir, report=report, title=title,

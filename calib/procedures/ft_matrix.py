@@ -12,13 +12,14 @@ from .. import AXES, AXIS_UNITS, CHANNELS, __version__
 from ..checks import exit_code
 from ..errors import DataError, InputFileError, OptionError
 from ..firmware import (
-    DEFAULT_SERIAL,
     FirmwareMatrix,
+    board_source,
     check_serial,
+    firmware_files,
     format_calibration_dat,
-    format_matrix_txt,
     quantize,
     read_firmware_file,
+    resolve_serial,
 )
 from ..ft import (
     ADC_MAX,
@@ -39,11 +40,14 @@ from ..io import (
     numeric_columns,
     read_table,
     row_label,
+    shown,
     write_csv_atomic,
     write_json_atomic,
     write_text_atomic,
 )
-from ..truss import load_truss
+from ..resources import datasets_dir
+from ..truss import TrussLoads, load_truss
+from ..workbench import read_archive, saturation_error
 from . import Outcome
 
 SCHEMA = "calib.ft-matrix/1"
@@ -81,8 +85,12 @@ def read_loads(path: Path) -> LoadTable:
 
 
 def read_raw(path: Path, allow_saturated: bool) -> CaseMeans:
-    """Raw file: `case, ch0..ch5`, one row per ADC sample; reduced to case means."""
-    frame = read_table(path, "raw", ["case", *CHANNELS], text_columns=["case"])
+    """Raw file: `case, ch0..ch5` [, `group`], one row per ADC sample; reduced to case means.
+
+    Without a `group` column the `tare` rows tare every case; with it, each group's `tare`
+    rows tare that group's cases (a workbench file per group).
+    """
+    frame = read_table(path, "raw", ["case", *CHANNELS], text_columns=["case", "group"])
     counts = numeric_columns(frame, path, "raw", CHANNELS)
     outside = (counts < ADC_MIN) | (counts > ADC_MAX)
     if outside.any():
@@ -92,17 +100,30 @@ def read_raw(path: Path, allow_saturated: bool) -> CaseMeans:
             f"signed 16-bit ADC count ({ADC_MIN}..{ADC_MAX}); the raw file must hold counts, not physical units"
         )
     labels = frame["case"]
+    groups = frame["group"] if "group" in frame.columns else None
     del frame
     if not allow_saturated:
         saturated = find_saturated(labels, counts)
         if saturated:
-            listed = ", ".join(f"case {case} {channel} ({n} samples)" for case, channel, n in saturated[:6])
-            more = f" and {len(saturated) - 6} more" if len(saturated) > 6 else ""
+            listed = ", ".join(f"case {shown(case)} {channel} ({n} samples, first {row_label(path, first)})"
+                               for case, channel, n, first in saturated[:3])
+            more = f" and {len(saturated) - 3} more" if len(saturated) > 3 else ""
             raise DataError(
                 f"raw file {path}: saturated samples at {ADC_MIN} or {ADC_MAX}: {listed}{more}; "
                 "reduce the load or the amplifier gain, or pass --allow-saturated to use them anyway"
             )
-    return reduce_samples(labels, counts)
+    return reduce_samples(labels, counts, groups)
+
+
+def read_workbench(directory: Path, truss: TrussLoads, block_samples: int,
+                   allow_saturated: bool) -> tuple[CaseMeans, tuple[Path, ...]]:
+    """The archive's case means, each case tared by its own file's tare."""
+    archive = read_archive(directory, truss, block_samples)
+    if not allow_saturated:
+        error = saturation_error(archive)
+        if error is not None:
+            raise error
+    return reduce_samples(archive.cases, archive.counts, archive.files), archive.paths
 
 
 def _match_cases(loads: LoadTable, means: CaseMeans, loads_path: Path, raw_path: Path) -> np.ndarray:
@@ -112,9 +133,9 @@ def _match_cases(loads: LoadTable, means: CaseMeans, loads_path: Path, raw_path:
     only_raw = [case for case in means.cases if case not in set(loads.cases)]
     problems = []
     if only_loads:
-        problems.append(f"case(s) {', '.join(only_loads)} are in {loads_path} but not in {raw_path}")
+        problems.append(f"case(s) {shown(', '.join(only_loads))} are in {loads_path} but not in {raw_path}")
     if only_raw:
-        problems.append(f"case(s) {', '.join(only_raw)} are in {raw_path} but not in {loads_path}")
+        problems.append(f"case(s) {shown(', '.join(only_raw))} are in {raw_path} but not in {loads_path}")
     if problems:
         raise DataError("; ".join(problems) + "; every load case needs raw samples and vice versa")
     return np.array([index[case] for case in loads.cases])
@@ -128,53 +149,106 @@ def _rms(values: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(np.asarray(values) ** 2, axis=0))
 
 
+@dataclass(frozen=True)
+class FTSource:
+    """Where the loads and the samples come from: (loads CSV or truss) + raw file, or a
+    workbench archive + truss."""
+
+    loads: LoadTable
+    means: CaseMeans
+    paths: tuple[Path, ...]  # every input file, for names and checksums
+    loads_label: Path
+    raw_label: Path
+    kind: str  # "raw" or "workbench"
+
+
+def _loads_from_truss(truss: TrussLoads) -> LoadTable:
+    return LoadTable(cases=truss.cases, wrench=truss.wrench, weights=truss.weights)
+
+
+def read_source(loads_path: Path | None, raw_path: Path | None, truss_path: Path | None,
+                workbench_dir: Path | None, block_samples: int, allow_saturated: bool) -> FTSource:
+    """Read the loads and samples of one calibration, refusing option combinations that
+    do not name exactly one of each."""
+    if workbench_dir is not None:
+        if raw_path is not None or loads_path is not None:
+            raise OptionError("--workbench takes its samples from the archive and its loads and layout from --truss; "
+                              "drop --raw and --loads")
+        truss_path = Path(truss_path) if truss_path else default_truss_path()
+        truss = load_truss(truss_path)
+        means, files = read_workbench(Path(workbench_dir), truss, block_samples, allow_saturated)
+        return FTSource(_loads_from_truss(truss), means, (truss_path, *files), truss_path, Path(workbench_dir), "workbench")
+    if raw_path is None:
+        raise OptionError("give --raw FILE (with --loads or --truss) or --workbench DIR")
+    if (loads_path is None) == (truss_path is None):
+        raise OptionError("with --raw, give the loads as exactly one of --loads FILE.csv or --truss FILE.yaml")
+    if loads_path is not None:
+        loads, label = read_loads(Path(loads_path)), Path(loads_path)
+    else:
+        loads, label = _loads_from_truss(load_truss(Path(truss_path))), Path(truss_path)
+    means = read_raw(Path(raw_path), allow_saturated)
+    return FTSource(loads, means, (label, Path(raw_path)), label, Path(raw_path), "raw")
+
+
 def run_ft_matrix(
-    loads_path: Path,
-    raw_path: Path,
+    loads_path: Path | None = None,
+    raw_path: Path | None = None,
     *,
+    truss_path: Path | None = None,
+    workbench_dir: Path | None = None,
+    block_samples: int = 1000,
     offset: str | None = None,
     serial: str | None = None,
     prior_path: Path | None = None,
+    registers_path: Path | None = None,
     out_dir: Path = Path("reports/ft-matrix"),
     allow_saturated: bool = False,
     limits: FTLimits = FTLimits(),
     write_report: bool = True,
+    write_firmware_on_fail: bool = False,
 ) -> Outcome:
-    """Compute, validate and write an FT calibration from a loads and a raw file."""
-    loads_path, raw_path, out_dir = Path(loads_path), Path(raw_path), Path(out_dir)
-    serial = check_serial(serial) if serial else None
-    file_serial = serial or DEFAULT_SERIAL
+    """Compute, validate and write an FT calibration from loads and raw samples."""
+    out_dir = Path(out_dir)
     if offset is not None and offset not in OFFSET_MODES:
-        raise OptionError(f"--offset must be one of {', '.join(OFFSET_MODES)}, not '{offset}'")
-    for name, value in (("max-residual-pct", limits.max_residual_pct), ("max-loo-pct", limits.max_loo_pct)):
-        if not value > 0:
-            raise OptionError(f"--{name} must be positive")
-    matrix_name, dat_name = f"matrix_{file_serial}.txt", f"calibrationData{file_serial}.dat"
-    output_names = ["result.json", "calibration_matrix.csv", "residuals.csv", matrix_name, dat_name]
-    if write_report:
-        output_names += ["report.html", "loads_residuals.png", "residual_squared.png", "matrix_heatmap.png", "noise.png"]
-    inputs = [loads_path, raw_path] + ([Path(prior_path)] if prior_path else [])
-    prepare_output_dir(out_dir, inputs, output_names)
+        raise OptionError(f"--offset must be one of {', '.join(OFFSET_MODES)}, not '{shown(offset)}'")
+    limits.validate()
+    if serial is not None:
+        check_serial(serial)
+    candidate_inputs = [Path(p) for p in (loads_path, raw_path, truss_path, prior_path, registers_path) if p]
+    prepare_output_dir(out_dir, candidate_inputs, ["result.json", "calibration_matrix.csv", "residuals.csv",
+                                                   "report.html"])
 
-    loads = read_loads(loads_path)
-    means = read_raw(raw_path, allow_saturated)
+    source = read_source(loads_path, raw_path, truss_path, workbench_dir, block_samples, allow_saturated)
+    loads, means = source.loads, source.means
     prior = read_firmware_file(Path(prior_path)) if prior_path else None
-    order = _match_cases(loads, means, loads_path, raw_path)
+    board = board_source(prior, registers_path)
+    file_serial = resolve_serial(serial, board)
+    inputs = [*source.paths] + [Path(p) for p in (prior_path, registers_path) if p]
+    matrix_name, dat_name = f"matrix_{file_serial}.txt", f"calibrationData{file_serial}.dat"
+    prepare_output_dir(out_dir, inputs, [matrix_name, dat_name])
+
+    order = _match_cases(loads, means, source.loads_label, source.raw_label)
     mean_counts = means.mean_counts[order]
+    case_tare = means.case_tare(order)
     if offset is None:
-        offset = "tare" if means.tare_mean_counts is not None else "fit"
-    tare_se = None
-    if means.tare_std_counts is not None and means.n_tare > 1:
-        tare_se = means.tare_std_counts / np.sqrt(means.n_tare)
+        offset = "tare" if case_tare is not None else "fit"
+    tare_counts, tare_se = case_tare if case_tare is not None else (None, None)
+    if offset == "tare" and not means.grouped and tare_counts is not None:
+        tare_counts = tare_counts[0]
+        tare_se = None if tare_se is None else tare_se[0]
     fit = fit_ft_matrix(
         loads.cases, loads.wrench, mean_counts,
-        offset_mode=offset, tare_counts=means.tare_mean_counts, tare_std_error_counts=tare_se,
+        offset_mode=offset, tare_counts=tare_counts, tare_std_error_counts=tare_se,
         weights=loads.weights,
     )
     firmware = quantize(fit.matrix, serial=file_serial)
     quantization_rms = _rms(fit.counts @ (firmware.matrix - fit.matrix).T)
-    checks = assess(fit, means, limits)
+    checks = assess(fit, means, limits, quantization_rms)
     code = exit_code(checks)
+    withhold = None
+    if code != 0 and not write_firmware_on_fail:
+        withhold = "a validation check failed (pass --write-firmware-on-fail to write them anyway)"
+    outputs_firmware = firmware_files(firmware, file_serial, board, withhold)
 
     prior_summary = None
     if prior is not None:
@@ -184,20 +258,33 @@ def run_ft_matrix(
             "serial": prior.serial,
             "prediction_difference_rms": _per_axis(_rms(prior_prediction - fit.predict(fit.counts))),
             "prior_residual_rms": _per_axis(_rms(prior_prediction - fit.loads)),
+            "matrix": prior.matrix.tolist(),
         }
 
+    case_groups = [means.case_groups[k] for k in order]
+    tares = [{"group": t.group, "mean_counts": t.mean_counts.tolist(), "std_counts": t.std_counts.tolist(),
+              "n_samples": t.n_samples,
+              "cases": [c for c, g in zip(fit.cases, case_groups) if g == t.group]}
+             for t in means.tares]
     input_files = [describe_input(p) for p in inputs]
     parameters = {
+        "input": source.kind,
         "offset": offset,
         "serial": file_serial,
         "weighted": loads.weights is not None,
+        "weight_meaning": "w_k multiplies case k's squared error (a row factor s of the reference tool is w = s^2)",
         "allow_saturated": allow_saturated,
         "max_residual_pct": limits.max_residual_pct,
         "max_loo_pct": limits.max_loo_pct,
+        "max_quantization_pct": limits.max_quantization_pct,
         "min_effective_bits": limits.min_effective_bits,
+        "write_firmware_on_fail": write_firmware_on_fail,
         "full_scale_convention": "C_ij = q_ij * FS_i / 32768^2 (driver convention)",
     }
+    if source.kind == "workbench":
+        parameters["block_samples"] = block_samples
     fit_summary = fit.summary()
+    single_offset = fit.offset_counts.ndim == 1
     result = {
         "schema": SCHEMA,
         "version": __version__,
@@ -206,12 +293,15 @@ def run_ft_matrix(
         "pass": code == 0,
         "n_cases": len(fit.cases),
         "cases": list(fit.cases),
+        "case_group": case_groups if means.grouped else None,
+        "weights": fit.weights.tolist(),
         "rank_loads": fit.rank_loads,
         "condition_number": fit.condition_number,
         "matrix": fit_summary["matrix"],
         "matrix_std_error": fit_summary["matrix_std_error"],
-        "offset": fit.offset_counts.tolist(),
-        "offset_std": fit_summary["offset_std"],
+        "offset": fit.offset_counts.tolist() if single_offset else None,
+        "offset_std": fit_summary["offset_std"] if single_offset else None,
+        "tares": tares,
         "full_scale": firmware.full_scale.tolist(),
         "q15": firmware.q.tolist(),
         "residual_rms": fit_summary["residual_rms"],
@@ -227,16 +317,24 @@ def run_ft_matrix(
         "samples_per_case": means.n_samples[order].tolist(),
         "case_std_counts": means.std_counts[order].tolist(),
         "case_effective_bits": means.effective_bits()[order].tolist(),
-        "n_tare_samples": means.n_tare,
+        "n_tare_samples": int(sum(t.n_samples for t in means.tares)),
         "dof": fit.dof,
         "prior": prior_summary,
+        "firmware_files": outputs_firmware.names(),
+        "firmware_withheld": list(outputs_firmware.withheld),
+        "registers_from": board.source if board is not None else None,
         "checks": [check.summary() for check in checks],
     }
 
+    output_names = ["result.json", "calibration_matrix.csv", "residuals.csv", *outputs_firmware.names()]
+    if write_report:
+        output_names += ["report.html", *FT_FIGURES]
     matrix_frame = pd.DataFrame(fit.matrix, columns=list(CHANNELS))
     matrix_frame.insert(0, "component", list(AXES))
     write_csv_atomic(out_dir / "calibration_matrix.csv", matrix_frame)
     residual_frame = pd.DataFrame({"case": list(fit.cases)})
+    if means.grouped:
+        residual_frame["group"] = case_groups
     for k, axis in enumerate(AXES):
         residual_frame[f"applied_{axis}"] = fit.loads[:, k]
     for k, axis in enumerate(AXES):
@@ -245,14 +343,15 @@ def run_ft_matrix(
         residual_frame[f"loo_residual_{axis}"] = fit.loo_residual[:, k]
     residual_frame["leverage"] = fit.leverage
     write_csv_atomic(out_dir / "residuals.csv", residual_frame)
-    write_text_atomic(out_dir / matrix_name, format_matrix_txt(firmware), newline="\r\n")
-    write_text_atomic(out_dir / dat_name, format_calibration_dat(firmware, file_serial))
+    for name, (text, newline) in outputs_firmware.files.items():
+        write_text_atomic(out_dir / name, text, newline=newline)
     write_json_atomic(out_dir / "result.json", result)
     report_path = None
     if write_report:
-        report_path = _write_report(fit, means, firmware, checks, quantization_rms, prior_summary,
-                                    input_files, parameters, out_dir, output_names, code)
-    lines = _summary_lines(fit, firmware, quantization_rms, checks, out_dir, matrix_name, dat_name, prior_summary,
+        report_path = _write_report(fit, means, firmware, checks, quantization_rms, prior_summary, input_files,
+                                    parameters, out_dir, output_names, code, case_groups, outputs_firmware,
+                                    file_serial, source.kind)
+    lines = _summary_lines(fit, firmware, quantization_rms, checks, out_dir, outputs_firmware, prior_summary,
                            report_path)
     worst = max(fit.percent_of_range(fit.residual_rms))
     return Outcome(
@@ -263,7 +362,10 @@ def run_ft_matrix(
     )
 
 
-def _summary_lines(fit: FTFit, firmware: FirmwareMatrix, quantization_rms, checks, out_dir, matrix_name, dat_name,
+FT_FIGURES = ("loads_residuals.png", "residual_squared.png", "matrix_heatmap.png", "noise.png")
+
+
+def _summary_lines(fit: FTFit, firmware: FirmwareMatrix, quantization_rms, checks, out_dir, outputs_firmware,
                    prior_summary, report_path):
     lines = [
         f"{len(fit.cases)} load cases, offset '{fit.offset_mode}', rank(F) = {fit.rank_loads}, "
@@ -282,20 +384,24 @@ def _summary_lines(fit: FTFit, firmware: FirmwareMatrix, quantization_rms, check
         lines.append("prior vs new, RMS prediction difference: " + ", ".join(f"{a} {v:.4g}" for a, v in diff.items()))
     failed = [check for check in checks if not check.passed]
     if failed:
-        lines.append("FAIL: " + "; ".join(f"{c.name} = {c.value if c.value is None else round(c.value, 4)} {c.unit} (limit {c.comparison} {c.limit})" for c in failed))
+        lines.append(f"FAIL: {len(failed)} of {len(checks)} checks failed: " + "; ".join(
+            f"{c.name} = {c.value if c.value is None else round(c.value, 4)} {c.unit} (limit {c.comparison} {c.limit})"
+            for c in failed))
     else:
         lines.append(f"PASS: all {len(checks)} checks")
-    lines.append(f"wrote {out_dir / matrix_name}, {out_dir / dat_name}, {out_dir / 'result.json'}"
-                 + (f", {report_path}" if report_path else ""))
+    lines.extend(f"note: {text}" for text in outputs_firmware.withheld)
+    written = [out_dir / name for name in outputs_firmware.names()] + [out_dir / "result.json"]
+    lines.append("wrote " + ", ".join(str(p) for p in written) + (f", {report_path}" if report_path else ""))
     return lines
 
 
 def _write_report(fit, means, firmware, checks, quantization_rms, prior_summary, input_files, parameters, out_dir,
-                  output_names, code):
+                  output_names, code, case_groups, outputs_firmware, serial, kind):
     from ..report import ReportDoc, Table, ft_figures, render_report
 
     case_rows = [means.cases.index(case) for case in fit.cases]
     effective = means.effective_bits()
+    grouped = means.grouped
 
     figures = ft_figures(fit.cases, fit.loads, fit.residual, fit.loo_residual, fit.matrix,
                          means.pooled_noise_counts, out_dir)
@@ -306,6 +412,7 @@ def _write_report(fit, means, firmware, checks, quantization_rms, prior_summary,
         axis_rows.append([f"{axis} [{AXIS_UNITS[k]}]", fit.axis_range[k], fit.residual_rms[k], fit.residual_max_abs[k],
                           pct[k], fit.loo_rms[k], loo_pct[k], quantization_rms[k], int(firmware.full_scale[k]),
                           firmware.resolution[k]])
+    verdicts = firmware.verdicts
     tables = [
         Table("Accuracy per component",
               ["component", "range", "residual RMS", "max |residual|", "RMS % range", "LOO RMS", "LOO % range",
@@ -320,15 +427,39 @@ def _write_report(fit, means, firmware, checks, quantization_rms, prior_summary,
               [[f"{axis} [{AXIS_UNITS[k]}]", *fit.matrix_std_error[k]] for k, axis in enumerate(AXES)],
               f"From the residual variance with {fit.dof} degrees of freedom, assuming exact loads, "
               "independent errors between cases and noise-free averaged counts."),
-        Table("Firmware matrix (Q1.15 integers) and full scales", ["component", *CHANNELS, "sum |q|", "FS"],
-              [[axis, *[int(v) for v in firmware.q[k]], int(firmware.row_abs_sum[k]), int(firmware.full_scale[k])]
-               for k, axis in enumerate(AXES)],
-              "No row can overflow: every sum |q| is at most 32767."),
-        Table("Offset and noise per channel", ["channel", "offset [counts]", "noise RMS [counts]", "noise bits", "effective bits"],
-              [[ch, fit.offset_counts[k], means.pooled_noise_counts[k], means.noise_bits[k], 16 - means.noise_bits[k]]
-               for k, ch in enumerate(CHANNELS)]),
-        Table("Residual per case", ["case", *[f"{a} [{u}]" for a, u in zip(AXES, AXIS_UNITS)], "leverage"],
-              [[case, *fit.residual[i], fit.leverage[i]] for i, case in enumerate(fit.cases)]),
+        Table("Firmware matrix (Q1.15 integers) and full scales", ["component", *CHANNELS, "sum |q|", "FS", "overflow"],
+              [[axis, *[int(v) for v in firmware.q[k]], int(firmware.row_abs_sum[k]), int(firmware.full_scale[k]),
+                verdicts[k]] for k, axis in enumerate(AXES)],
+              "Every row of a matrix calib writes has sum |q| <= 32767: its output cannot overflow for any input."),
+    ]
+    if fit.offset_counts.ndim == 1:
+        tables.append(Table("Offset and noise per channel",
+                            ["channel", "offset [counts]", "noise RMS [counts]", "noise bits", "effective bits"],
+                            [[ch, fit.offset_counts[k], means.pooled_noise_counts[k], means.noise_bits[k],
+                              16 - means.noise_bits[k]] for k, ch in enumerate(CHANNELS)]))
+    else:
+        tables.append(Table("Noise per channel", ["channel", "noise RMS [counts]", "noise bits", "effective bits"],
+                            [[ch, means.pooled_noise_counts[k], means.noise_bits[k], 16 - means.noise_bits[k]]
+                             for k, ch in enumerate(CHANNELS)]))
+    if grouped:
+        shift = 32768 if kind == "workbench" else 0
+        unit = "raw counts, unsigned" if kind == "workbench" else "counts"
+        tables.append(Table(
+            "Tare of each file" if kind == "workbench" else "Tare of each group",
+            ["file" if kind == "workbench" else "group", "cases", "samples",
+             *[f"{ch} mean [{unit}]" for ch in CHANNELS], "largest std [counts]"],
+            [[t.group, ", ".join(c for c, g in zip(fit.cases, case_groups) if g == t.group), t.n_samples,
+              *(t.mean_counts + shift), float(np.nanmax(t.std_counts)) if np.isfinite(t.std_counts).any() else None]
+             for t in means.tares],
+            "Each case is tared by the unloaded first block of its own file: the cross loads the sensor differently "
+            "in each mounting, so the tares differ between files; one global tare would bias every orientation."))
+    group_column = ["file" if kind == "workbench" else "group"] if grouped else []
+    tables += [
+        Table("Residual per case", ["case", *group_column, *[f"{a} [{u}]" for a, u in zip(AXES, AXIS_UNITS)],
+                                    "weight", "leverage"],
+              [[case, *([case_groups[i]] if grouped else []), *fit.residual[i], fit.weights[i], fit.leverage[i]]
+               for i, case in enumerate(fit.cases)],
+              "Weight: the case's least-squares weight (it multiplies its squared error)."),
         Table("Samples per case: noise and effective resolution",
               ["case", "samples", *[f"{ch} std [counts]" for ch in CHANNELS], "worst effective bits"],
               [[case, int(means.n_samples[k]), *means.std_counts[k], float(np.nanmin(effective[k])) if np.isfinite(effective[k]).any() else None]
@@ -341,8 +472,11 @@ def _write_report(fit, means, firmware, checks, quantization_rms, prior_summary,
             ["component", "RMS prediction difference", "prior residual RMS"],
             [[a, prior_summary["prediction_difference_rms"][a], prior_summary["prior_residual_rms"][a]] for a in AXES],
             "RMS over these cases of (prior - new) predictions, and of the prior's own residual against the loads."))
+    notes = [f"Model f = C (v - o) solved by the weighted Moore-Penrose pseudoinverse over {len(fit.cases)} load cases; "
+             "wrench in the sensor frame, forces in N, torques in N m about the frame origin."]
+    notes += [f"Firmware: {text}" for text in outputs_firmware.withheld]
     doc = ReportDoc(
-        title="FT sensor calibration matrix",
+        title=f"FT sensor calibration matrix, serial {serial}",
         command="calib ft-matrix",
         passed=code == 0,
         inputs=input_files,
@@ -350,8 +484,7 @@ def _write_report(fit, means, firmware, checks, quantization_rms, prior_summary,
         checks=checks,
         tables=tables,
         figures=figures,
-        notes=[f"Model f = C (v - o) solved by the Moore-Penrose pseudoinverse over {len(fit.cases)} load cases; "
-               "wrench in the sensor frame, forces in N, torques in N m about the frame origin."],
+        notes=notes,
         outputs=output_names,
     )
     return render_report(doc, out_dir)
@@ -377,23 +510,22 @@ def run_simulate_ft(
     samples_per_case: int = 1000,
     noise_lsb: float = 4.0,
     truss_path: Path | None = None,
+    workbench: bool = False,
 ) -> Outcome:
-    """Write loads.csv, raw.csv and truth.json generated from a known matrix and offset."""
-    from ..synth import simulate_ft_samples
+    """Write synthetic samples from a known matrix and offset, with truth.json: a raw CSV
+    with one tare (and loads.csv), or with `workbench` the acquisition archive (one file
+    per mounting, each with its own tare from the cross's weight in that orientation)."""
+    from ..synth import format_archive_file, simulate_ft_samples, simulate_workbench_archive
 
-    if samples_per_case < 1:
-        raise OptionError("--samples-per-case must be at least 1")
-    if not noise_lsb >= 0:
-        raise OptionError("--noise-lsb must be zero or positive")
+    if not 1 <= samples_per_case <= 1_000_000:
+        raise OptionError("--samples-per-case must be between 1 and 1000000")
+    if not (np.isfinite(noise_lsb) and 0 <= noise_lsb <= 10000):
+        raise OptionError("--noise-lsb must be a number between 0 and 10000 (counts)")
+    if not 0 <= seed < 2**32:
+        raise OptionError("--seed must be a whole number from 0 to 4294967295")
     truss_path = Path(truss_path) if truss_path else default_truss_path()
     truss = load_truss(truss_path)
-    synthetic = simulate_ft_samples(truss.cases, truss.wrench, samples_per_case=samples_per_case,
-                                    noise_lsb=noise_lsb, seed=seed)
     out_dir = Path(out_dir)
-    write_text_atomic(out_dir / "loads.csv", truss.to_frame().to_csv(index=False, lineterminator="\n"))
-    raw = pd.DataFrame(synthetic.counts, columns=list(CHANNELS))
-    raw.insert(0, "case", synthetic.cases)
-    write_text_atomic(out_dir / "raw.csv", raw.to_csv(index=False, lineterminator="\n"))
     truth = {
         "schema": "calib.simulate-ft/1",
         "version": __version__,
@@ -401,44 +533,56 @@ def run_simulate_ft(
         "samples_per_case": samples_per_case,
         "noise_lsb": noise_lsb,
         "truss": describe_input(truss_path).summary(),
-        "matrix": synthetic.true_matrix.tolist(),
-        "offset": synthetic.true_offset_counts.tolist(),
     }
+    if workbench:
+        if truss.layout is None:
+            raise InputFileError(f"truss file {truss_path} gives no 'file'/'block' for its cases: no archive layout")
+        archive = simulate_workbench_archive(truss, block_samples=samples_per_case, noise_lsb=noise_lsb, seed=seed)
+        names = list(archive.files)
+        board_name = f"calibrationData{SIMULATED_SERIAL}.dat"
+        prepare_output_dir(out_dir, [truss_path], [*names, board_name, "truth.json"])
+        for name, values in archive.files.items():
+            write_text_atomic(out_dir / name, format_archive_file(values))
+        board = simulated_board_file(archive.true_matrix, seed)
+        write_text_atomic(out_dir / board_name, format_calibration_dat(board, SIMULATED_SERIAL, board))
+        names.append(board_name)
+        truth.update({
+            "format": "workbench archive (unsigned counts, multiples of 8)",
+            "matrix": archive.true_matrix.tolist(),
+            "offset": archive.true_offset_counts.tolist(),
+            "cross_wrench": {name: w.tolist() for name, w in archive.tare_wrench.items()},
+        })
+        write_json_atomic(out_dir / "truth.json", truth)
+        return Outcome(exit_code=0, lines=(f"wrote {len(archive.files)} archive files ({', '.join(names[:2])}, ...), "
+                                           f"{board_name} (the sensor's .dat before calibration) and truth.json in "
+                                           f"{out_dir}",), out_dir=out_dir)
+    prepare_output_dir(out_dir, [truss_path], ["loads.csv", "raw.csv", "truth.json"])
+    synthetic = simulate_ft_samples(truss.cases, truss.wrench, samples_per_case=samples_per_case,
+                                    noise_lsb=noise_lsb, seed=seed)
+    write_text_atomic(out_dir / "loads.csv", truss.to_frame().to_csv(index=False, lineterminator="\n"))
+    raw = pd.DataFrame(synthetic.counts, columns=list(CHANNELS))
+    raw.insert(0, "case", synthetic.cases)
+    write_text_atomic(out_dir / "raw.csv", raw.to_csv(index=False, lineterminator="\n"))
+    truth.update({"matrix": synthetic.true_matrix.tolist(), "offset": synthetic.true_offset_counts.tolist()})
     write_json_atomic(out_dir / "truth.json", truth)
     lines = (f"wrote {out_dir / 'loads.csv'}, {out_dir / 'raw.csv'} ({len(raw)} samples), {out_dir / 'truth.json'}",)
     return Outcome(exit_code=0, lines=lines, out_dir=out_dir)
 
 
+SIMULATED_SERIAL = "SIM"
+SIMULATOR_REGISTERS = (0x00, 0x80, 0x02, 0x64, 0x29, 0x62)  # the firmware updater's default file
+
+
+def simulated_board_file(true_matrix: np.ndarray, seed: int) -> FirmwareMatrix:
+    """The synthetic sensor's own .dat as read back before calibration: an older matrix
+    (the truth with every entry off by up to 3 %), the updater's default amplifier
+    registers on every channel, zero tare."""
+    rng = np.random.default_rng(seed + 1)
+    old = quantize(true_matrix * (1 + rng.uniform(-0.03, 0.03, true_matrix.shape)))
+    return FirmwareMatrix(q=old.q, full_scale=old.full_scale, gain=1, serial=SIMULATED_SERIAL, board_type="strain2",
+                          file_version=3, tare=np.zeros(6, dtype=np.int64),
+                          amplifier_registers=np.tile(np.array(SIMULATOR_REGISTERS, dtype=np.int64), (6, 1)))
+
+
 def default_truss_path() -> Path:
-    from .demo import datasets_dir
-
     return datasets_dir() / "ft" / "truss_icub_v3.yaml"
-
-
-def show_firmware(path: Path, as_json: bool = False) -> Outcome:
-    """Read a firmware file and describe it: physical matrix, full scales, overflow.
-
-    Exit code 1 when some row can overflow the board's accumulator.
-    """
-    from ..io import dumps_json
-
-    firmware = read_firmware_file(Path(path))
-    code = 1 if firmware.overflow_rows.size else 0
-    if as_json:
-        return Outcome(exit_code=code, lines=(dumps_json(firmware.summary()).rstrip("\n"),))
-    lines = [
-        f"{Path(path).name}: serial {firmware.serial or 'unknown'}"
-        + (f", file version {firmware.file_version}" if firmware.file_version else "")
-        + (f", board {firmware.board_type}" if firmware.board_type else "")
-        + f", matrix gain {firmware.gain}",
-        "physical matrix C (N or N m per count), rows fx..tz, columns ch0..ch5:",
-    ]
-    for k, axis in enumerate(AXES):
-        lines.append(f"  {axis}  " + " ".join(f"{v:>12.5e}" for v in firmware.matrix[k])
-                     + f"   FS {int(firmware.full_scale[k]):>5d} {AXIS_UNITS[k]:<3}  sum|q| {int(firmware.row_abs_sum[k])}")
-    overflow = firmware.overflow_rows
-    if overflow.size:
-        lines.append("OVERFLOW possible in row(s): " + ", ".join(AXES[i] for i in overflow) + " (sum |q| > 32767)")
-    else:
-        lines.append("no row can overflow (every sum |q| <= 32767)")
-    return Outcome(exit_code=code, lines=tuple(lines))

@@ -1,0 +1,16 @@
+"""Files shipped inside the package: the datasets (and what else ships with calib)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .errors import InputFileError
+
+
+def datasets_dir() -> Path:
+    """The shipped datasets: inside the installed package, or the source tree's folder."""
+    package = Path(__file__).resolve().parent
+    for candidate in (package / "datasets", package.parent / "datasets"):
+        if (candidate / "README.md").is_file():
+            return candidate
+    raise InputFileError(f"the shipped datasets were not found next to {package}; reinstall calib")
