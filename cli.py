@@ -176,39 +176,51 @@ def shoulder_coupling(
 
 @app.command("ft-insitu")
 def ft_insitu(
-    log: Path = typer.Argument(..., help="Log CSV/Parquet: q_<joint> [deg], ch0..ch5 [counts] [, temperature_c, payload, time_s]."),
-    prior: Path = typer.Option(..., "--prior", help="The sensor's current firmware matrix (.txt or .dat)."),
+    log: Optional[Path] = typer.Argument(None, help="Log CSV/Parquet: q_<joint> (deg), ch0..ch5 (counts) or fx..tz (N, N m) [, temperature_c, payload, time_s]."),
+    dumper: Optional[Path] = typer.Option(None, "--dumper", help="yarpdatadumper folder: <DIR>/icub/<part>/<port>/data.log (instead of LOG)."),
+    ports: Optional[Path] = typer.Option(None, "--ports", help="YAML port map (prefix, state_port, parts, sensors) for other robots and setups."),
+    sensor: Optional[str] = typer.Option(None, "--sensor", help="URDF FT sensor, e.g. r_arm_ft, l_leg_ft, r_foot_ft (default: the --side arm's)."),
+    fixed_frame: str = typer.Option("root_link", "--fixed-frame", help="Frame held by the world: root_link (on a pole) or l_sole / r_sole (standing)."),
+    prior: Optional[Path] = typer.Option(None, "--prior", help="Counts: the sensor's firmware matrix (.txt or .dat). Wrenches: wholeBodyDynamics XML (default: identity)."),
     model: Optional[str] = typer.Option(None, "--model", help=MODEL_HELP),
     urdf: Optional[Path] = typer.Option(None, "--urdf", help=URDF_HELP),
-    side: str = typer.Option("right", "--side", help="right or left arm."),
-    gravity: Optional[str] = typer.Option(None, "--gravity", help="gx,gy,gz in the root frame [m/s^2]."),
+    side: str = typer.Option("right", "--side", help="right or left: the default arm sensor and the short q_ column names."),
+    gravity: Optional[str] = typer.Option(None, "--gravity", help="gx,gy,gz in the fixed frame (m/s^2; default 0,0,-9.81)."),
     payloads: Optional[Path] = typer.Option(None, "--payloads", help="YAML: label -> {mass_kg, frame, com_m}."),
     temperature: bool = typer.Option(False, "--temperature", help="Fit a temperature coefficient per axis (needs temperature_c)."),
-    lam: Optional[float] = typer.Option(None, "--lambda", help="Regularisation towards the prior [counts^2] (default: chosen on the held-out part)."),
+    lam: Optional[float] = typer.Option(None, "--lambda", help="Regularisation towards the prior (counts^2 or N^2; default: chosen on the held-out part)."),
     lambda_sweep: bool = typer.Option(False, "--lambda-sweep", help="Choose lambda on the held-out part and plot the curve."),
     holdout: float = typer.Option(0.2, "--holdout", help="Held-out fraction at the end of each recording."),
     evaluate_only: bool = typer.Option(False, "--evaluate-only", help="Fit only the offset: how well does the prior explain the log?"),
-    tolerance_n: float = typer.Option(1.0, "--tolerance-n", help="Pass limit: RMS force error per axis [N]."),
-    tolerance_nm: float = typer.Option(0.1, "--tolerance-nm", help="Pass limit: RMS torque error per axis [N m]."),
-    t0: float = typer.Option(20.0, "--t0", help="Reference temperature of the temperature terms [C]."),
+    tolerance_n: float = typer.Option(1.0, "--tolerance-n", help="Pass limit: RMS force error per axis (N)."),
+    tolerance_nm: float = typer.Option(0.1, "--tolerance-nm", help="Pass limit: RMS torque error per axis (N m)."),
+    t0: float = typer.Option(20.0, "--t0", help="Reference temperature of the temperature terms (C)."),
+    max_gap_s: float = typer.Option(0.1, "--max-gap-s", help="Dumper: a longer gap in a stream drops the FT samples inside it (s)."),
+    window: Optional[str] = typer.Option(None, "--window", help="Dumper: START:END seconds from the earliest first sample."),
     allow_saturated: bool = typer.Option(False, "--allow-saturated", help="Use samples at the ADC rails."),
     noise_correction: bool = typer.Option(True, "--noise-correction/--no-noise-correction",
-                                          help="Correct the fit for the noise of the raw counts (errors in variables)."),
+                                          help="Correct the fit for the noise of the readings (errors in variables)."),
     serial: Optional[str] = typer.Option(None, "--serial", help="Sensor serial, used in the firmware file names."),
     amplifier_registers: Optional[Path] = typer.Option(None, "--amplifier-registers", help="The sensor's calibrationData<SN>.dat whose registers and tare the new .dat keeps (when --prior is a .txt)."),
-    write_firmware_on_fail: bool = typer.Option(False, "--write-firmware-on-fail", help="Write the firmware files even when a check fails."),
+    write_firmware_on_fail: bool = typer.Option(False, "--write-firmware-on-fail", help="Write the calibration files even when a check fails."),
     out: Path = typer.Option(Path("reports/ft-insitu"), "--out", help="Output folder."),
     no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html."),
 ) -> None:
-    """Calibrate or validate the mounted arm FT sensor from the arm's own weight (model-based)."""
+    """Calibrate or validate a mounted FT sensor from the robot's own weight (model-based)."""
+    from calib.dumper import parse_window
     from calib.procedures.ft_insitu import InsituOptions, run_ft_insitu
 
-    options = InsituOptions(temperature=temperature, lam=lam, lambda_sweep=lambda_sweep, holdout=holdout,
-                            evaluate_only=evaluate_only, tolerance_n=tolerance_n, tolerance_nm=tolerance_nm, t0_c=t0,
-                            allow_saturated=allow_saturated, noise_correction=noise_correction)
-    _run(lambda: run_ft_insitu(log, prior, model=model, urdf=urdf, side=side, gravity=gravity, payloads_path=payloads,
-                               options=options, serial=serial, registers_path=amplifier_registers, out_dir=out,
-                               write_report=not no_report, write_firmware_on_fail=write_firmware_on_fail))
+    def action():
+        options = InsituOptions(temperature=temperature, lam=lam, lambda_sweep=lambda_sweep, holdout=holdout,
+                                evaluate_only=evaluate_only, tolerance_n=tolerance_n, tolerance_nm=tolerance_nm,
+                                t0_c=t0, allow_saturated=allow_saturated, noise_correction=noise_correction,
+                                max_gap_s=max_gap_s, window=parse_window(window))
+        return run_ft_insitu(log, prior, dumper=dumper, ports_path=ports, sensor=sensor, fixed_frame=fixed_frame,
+                             model=model, urdf=urdf, side=side, gravity=gravity, payloads_path=payloads,
+                             options=options, serial=serial, registers_path=amplifier_registers, out_dir=out,
+                             write_report=not no_report, write_firmware_on_fail=write_firmware_on_fail)
+
+    _run(action)
 
 
 @app.command("truss-loads")
@@ -265,16 +277,21 @@ def simulate_joints(
 
 @simulate_app.command("insitu")
 def simulate_insitu(
-    out: Path = typer.Option(..., "--out", help="Output folder for log.csv, payloads.yaml, matrix_PRIOR.txt, truth.json."),
+    out: Path = typer.Option(..., "--out", help="Output folder for log.csv, payloads.yaml, matrix_PRIOR.txt, truth.json (or a dumper folder)."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     rows: int = typer.Option(20000, "--rows", help="Rows of the log (split over the payload recordings)."),
     model: Optional[str] = typer.Option(None, "--model", help=MODEL_HELP),
     side: str = typer.Option("right", "--side", help="right or left arm."),
+    dumper: bool = typer.Option(False, "--dumper", help="Write a yarpdatadumper folder of a robot standing on a foot instead (wrench readings)."),
+    sensor: str = typer.Option("r_leg_ft", "--sensor", help="With --dumper: the FT sensor."),
+    fixed_frame: str = typer.Option("l_sole", "--fixed-frame", help="With --dumper: the frame held by the world."),
+    seconds: float = typer.Option(120.0, "--seconds", help="With --dumper: length of the log (s)."),
 ) -> None:
-    """Synthetic in-situ log of the mounted FT sensor with payloads and temperature drift, with truth."""
+    """Synthetic in-situ log with known truth: the arm with payloads and temperature drift, or a dumper log."""
     from calib.procedures.ft_insitu import run_simulate_insitu
 
-    _run(lambda: run_simulate_insitu(out, seed=seed, rows=rows, model=model, side=side))
+    _run(lambda: run_simulate_insitu(out, seed=seed, rows=rows, model=model, side=side, dumper=dumper, sensor=sensor,
+                                     fixed_frame=fixed_frame, seconds=seconds))
 
 
 @firmware_app.command("show")

@@ -324,12 +324,14 @@ def _joint_axis(joint_model) -> np.ndarray:
     raise InputFileError(f"joint type {name} is not a revolute joint")
 
 
-def batch_joint_placements(arm: ArmModel, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def batch_joint_placements(arm, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World placement of every joint frame for many postures at once (numpy, no Python loop
     over postures): oMi[j] = oMi[parent] * jointPlacement[j] * Rot(axis_j, q_j).
 
-    Returns rotations (n, njoints, 3, 3) and translations (n, njoints, 3), index 0 the
-    universe. Checked against Pinocchio's forwardKinematics by the tests.
+    `arm` is any model wrapper with `.model` (Pinocchio, revolute joints only) and
+    `.configuration(q_rad)`. Returns rotations (n, njoints, 3, 3) and translations
+    (n, njoints, 3), index 0 the universe (the URDF root). Checked against Pinocchio's
+    forwardKinematics by the tests.
     """
     model = arm.model
     q = arm.configuration(np.atleast_2d(q_rad))
@@ -371,3 +373,356 @@ def sensor_load(arm: ArmModel, sensor_frame: str | None = None) -> SensorLoad:
         masses.append(PointMass(int(frame.parentJoint), mass, np.asarray(frame.placement.act(com))))
     return SensorLoad(arm=arm, sensor_frame=sensor_frame, sensor_frame_id=model.getFrameId(sensor_frame),
                       masses=masses, distal_links=tuple(distal))
+
+
+# --------------------------------------------------------------------------------------
+# the robot's home: model loading, names, frames, any FT sensor with any fixed frame
+
+
+def parse_gravity(text: str | None, default: Sequence[float] = DEFAULT_GRAVITY) -> tuple[float, float, float]:
+    """'gx,gy,gz' in m/s^2; bounded so that no later product overflows."""
+    if text is None:
+        return tuple(float(v) for v in default)  # type: ignore[return-value]
+    try:
+        values = tuple(float(v) for v in str(text).split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(np.isfinite(values)):
+        raise OptionError(f"--gravity '{text}': expected three numbers gx,gy,gz in m/s^2")
+    norm = float(np.linalg.norm(values))
+    if norm > 1000:
+        raise OptionError(f"--gravity '{text}': |g| = {norm:.3g} m/s^2 is not a gravity (at most 1000)")
+    return values  # type: ignore[return-value]
+
+
+def load_arm_from_options(model: str | None, urdf: Path | None, side: str, gravity: str | None) -> ArmModel:
+    """The arm model of the command-line options --model/--urdf, --side, --gravity."""
+    if model is not None and urdf is not None:
+        raise OptionError("give either --model or --urdf, not both")
+    return load_arm(model_name=model, urdf=urdf, side=side, gravity=parse_gravity(gravity))
+
+
+def arm_postures_rad(frame, path: Path, what: str, arm: ArmModel) -> tuple[np.ndarray, np.ndarray]:
+    """Arm posture matrix in degrees and radians (rows x arm joints); absent wrist columns are 0."""
+    from .io import numeric_columns
+
+    columns = [f"q_{j}" for j in arm.joints]
+    present = [c for c in columns if c in frame.columns]
+    values = numeric_columns(frame, path, what, present)
+    degrees = np.zeros((len(frame), len(columns)))
+    for k, column in enumerate(columns):
+        if column in present:
+            degrees[:, k] = values[:, present.index(column)]
+    return degrees, np.deg2rad(degrees)
+
+
+def _origin(element) -> tuple[np.ndarray, np.ndarray]:
+    origin = element.find("origin") if element is not None else None
+    xyz = np.zeros(3)
+    rpy = np.zeros(3)
+    if origin is not None:
+        if origin.get("xyz"):
+            xyz = np.array([float(v) for v in origin.get("xyz").split()])
+        if origin.get("rpy"):
+            rpy = np.array([float(v) for v in origin.get("rpy").split()])
+    return xyz, rpy
+
+
+def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
+    """URDF rpy: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = rpy
+    rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+    rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+@dataclass(frozen=True)
+class URDFInfo:
+    """What the statics need from a URDF, read with the standard library's XML parser.
+
+    `links`: name -> (mass kg, COM in the link frame); `joints`: name -> (type, parent
+    link, child link); `ft_sensors`: name -> (joint, origin rotation, origin translation,
+    frame, measure direction) from the URDF's top-level ``<sensor type="force_torque">``.
+    """
+
+    links: dict
+    joints: dict
+    ft_sensors: dict
+
+    def parent_joint(self, link: str) -> str | None:
+        return self._parent_joint.get(link)
+
+    @property
+    def _parent_joint(self) -> dict:
+        return {child: name for name, (_, _, child) in self.joints.items()}
+
+    def chain(self, link: str) -> list[str]:
+        """Joints from the root down to `link` (root first)."""
+        parent_joint = self._parent_joint
+        chain = []
+        while link in parent_joint:
+            joint = parent_joint[link]
+            chain.append(joint)
+            link = self.joints[joint][1]
+        return chain[::-1]
+
+    def subtree(self, link: str) -> set[str]:
+        children: dict[str, list[str]] = {}
+        for _, parent, child in self.joints.values():
+            children.setdefault(parent, []).append(child)
+        found, stack = set(), [link]
+        while stack:
+            current = stack.pop()
+            found.add(current)
+            stack.extend(children.get(current, []))
+        return found
+
+
+def read_urdf_info(path: Path) -> URDFInfo:
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise InputFileError(f"URDF file {path} could not be parsed: {exc}") from None
+    links = {}
+    for link in root.findall("link"):
+        inertial = link.find("inertial")
+        mass, com = 0.0, np.zeros(3)
+        if inertial is not None:
+            mass_node = inertial.find("mass")
+            mass = float(mass_node.get("value", 0.0)) if mass_node is not None else 0.0
+            com = _origin(inertial)[0]
+        links[link.get("name")] = (mass, com)
+    joints = {joint.get("name"): (joint.get("type"), joint.find("parent").get("link"), joint.find("child").get("link"))
+              for joint in root.findall("joint")}
+    sensors = {}
+    for sensor in root.findall("sensor"):
+        if sensor.get("type") != "force_torque" or sensor.find("parent") is None:
+            continue
+        joint = sensor.find("parent").get("joint")
+        ft = sensor.find("force_torque")
+        frame = (ft.findtext("frame") if ft is not None else None) or "child"
+        direction = (ft.findtext("measure_direction") if ft is not None else None) or "child_to_parent"
+        xyz, rpy = _origin(sensor)
+        sensors[sensor.get("name")] = (joint, _rpy_matrix(rpy), xyz, frame.strip(), direction.strip())
+    return URDFInfo(links=links, joints=joints, ft_sensors=sensors)
+
+
+def robot_urdf(model_name: str | None, urdf: Path | None) -> tuple[Path, str]:
+    """Path and label of the robot model of --model / --urdf."""
+    if model_name is not None and urdf is not None:
+        raise OptionError("give either --model or --urdf, not both")
+    if urdf is not None:
+        path = Path(urdf)
+        if not path.is_file():
+            raise InputFileError(f"URDF file {path} does not exist")
+        return path, path.name
+    return model_path(model_name or DEFAULT_MODEL), model_name or DEFAULT_MODEL
+
+
+def _build_model(path: Path):
+    import pinocchio as pin
+
+    with _captured_native_output() as messages:
+        try:
+            full = pin.buildModelFromUrdf(str(path))
+            failure = None
+        except (ValueError, RuntimeError) as exc:
+            full, failure = None, exc
+    if failure is not None:
+        detail = next((m for m in messages if m.lower().startswith("error")), str(failure))
+        raise InputFileError(f"URDF file {path} does not load: {detail.removeprefix('Error:').strip()}")
+    return full
+
+
+def ft_sensor_names(model_name: str | None = None, urdf: Path | None = None) -> list[str]:
+    path, _ = robot_urdf(model_name, urdf)
+    return sorted(read_urdf_info(path).ft_sensors)
+
+
+@dataclass
+class FTSensorModel:
+    """The static measurement of one URDF FT sensor with the robot held at one frame.
+
+    The world holds the robot at `fixed_frame` (a fixed base, or a foot flat on the
+    ground) with one full-wrench contact there; gravity `gravity_m_per_s2` is given in
+    that frame. Cutting the tree at the sensor joint leaves two sides; the one without
+    the contact is free, and its weight is what the sensor carries:
+
+    - free child side (the arm, the swinging leg): the sensor measures, child to parent,
+      the weight of the child side, f = M g_s and tau = sum m_i (p_i - p_s) x g_s;
+    - free parent side (the supporting leg's sensors): minus the weight of the parent
+      side, everything beyond the sensor from the foot.
+
+    Forces N, torques N m about the sensor frame origin, in the sensor frame (the URDF
+    sensor's `frame`/`measure_direction`): the same as iDynTree's
+    computeExpectedFTSensorsMeasurements with a full-wrench contact at `fixed_frame`
+    (tested to 1e-9). Only `joints` (URDF names) move: those on the path from the fixed
+    frame to the sensor and those of the free side; every other joint cannot change
+    the measurement and is locked at 0.
+    """
+
+    label: str
+    urdf: Path
+    sensor: str
+    fixed_frame: str
+    gravity_m_per_s2: np.ndarray
+    model: object
+    joints: tuple[str, ...]
+    q_index: np.ndarray
+    lower_rad: np.ndarray
+    upper_rad: np.ndarray
+    masses: list
+    free_links: tuple[str, ...]
+    free_side: str  # "child" or "parent"
+    sign: float
+    sensor_joint_id: int
+    sensor_rotation: np.ndarray  # sensor frame in its parent joint's frame
+    sensor_translation: np.ndarray
+    fixed_joint_id: int
+    fixed_rotation: np.ndarray
+    fixed_translation: np.ndarray
+
+    @property
+    def sensor_frame(self) -> str:
+        return self.sensor
+
+    @property
+    def total_mass_kg(self) -> float:
+        return float(sum(m.mass_kg for m in self.masses))
+
+    def configuration(self, q_rad: np.ndarray) -> np.ndarray:
+        q = np.zeros((q_rad.shape[0], self.model.nq))
+        q[:, self.q_index] = q_rad
+        return q
+
+    def point_mass_in_frame(self, frame: str, mass: float, offset: Sequence[float]) -> PointMass:
+        """A payload (kg at `offset` m in URDF frame `frame`); the frame must be on the free side."""
+        model = self.model
+        if not model.existFrame(frame):
+            raise InputFileError(f"payload frame '{frame}' is not a frame of {self.label}")
+        if frame not in self.free_links:
+            raise InputFileError(f"payload frame '{frame}' is not on the free side of {self.sensor} "
+                                 f"(held at {self.fixed_frame}): the sensor would not carry its weight")
+        f = model.frames[model.getFrameId(frame)]
+        return PointMass(int(f.parentJoint), float(mass), np.asarray(f.placement.act(np.asarray(offset, dtype=float))))
+
+    def expected_wrench(self, q_rad: np.ndarray, payload_masses: Sequence[Sequence[PointMass]] | None = None) -> np.ndarray:
+        """Expected measurement (n x 6: fx fy fz [N], tx ty tz [N m]) for postures (n x joints, rad)."""
+        q_rad = np.atleast_2d(np.asarray(q_rad, dtype=float))
+        if q_rad.shape[0] > WRENCH_CHUNK_ROWS:
+            return np.vstack([
+                self.expected_wrench(q_rad[k: k + WRENCH_CHUNK_ROWS],
+                                     None if payload_masses is None else payload_masses[k: k + WRENCH_CHUNK_ROWS])
+                for k in range(0, q_rad.shape[0], WRENCH_CHUNK_ROWS)])
+        n = q_rad.shape[0]
+        rotations, translations = batch_joint_placements(self, q_rad)
+        js, jf = self.sensor_joint_id, self.fixed_joint_id
+        sensor_rotation = rotations[:, js] @ self.sensor_rotation
+        sensor_position = np.einsum("nij,j->ni", rotations[:, js], self.sensor_translation) + translations[:, js]
+        fixed_rotation = rotations[:, jf] @ self.fixed_rotation
+        gravity = np.einsum("nij,j->ni", fixed_rotation, self.gravity_m_per_s2)  # in the root frame
+        mass = np.zeros(n)
+        moment = np.zeros((n, 3))
+
+        def accumulate(point: PointMass, rows):
+            j = point.joint_id
+            mass[rows] += point.mass_kg
+            moment[rows] += point.mass_kg * (np.einsum("nij,j->ni", rotations[rows, j], point.position_m)
+                                             + translations[rows, j])
+
+        for point in self.masses:
+            accumulate(point, slice(None))
+        if payload_masses is not None:
+            groups: dict[int, list[int]] = {}
+            for k, row in enumerate(payload_masses):
+                groups.setdefault(id(row), []).append(k)
+            for rows in groups.values():
+                for point in payload_masses[rows[0]]:
+                    accumulate(point, np.asarray(rows))
+        force = mass[:, None] * gravity
+        torque = np.cross(moment - mass[:, None] * sensor_position, gravity)
+        force_s = np.einsum("nji,nj->ni", sensor_rotation, force)
+        torque_s = np.einsum("nji,nj->ni", sensor_rotation, torque)
+        return self.sign * np.hstack([force_s, torque_s])
+
+
+def load_ft_sensor(
+    model_name: str | None = None,
+    urdf: Path | None = None,
+    sensor: str = "r_arm_ft",
+    fixed_frame: str = "root_link",
+    gravity: Sequence[float] | None = None,
+) -> FTSensorModel:
+    """The FT sensor `sensor` of a robot (icub-models name or URDF) held at `fixed_frame`."""
+    import pinocchio as pin
+
+    path, label = robot_urdf(model_name, urdf)
+    info = read_urdf_info(path)
+    if sensor not in info.ft_sensors:
+        known = ", ".join(sorted(info.ft_sensors)) or "none"
+        raise OptionError(f"--sensor '{sensor}' is not a six-axis FT sensor of {label} (its FT sensors: {known})")
+    if fixed_frame not in info.links:
+        sole = [name for name in info.links if name.endswith("sole")]
+        raise OptionError(f"--fixed-frame '{fixed_frame}' is not a link of {label} "
+                          f"(for example root_link{', ' + ', '.join(sorted(sole)) if sole else ''})")
+    gravity = np.asarray(DEFAULT_GRAVITY if gravity is None else gravity, dtype=float)
+    if gravity.shape != (3,) or not np.all(np.isfinite(gravity)) or np.linalg.norm(gravity) == 0:
+        raise OptionError("--gravity must be three finite numbers gx,gy,gz, not all zero (m/s^2, fixed frame)")
+    joint, origin_rotation, origin_translation, frame_kind, direction = info.ft_sensors[sensor]
+    if joint not in info.joints:
+        raise InputFileError(f"URDF file {path}: sensor {sensor} names joint {joint}, which does not exist")
+    _, parent_link, child_link = info.joints[joint]
+    child_side = info.subtree(child_link)
+    free_side = "parent" if fixed_frame in child_side else "child"
+    free_links = child_side if free_side == "child" else set(info.links) - child_side
+    fixed_chain = info.chain(fixed_frame)
+    sensor_chain = info.chain(child_link if free_side == "parent" else parent_link)
+    path_joints = set(fixed_chain) ^ set(sensor_chain)
+    path_joints.discard(joint)
+    free_joints = {name for name, (_, _, child) in info.joints.items() if child in free_links and name != joint}
+    movable = {name for name, (kind, _, _) in info.joints.items() if kind in ("revolute", "continuous")}
+    unsupported = {name for name, (kind, _, _) in info.joints.items()
+                   if kind not in ("revolute", "continuous", "fixed") and name in path_joints | free_joints}
+    if unsupported:
+        raise InputFileError(f"URDF file {path}: joint {sorted(unsupported)[0]} is neither revolute nor fixed")
+    needed = (path_joints | free_joints) & movable
+    full = _build_model(path)
+    keep = {full.getJointId(name) for name in needed}
+    lock = [j for j in range(1, full.njoints) if j not in keep]
+    model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
+    names = tuple(model.names[j] for j in range(1, model.njoints))
+    q_index = np.array([model.idx_qs[model.getJointId(name)] for name in names], dtype=int)
+    masses = []
+    for link in sorted(free_links):
+        mass, com = info.links.get(link, (0.0, np.zeros(3)))
+        if mass <= 0 or not model.existFrame(link):
+            continue
+        f = model.frames[model.getFrameId(link)]
+        masses.append(PointMass(int(f.parentJoint), float(mass), np.asarray(f.placement.act(com))))
+    sensor_frame = model.frames[model.getFrameId(joint)]
+    rotation = np.asarray(sensor_frame.placement.rotation)
+    translation = np.asarray(sensor_frame.placement.translation)
+    if frame_kind == "sensor":
+        translation = rotation @ origin_translation + translation
+        rotation = rotation @ origin_rotation
+    elif frame_kind == "parent":
+        parent_frame = model.frames[model.getFrameId(parent_link)]
+        rotation = np.asarray(parent_frame.placement.rotation)
+        translation = np.asarray(parent_frame.placement.translation)
+    sign = 1.0 if free_side == "child" else -1.0
+    if direction == "parent_to_child":
+        sign = -sign
+    fixed = model.frames[model.getFrameId(fixed_frame)]
+    return FTSensorModel(
+        label=label, urdf=path, sensor=sensor, fixed_frame=fixed_frame, gravity_m_per_s2=gravity, model=model,
+        joints=names, q_index=q_index,
+        lower_rad=np.asarray(model.lowerPositionLimit)[q_index].copy(),
+        upper_rad=np.asarray(model.upperPositionLimit)[q_index].copy(),
+        masses=masses, free_links=tuple(sorted(free_links)), free_side=free_side, sign=sign,
+        sensor_joint_id=int(sensor_frame.parentJoint), sensor_rotation=rotation, sensor_translation=translation,
+        fixed_joint_id=int(fixed.parentJoint), fixed_rotation=np.asarray(fixed.placement.rotation),
+        fixed_translation=np.asarray(fixed.placement.translation),
+    )

@@ -26,6 +26,8 @@ import numpy as np
 from .errors import DataError
 
 CHUNK_ROWS = 65536
+MODELS = ("prior", "prior_offset", "new")
+MODEL_TITLES = {"prior": "prior as given", "prior_offset": "prior, offset re-estimated", "new": "new fit"}
 WEAK_DIRECTION_RATIO = 0.05  # a wrench direction excited below 5 % of the strongest is "barely excited"
 
 
@@ -88,11 +90,15 @@ def column_scale(counts: np.ndarray, temperature_c: np.ndarray | None, t0_c: flo
     return np.where(scale > 0, scale, 1.0)
 
 
-def prior_coefficients(prior_matrix: np.ndarray, prior_offset_counts: np.ndarray, p: int) -> np.ndarray:
-    """beta (p x 6) of the prior: C_prior, b = -C_prior o_prior, no temperature term."""
+def prior_coefficients(prior_matrix: np.ndarray, prior_offset_term: np.ndarray, p: int,
+                       prior_temperature: np.ndarray | None = None) -> np.ndarray:
+    """beta (p x 6) of the prior: C_prior, its offset term b (f = C v + b), and its
+    temperature coefficients when the model has them (zero otherwise)."""
     beta = np.zeros((p, 6))
     beta[:6] = np.asarray(prior_matrix).T
-    beta[6] = -np.asarray(prior_matrix) @ np.asarray(prior_offset_counts)
+    beta[6] = np.asarray(prior_offset_term, dtype=float)
+    if p > 7 and prior_temperature is not None:
+        beta[7] = prior_temperature
     return beta
 
 

@@ -404,8 +404,9 @@ def _decimation(n: int) -> np.ndarray:
 
 
 def insitu_report(expected, predictions, held, payload, time_s, lambda_curve, lam, checks, inputs, parameters,
-                  identifiability, rms, out_dir: Path, passed: bool) -> Path:
-    from .procedures.ft_insitu import MODEL_TITLES as titles
+                  identifiability, rms, out_dir: Path, passed: bool, *, title: str, extra_tables: Sequence[Table] = (),
+                  notes: Sequence[str] = (), outputs: Sequence[str] = (), lambda_unit: str = "counts²") -> Path:
+    from .insitu import MODEL_TITLES as titles
     colors = {"prior": LOAD_COLOR, "prior_offset": LOO_COLOR, "new": RESIDUAL_COLOR}
     n = len(expected)
     keep = _decimation(n)
@@ -431,7 +432,7 @@ def insitu_report(expected, predictions, held, payload, time_s, lambda_curve, la
     figure.suptitle("Sensor wrench: expected from the model against the calibrated readings")
     figures.append(save_figure(
         figure, out_dir, "insitu_timeseries.png", "Expected and measured wrench over the log",
-        "Black: the wrench the model says the sensor must feel (weight of the arm beyond the sensor plus payloads). "
+        "Black: the wrench the model says the sensor must feel (the weight of its free side plus payloads). "
         "Blue: the prior matrix with its offset re-estimated; red: the new fit; shaded: held-out rows, not used in "
         "the fit. Curves that leave the black line on the held-out part mean a matrix that does not generalise.",
     ))
@@ -485,7 +486,7 @@ def insitu_report(expected, predictions, held, payload, time_s, lambda_curve, la
             ax.axhline(values[~positive, 1][0], color=LOAD_COLOR, linestyle="--", label="lambda = 0")
         if lam:
             ax.axvline(lam, color=RESIDUAL_COLOR, linestyle=":", label=f"chosen {lam:.3g}")
-        ax.set_xlabel("lambda [counts²]")
+        ax.set_xlabel(f"lambda [{lambda_unit}]")
         ax.set_ylabel("held-out error / prior-with-offset error [1]")
         ax.legend(fontsize=8)
         ax.set_title("Choice of the regularisation towards the prior")
@@ -499,14 +500,12 @@ def insitu_report(expected, predictions, held, payload, time_s, lambda_curve, la
     rows_table = [[f"{axis} [{AXIS_UNITS[k]}]", *[rms[name][k] if name in rms else None for name in ("prior", "prior_offset", "new")]]
                   for k, axis in enumerate(AXES)]
     tables = [Table("RMS error per component", ["component", titles["prior"], titles["prior_offset"], titles["new"]],
-                    rows_table, "On the held-out rows (the last part of each recording) when there are any.")]
+                    rows_table, "On the held-out rows (the last part of each recording) when there are any."),
+              *extra_tables]
     doc = ReportDoc(
-        title="FT sensor calibration in situ", command="calib ft-insitu", passed=passed, inputs=inputs,
+        title=title, command="calib ft-insitu", passed=passed, inputs=inputs,
         parameters=parameters, checks=checks, tables=tables, figures=figures,
-        notes=["Model f = C v + b + k (T - T0), least squares regularised towards the prior matrix. Sign convention: "
-               "the expected reading is the weight of everything beyond the sensor (the upper arm carried on the "
-               "sensor frame, forearm, hand, payloads), in the sensor frame, torque about its origin.",
-               identifiability],
-        outputs=["result.json", *[f.filename for f in figures], "report.html"],
+        notes=[*notes, identifiability],
+        outputs=[*outputs, *[f.filename for f in figures], "report.html"],
     )
     return render_report(doc, out_dir)

@@ -7,7 +7,7 @@ arguments give the same files byte for byte.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
@@ -395,14 +395,16 @@ def simulate_insitu_log(
     """
     import pandas as pd
 
-    from .dynamics import SIDES, load_arm, sensor_load
+    from .dynamics import ARM_JOINTS, SIDES, load_ft_sensor
     from .firmware import quantize
 
     payloads = INSITU_PAYLOADS if payloads is None else payloads
     rng = np.random.default_rng(seed)
-    arm = load_arm(model_name, side=side)
-    load = sensor_load(arm)
     prefix = SIDES[side]
+    load = load_ft_sensor(model_name, sensor=f"{prefix}_arm_ft", fixed_frame="root_link")
+    arm_columns = [k for k, j in enumerate(load.joints) if j.startswith(prefix + "_")]
+    column_names = [f"q_{j[len(prefix) + 1:]}" if k in arm_columns and j[len(prefix) + 1:] in ARM_JOINTS else f"q_{j}"
+                    for k, j in enumerate(load.joints)]
     matrix = three_spoke_matrix()
     offset = DEFAULT_OFFSET_COUNTS
     k = np.array(INSITU_TEMPERATURE_COEFFICIENTS)
@@ -412,7 +414,8 @@ def simulate_insitu_log(
     elapsed = 0.0
     for label in labels:
         n = per_recording if label != labels[-1] else rows - per_recording * (len(labels) - 1)
-        q = smooth_trajectory(rng, n, dt_s, arm.lower_rad, arm.upper_rad)
+        q = np.zeros((n, len(load.joints)))  # the torso stays at 0, the arm moves
+        q[:, arm_columns] = smooth_trajectory(rng, n, dt_s, load.lower_rad[arm_columns], load.upper_rad[arm_columns])
         masses = []
         if label != "none":
             mass, link, com = payloads[label]
@@ -427,7 +430,7 @@ def simulate_insitu_log(
         temperature = 28.0 + 6.0 * time / total_time + 0.3 * np.sin(2 * np.pi * time / 600.0)
         ideal = np.linalg.solve(matrix, (wrench - (temperature - t0_c)[:, None] * k[None, :]).T).T + offset
         counts = np.clip(np.rint(ideal + noise_lsb * rng.standard_normal(ideal.shape)), -32768, 32767).astype(np.int64)
-        frame = pd.DataFrame(np.round(np.rad2deg(q), 4), columns=[f"q_{j}" for j in arm.joints])
+        frame = pd.DataFrame(np.round(np.rad2deg(q), 4) + 0.0, columns=column_names)
         for c in range(6):
             frame[f"ch{c}"] = counts[:, c]
         frame["temperature_c"] = np.round(temperature, 3)
@@ -440,9 +443,145 @@ def simulate_insitu_log(
     payload_text = "# Payloads of the simulated in-situ log: label -> mass, URDF frame, COM offset in that frame\n"
     for label, (mass, link, com) in payloads.items():
         payload_text += f"{label}: {{mass_kg: {mass}, frame: {prefix}_{link}, com_m: [{', '.join(repr(float(c)) for c in com)}]}}\n"
-    truth = {"seed": seed, "model": arm.label, "side": side, "matrix": matrix.tolist(), "offset": offset.tolist(),
+    truth = {"seed": seed, "model": load.label, "side": side, "matrix": matrix.tolist(), "offset": offset.tolist(),
              "temperature_coefficients": k.tolist(), "t0_c": t0_c, "noise_lsb": noise_lsb, "dt_s": dt_s,
              "payloads": {label: {"mass_kg": m, "frame": f"{prefix}_{link}", "com_m": list(com)}
                           for label, (m, link, com) in payloads.items()},
              "prior_relative_error": prior_error}
     return log, payload_text, prior, truth
+
+
+# --------------------------------------------------------------------------------------
+# yarpdatadumper logs of a robot standing on a foot (in-situ, wrench readings)
+
+DUMPER_SECONDARY_SEED = 11
+
+
+def far_secondary_matrix(seed: int = DUMPER_SECONDARY_SEED, spread: float = 0.4) -> np.ndarray:
+    """A secondary calibration matrix far from identity: diagonal 0.6-1.5, off-diagonal
+    entries up to +-`spread` (the 10-90 % errors found in service)."""
+    rng = np.random.default_rng(seed)
+    matrix = rng.uniform(-spread, spread, (6, 6))
+    np.fill_diagonal(matrix, rng.uniform(0.6, 1.5, 6))
+    return matrix
+
+
+def _sines(rng: np.random.Generator, lower: np.ndarray, upper: np.ndarray, fraction: float = 0.35):
+    """q(t): three random sines per joint around the middle of its range (rad)."""
+    centre, span = (upper + lower) / 2, (upper - lower)
+    frequency = rng.uniform(0.02, 0.12, (len(lower), 3))
+    phase = rng.uniform(0, 2 * np.pi, (len(lower), 3))
+    weight = rng.uniform(0.5, 1.0, (len(lower), 3))
+
+    def q(t: np.ndarray) -> np.ndarray:
+        wave = (weight[None] * np.sin(2 * np.pi * frequency[None] * np.asarray(t)[:, None, None] + phase[None])).sum(2)
+        return centre[None] + fraction * span[None] * wave / weight.sum(1)[None]
+
+    return q
+
+
+def _clock(rng: np.random.Generator, start: float, end: float, rate_hz: float) -> np.ndarray:
+    """Time stamps of a port at about `rate_hz` with 5 % jitter, from `start` to `end`."""
+    n = int((end - start) * rate_hz) + 1
+    steps = (1.0 / rate_hz) * (1 + 0.05 * rng.uniform(-1, 1, n))
+    return start + np.cumsum(steps) - steps[0]
+
+
+def simulate_dumper_log(
+    root,
+    *,
+    seed: int = 0,
+    seconds: float = 120.0,
+    model_name: str | None = None,
+    sensor: str = "r_leg_ft",
+    fixed_frame: str = "l_sole",
+    secondary: np.ndarray | None = None,
+    offset: Sequence[float] = (3.0, -2.0, 5.0, 0.2, -0.1, 0.05),
+    noise_n: float = 0.05,
+    noise_nm: float = 0.002,
+    gap: tuple[str, float, float] | None = ("right_leg", 40.0, 40.6),
+    stale: tuple[float, int] | None = (70.0, 25),
+    port_map=None,
+) -> dict:
+    """Write a yarpdatadumper folder (root/icub/<part>/<port>/data.log, info.log) in the
+    exact text format of real dumps, and return its truth.
+
+    The joints the sensor model needs follow smooth random trajectories; each part's
+    stateExt:o and the sensor's analog:o run at about 100 Hz on their own clocks
+    (different start times, jitter). analog:o holds f_board = C2^-1 (f_expected + o)
+    plus noise, so that wholeBodyDynamics' f = C2 f_board - o gives the expected wrench.
+    `gap` removes a stretch of one part's state samples; `stale` repeats one FT sample
+    (start time, count), as a saturated strain2 board does.
+    """
+    from pathlib import Path
+
+    from .dumper import PortMap
+    from .dynamics import load_ft_sensor
+
+    root = Path(root)
+    port_map = port_map or PortMap()
+    rng = np.random.default_rng(seed)
+    model = load_ft_sensor(model_name, sensor=sensor, fixed_frame=fixed_frame)
+    secondary = far_secondary_matrix() if secondary is None else np.asarray(secondary, dtype=float)
+    offset = np.asarray(offset, dtype=float)
+    q_of_t = _sines(rng, model.lower_rad, model.upper_rad)
+    base = 1457614036.0
+    ft_part, ft_port = port_map.sensors[sensor]
+    ft_time = _clock(rng, base + 0.14, base + seconds, 100.0)
+    expected = model.expected_wrench(q_of_t(ft_time))
+    board = np.linalg.solve(secondary, (expected + offset).T).T
+    board += rng.standard_normal(board.shape) * np.array([noise_n] * 3 + [noise_nm] * 3)
+    keep_ft = np.ones(len(ft_time), dtype=bool)
+    stale_rows = np.zeros(len(ft_time), dtype=bool)
+    if stale is not None:
+        first = int(np.searchsorted(ft_time, base + stale[0]))
+        board[first + 1: first + stale[1]] = board[first]
+        stale_rows[first + 1: first + stale[1]] = True
+
+    def write_port(part: str, port: str, lines: list[str], first_time: float, last_time: float):
+        folder = root / port_map.prefix / part / port
+        folder.mkdir(parents=True, exist_ok=True)
+        name = f"/{port_map.prefix}/{part}/{port}"
+        (folder / "info.log").write_text(f"Type: Bottle;\n[{first_time - 0.005:.6f}] {name} [connected]\n"
+                                         f"[{last_time + 0.4:.6f}] {name} [disconnected]\n")
+        (folder / "data.log").write_text("\n".join(lines) + "\n")
+
+    seq0 = int(rng.integers(1000, 30000))
+    ft_lines = [f"{seq0 + k} {t:.6f} " + " ".join(f"{v:.6f}" for v in row)
+                for k, (t, row) in enumerate(zip(ft_time[keep_ft], board[keep_ft]))]
+    write_port(ft_part, ft_port, ft_lines, ft_time[0], ft_time[-1])
+    joint_part = {j: port_map.part_of(j) for j in model.joints}
+    dropped_by_gap = np.zeros(len(ft_time), dtype=bool)
+    for part in dict.fromkeys(joint_part.values()):
+        names = port_map.parts[part]
+        start = base + float(rng.uniform(-0.2, 0.1))
+        times = _clock(rng, start, base + seconds + 0.3, 100.0)
+        q_all = np.zeros((len(times), len(names)))
+        full = q_of_t(times)
+        for k, joint in enumerate(model.joints):
+            if joint_part[joint] == part:
+                q_all[:, names.index(joint)] = full[:, k]
+        degrees = np.rad2deg(q_all)
+        if gap is not None and gap[0] == part:
+            inside = (times > base + gap[1]) & (times < base + gap[2])
+            times, degrees = times[~inside], degrees[~inside]
+            before = times[np.searchsorted(times, base + gap[1]) - 1]
+            after = times[np.searchsorted(times, base + gap[1])]
+            dropped_by_gap |= (ft_time > before) & (ft_time < after)
+        zeros = "(" + " ".join(["0.0"] * len(names)) + ") [ok]"
+        seq = int(rng.integers(1000, 30000))
+        lines = []
+        for k, (t, row) in enumerate(zip(times, degrees)):
+            q_text = "(" + " ".join(f"{v:.6f}" for v in row) + ") [ok]"
+            torque = "(" + " ".join("0.0" for _ in names) + ") [ok]"
+            modes = "(" + " ".join(["1718187123"] * len(names)) + ") [ok]"
+            lines.append(f"{seq + k} {t:.6f} {q_text} {zeros} {zeros} {zeros} {zeros} {zeros} {torque} {zeros} "
+                         f"{modes} {modes}")
+        write_port(part, port_map.state_port, lines, times[0], times[-1])
+    return {
+        "sensor": sensor, "fixed_frame": fixed_frame, "model": model.label, "seed": seed,
+        "secondary_matrix": secondary.tolist(), "offset": offset.tolist(),
+        "noise": [noise_n] * 3 + [noise_nm] * 3, "joints": list(model.joints),
+        "n_ft_samples": int(len(ft_time)), "n_stale": int(stale_rows.sum()),
+        "n_in_gap": int((dropped_by_gap & ~stale_rows).sum()),
+    }

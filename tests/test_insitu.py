@@ -116,7 +116,7 @@ def test_recovers_matrix_offset_and_temperature_terms(sim, tmp_path):
     np.testing.assert_allclose(result["temperature_coefficients"], truth["temperature_coefficients"],
                                atol=0.01, rtol=0.1)
     np.testing.assert_allclose(result["offset"], truth["offset"], atol=1.5)  # counts; noise 4 per row
-    np.testing.assert_allclose(result["noise_counts"], np.sqrt(truth["noise_lsb"] ** 2 + 1 / 12), rtol=0.05)
+    np.testing.assert_allclose(result["noise"], np.sqrt(truth["noise_lsb"] ** 2 + 1 / 12), rtol=0.05)
     assert result["identifiable"] is True and outcome.exit_code == 0
 
 
@@ -213,7 +213,7 @@ def test_cli_outputs_and_determinism(run_cli, sim, tmp_path):
     for axis in ("fx", "tz"):
         assert document["holdout_rms"]["new"][axis] < document["holdout_rms"]["prior_offset"][axis]
     assert not (tmp_path / "a" / "calibrationDataSN7.dat").exists()  # no register file given: no .dat
-    assert any("calibrationDataSN7.dat not written" in text for text in document["firmware_withheld"])
+    assert any("calibrationDataSN7.dat not written" in text for text in document["calibration_withheld"])
     for name in ("matrix_SN7.txt", "report.html", "insitu_timeseries.png",
                  "insitu_errors.png", "insitu_force_space.png", "insitu_lambda.png"):
         assert (tmp_path / "a" / name).is_file(), name
@@ -248,7 +248,7 @@ def test_payload_frame_not_in_the_model(run_cli, sim, tmp_path, log):
     assert_refused(result, "payload bottle", "'r_tentacle' is not a frame")
     payloads.write_text("bottle: {mass_kg: 0.5, frame: l_hand, com_m: [0, 0, 0]}\n")
     result = run_cli("ft-insitu", path, "--prior", sim / "matrix_PRIOR.txt", "--payloads", payloads, "--out", tmp_path / "o")
-    assert_refused(result, "not distal")
+    assert_refused(result, "not on the free side of r_arm_ft")
 
 
 def test_missing_columns_nan_and_saturation(run_cli, sim, tmp_path, log):

@@ -1,0 +1,392 @@
+"""yarpdatadumper logs (domain.md, last section, *iCub tools*) and iCub's port map.
+
+A dump holds one folder per port, ``<root>/<prefix>/<part>/<port>/data.log`` with an
+``info.log`` (``Type: Bottle;`` then ``[<unix time>] /<prefix>/<part>/<port> [connected]``).
+``analog:o`` lines are ``<seq> <time s> fx fy fz tx ty tz`` (N, N m, already multiplied by
+the board's matrix); ``stateExt:o`` lines are ``<seq> <time> (q ...) [ok] (dq) [ok] (ddq)
+[ok] (motor q) [ok] (motor dq) [ok] (motor ddq) [ok] (torque) [ok] ...`` with positions in
+degrees. Ports run on their own clocks: streams are aligned by their time stamps.
+
+Pure parsing and alignment (numpy); the robot model is :mod:`calib.dynamics`' job.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DataError, InputFileError, OptionError
+from .io import read_yaml, shown
+
+# iCub's parts and the joint names of their stateExt:o groups (the hands and eyes after
+# the named joints are not in the URDF and are ignored).
+ICUB_PARTS: dict[str, tuple[str, ...]] = {
+    "torso": ("torso_yaw", "torso_roll", "torso_pitch"),
+    "head": ("neck_pitch", "neck_roll", "neck_yaw"),
+    **{f"{side}_leg": tuple(f"{p}_{j}" for j in ("hip_pitch", "hip_roll", "hip_yaw", "knee", "ankle_pitch", "ankle_roll"))
+       for side, p in (("left", "l"), ("right", "r"))},
+    **{f"{side}_arm": tuple(f"{p}_{j}" for j in ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow",
+                                                   "wrist_prosup", "wrist_pitch", "wrist_yaw"))
+       for side, p in (("left", "l"), ("right", "r"))},
+}
+ICUB_SENSORS: dict[str, tuple[str, str]] = {
+    **{f"{p}_arm_ft": (f"{side}_arm", "analog:o") for side, p in (("left", "l"), ("right", "r"))},
+    **{f"{p}_leg_ft": (f"{side}_leg", "analog:o") for side, p in (("left", "l"), ("right", "r"))},
+    **{f"{p}_foot_ft": (f"{side}_foot", "analog:o") for side, p in (("left", "l"), ("right", "r"))},
+}
+STATE_GROUPS = ("q", "dq", "ddq", "motor_q", "motor_dq", "motor_ddq", "torque")
+MAX_LOG_BYTES = 8 * 1024**3
+
+
+@dataclass(frozen=True)
+class PortMap:
+    """Where a robot's ports are: the prefix folder, the state port, part -> joints and
+    FT sensor -> (part, port)."""
+
+    prefix: str = "icub"
+    state_port: str = "stateExt:o"
+    parts: dict[str, tuple[str, ...]] = field(default_factory=lambda: dict(ICUB_PARTS))
+    sensors: dict[str, tuple[str, str]] = field(default_factory=lambda: dict(ICUB_SENSORS))
+
+    def part_of(self, joint: str) -> str | None:
+        return next((part for part, joints in self.parts.items() if joint in joints), None)
+
+
+def read_port_map(path: Path | None) -> PortMap:
+    """`--ports FILE`: a YAML with optional `prefix`, `state_port`, `parts` (part -> list
+    of joint names in the order of the state port's groups) and `sensors` (sensor ->
+    {part, port}); what it omits keeps iCub's values."""
+    if path is None:
+        return PortMap()
+    document = read_yaml(Path(path), "port map")
+    if not isinstance(document, dict):
+        raise InputFileError(f"port map {path}: expected a mapping with prefix, state_port, parts, sensors")
+    unknown = [str(k) for k in document if k not in ("prefix", "state_port", "parts", "sensors")]
+    if unknown:
+        raise InputFileError(f"port map {path}: unknown key '{shown(unknown[0])}'; the keys are prefix, state_port, "
+                             "parts, sensors")
+    base = PortMap()
+    prefix = document.get("prefix", base.prefix)
+    state_port = document.get("state_port", base.state_port)
+    for name, value in (("prefix", prefix), ("state_port", state_port)):
+        if not isinstance(value, str) or not value or "/" in value.strip("/") and name == "state_port":
+            raise InputFileError(f"port map {path}: '{name}' must be a folder name")
+    parts = dict(base.parts)
+    for part, joints in (document.get("parts") or {}).items():
+        if not isinstance(joints, list) or not all(isinstance(j, str) or j is None for j in joints):
+            raise InputFileError(f"port map {path}, part {shown(part)}: expected a list of joint names (null to skip)")
+        parts[str(part)] = tuple("" if j is None else j for j in joints)
+    sensors = dict(base.sensors)
+    for sensor, spec in (document.get("sensors") or {}).items():
+        if not isinstance(spec, dict) or not isinstance(spec.get("part"), str) or not isinstance(spec.get("port"), str):
+            raise InputFileError(f"port map {path}, sensor {shown(sensor)}: expected {{part: ..., port: ...}}")
+        sensors[str(sensor)] = (spec["part"], spec["port"])
+    return PortMap(prefix=prefix.strip("/"), state_port=state_port, parts=parts, sensors=sensors)
+
+
+def port_folder(root: Path, prefix: str, part: str, port: str) -> Path | None:
+    """The folder of a port: its name as dumped (colon kept) or with ':' written as '_'."""
+    for name in (port, port.replace(":", "_")):
+        folder = Path(root) / prefix / part / name
+        if (folder / "data.log").is_file():
+            return folder
+    return None
+
+
+@dataclass(frozen=True)
+class Stream:
+    """One port's samples: time stamps (s) and values (samples x columns)."""
+
+    path: Path
+    time_s: np.ndarray
+    values: np.ndarray
+    groups: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _check_size(path: Path) -> None:
+    if path.stat().st_size > MAX_LOG_BYTES:
+        raise InputFileError(f"dumper log {path} is larger than 8 GiB")
+
+
+def _parse_error(path: Path, line: int, why: str) -> InputFileError:
+    return InputFileError(f"dumper log {path}, line {line}: {why}")
+
+
+def read_analog(path: Path, columns: int = 6) -> Stream:
+    """An `analog:o` data.log: `<seq> <time> v1 .. v6` per line."""
+    import pandas as pd
+
+    _check_size(path)
+    width = columns + 2
+    table = None
+    if path.stat().st_size > 0:
+        try:
+            table = pd.read_csv(path, sep=r"\s+", header=None, dtype=np.float64, engine="c", encoding="ascii").to_numpy()
+        except (ValueError, pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError):
+            table = None
+    if table is not None and table.shape[1] == width and np.isfinite(table).all():
+        return Stream(path=path, time_s=table[:, 1], values=table[:, 2:])
+    with open(path, "rb") as handle:
+        for number, raw in enumerate(handle, start=1):
+            try:
+                parts = raw.decode("ascii").split()
+            except UnicodeDecodeError:
+                raise _parse_error(path, number, "not a text line") from None
+            if not parts:
+                continue
+            if len(parts) != width:
+                raise _parse_error(path, number, f"{len(parts)} values, expected {width} (sequence, time, {columns} readings)")
+            for token in parts:
+                try:
+                    value = float(token)
+                except ValueError:
+                    raise _parse_error(path, number, f"'{shown(token)}' is not a number") from None
+                if not np.isfinite(value):
+                    raise _parse_error(path, number, f"'{shown(token)}' is not a finite number")
+    raise InputFileError(f"dumper log {path} has no samples")
+
+
+def _line_number(lines: list[str], row: int) -> int:
+    seen = -1
+    for number, line in enumerate(lines, start=1):
+        if line.strip():
+            seen += 1
+            if seen == row:
+                return number
+    return row + 1
+
+
+def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> Stream:
+    """A `stateExt:o` data.log: `<seq> <time> (q) [ok] (dq) [ok] ...`; returns the time,
+    the positions (degrees, first group) and the requested groups."""
+    _check_size(path)
+    wanted = [STATE_GROUPS.index(g) for g in groups]
+    times: list[float] = []
+    collected: dict[int, list[str]] = {k: [] for k in wanted}
+    with open(path, "rb") as handle:
+        for number, raw in enumerate(handle, start=1):
+            try:
+                line = raw.decode("ascii")
+            except UnicodeDecodeError:
+                raise _parse_error(path, number, "not a text line") from None
+            if not line.strip():
+                continue
+            head, sep, rest = line.partition("(")
+            fields = head.split()
+            if not sep or len(fields) != 2:
+                raise _parse_error(path, number, "expected '<sequence> <time> (positions) [ok] ...'")
+            try:
+                times.append(float(fields[1]))
+            except ValueError:
+                raise _parse_error(path, number, f"time '{shown(fields[1])}' is not a number") from None
+            chunks = rest.split("(")
+            for k in wanted:
+                if k >= len(chunks):
+                    raise _parse_error(path, number, f"no group {k + 1} ({STATE_GROUPS[k]})")
+                inside, close, _ = chunks[k].partition(")")
+                if not close:
+                    raise _parse_error(path, number, f"group {k + 1} ({STATE_GROUPS[k]}) is not closed by ')'")
+                collected[k].append(inside)
+    if not times:
+        raise InputFileError(f"dumper log {path} has no samples")
+    out: dict[str, np.ndarray] = {}
+    for k in wanted:
+        rows = collected[k]
+        lengths = np.fromiter((inside.strip().count(" ") + 1 for inside in rows), dtype=np.int64, count=len(rows))
+        width = int(lengths[0])
+        table = None
+        if width >= n_joints and np.all(lengths == width):
+            try:
+                table = np.array(" ".join(rows).split(), dtype=float)
+            except ValueError:
+                table = None
+            if table is not None and table.size == len(rows) * width:
+                table = table.reshape(len(rows), width)[:, :n_joints]
+            else:
+                table = None
+        if table is None:
+            raise _group_error(path, rows, k, n_joints)
+        if not np.isfinite(table).all():
+            row = int(np.flatnonzero(~np.isfinite(table).all(axis=1))[0])
+            raise _parse_error(path, _nth_sample_line(path, row), "a value is not finite")
+        out[STATE_GROUPS[k]] = table
+    return Stream(path=path, time_s=np.array(times), values=out["q"] if "q" in out else next(iter(out.values())),
+                  groups=out)
+
+
+def _group_error(path: Path, rows: list[str], k: int, n_joints: int) -> InputFileError:
+    """The first line whose group k is short, non-numeric or of another length."""
+    expected = None
+    for index, inside in enumerate(rows):
+        values = inside.split()
+        for token in values:
+            try:
+                float(token)
+            except ValueError:
+                return _parse_error(path, _nth_sample_line(path, index), f"'{shown(token)}' is not a number")
+        if len(values) < n_joints:
+            return _parse_error(path, _nth_sample_line(path, index), f"group {k + 1} ({STATE_GROUPS[k]}) has "
+                                f"{len(values)} values, expected at least {n_joints}")
+        if expected is None:
+            expected = len(values)
+        elif len(values) != expected:
+            return _parse_error(path, _nth_sample_line(path, index), f"group {k + 1} ({STATE_GROUPS[k]}) has "
+                                f"{len(values)} values where the first line has {expected}")
+    return _parse_error(path, 1, f"group {k + 1} ({STATE_GROUPS[k]}) could not be read")
+
+
+def _nth_sample_line(path: Path, index: int) -> int:
+    seen = -1
+    with open(path, "rb") as handle:
+        for number, raw in enumerate(handle, start=1):
+            if raw.strip():
+                seen += 1
+                if seen == index:
+                    return number
+    return index + 1
+
+
+@dataclass(frozen=True)
+class AlignedLog:
+    """FT samples with the joint positions interpolated to their times.
+
+    `q_deg` is (samples x joints) in the order of `joints`; `time_s` is measured from the
+    earliest first sample among the ports read. `dropped` counts what was left out and
+    why; `recording` numbers the runs between FT gaps.
+    """
+
+    joints: tuple[str, ...]
+    q_deg: np.ndarray
+    readings: np.ndarray
+    time_s: np.ndarray
+    recording: np.ndarray
+    dropped: dict[str, int]
+    ports: tuple[Path, ...]
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def stale_mask(values: np.ndarray, min_run: int = 3) -> np.ndarray:
+    """Samples that repeat their predecessor exactly within a run of at least `min_run`
+    identical samples (the strain2 board resends its last valid output while saturated).
+    The first sample of a run is kept."""
+    values = np.asarray(values)
+    if len(values) < 2:
+        return np.zeros(len(values), dtype=bool)
+    same = np.zeros(len(values), dtype=bool)
+    same[1:] = np.all(values[1:] == values[:-1], axis=1)
+    run_id = np.cumsum(~same)
+    run_length = np.bincount(run_id)[run_id]
+    return same & (run_length >= min_run)
+
+
+def parse_window(text: str | None) -> tuple[float, float] | None:
+    """'START:END' in seconds (either may be empty)."""
+    if text is None:
+        return None
+    start, sep, end = text.partition(":")
+    try:
+        low = float(start) if start.strip() else -np.inf
+        high = float(end) if end.strip() else np.inf
+    except ValueError:
+        low = high = np.nan
+    if not sep or np.isnan(low) or np.isnan(high) or not low < high:
+        raise OptionError(f"--window '{shown(text)}': expected START:END in seconds with START < END")
+    return low, high
+
+
+def gap_mask(stream_time: np.ndarray, sample_time: np.ndarray, max_gap_s: float) -> np.ndarray:
+    """Samples (at `sample_time`) inside a gap of `stream_time` longer than `max_gap_s`,
+    or outside the stream's time span (no extrapolation)."""
+    index = np.searchsorted(stream_time, sample_time, side="right")
+    outside = (index == 0) | (index >= len(stream_time))
+    inside = np.clip(index, 1, len(stream_time) - 1)
+    gap = (stream_time[inside] - stream_time[inside - 1]) > max_gap_s
+    exact_end = sample_time == stream_time[-1]
+    return (outside & ~exact_end) | (gap & ~outside)
+
+
+def align(ft: Stream, states: dict[str, Stream], joint_columns: dict[str, tuple[str, int]], *,
+          max_gap_s: float = 0.1, window: tuple[float, float] | None = None, stale_run: int = 3) -> AlignedLog:
+    """Interpolate every needed joint (joint -> (part, column)) to the FT sample times."""
+    if not (np.isfinite(max_gap_s) and max_gap_s > 0):
+        raise OptionError("--max-gap-s must be a positive number of seconds")
+    streams = [ft, *states.values()]
+    for stream in streams:
+        if np.any(np.diff(stream.time_s) < 0):
+            row = int(np.flatnonzero(np.diff(stream.time_s) < 0)[0]) + 1
+            raise DataError(f"dumper log {stream.path}: time goes backwards at sample {row + 1}; "
+                            "the log is not one recording")
+    start = min(float(s.time_s[0]) for s in streams)
+    latest_start = max(float(s.time_s[0]) for s in streams)
+    earliest_end = min(float(s.time_s[-1]) for s in streams)
+    if latest_start >= earliest_end:
+        names = ", ".join(str(s.path.parent) for s in streams)
+        raise DataError(f"the streams do not overlap in time ({names}); were they dumped in the same session?")
+    t = ft.time_s
+    keep = np.ones(len(t), dtype=bool)
+    dropped: dict[str, int] = {}
+    stale = stale_mask(ft.values, stale_run)
+    dropped["stale FT samples"] = int(stale.sum())
+    keep &= ~stale
+    if window is not None:
+        outside = ((t - start) < window[0]) | ((t - start) > window[1])
+        dropped["outside --window"] = int((outside & keep).sum())
+        keep &= ~outside
+    for part, stream in states.items():
+        gaps = gap_mask(stream.time_s, t, max_gap_s)
+        dropped[f"in a gap or outside {part} {stream.path.parent.name}"] = int((gaps & keep).sum())
+        keep &= ~gaps
+    ft_gap = np.zeros(len(t), dtype=bool)
+    ft_gap[1:] = np.diff(t) > max_gap_s
+    dropped["FT stream gaps (counted, not samples)"] = int(ft_gap.sum())
+    recording = np.cumsum(ft_gap)
+    joints = tuple(joint_columns)
+    q = np.empty((int(keep.sum()), len(joints)))
+    kept_t = t[keep]
+    for k, joint in enumerate(joints):
+        part, column = joint_columns[joint]
+        stream = states[part]
+        q[:, k] = np.interp(kept_t, stream.time_s, stream.values[:, column])
+    extra: dict[str, np.ndarray] = {}
+    if not keep.any():
+        raise DataError("no FT sample is left after removing stale samples, gaps and the window; "
+                        "check --window and --max-gap-s")
+    return AlignedLog(joints=joints, q_deg=q, readings=ft.values[keep], time_s=kept_t - start,
+                      recording=recording[keep], dropped=dropped, ports=tuple(s.path for s in streams), extra=extra)
+
+
+def read_dumper(root: Path, sensor: str, joints: tuple[str, ...], port_map: PortMap, *,
+                max_gap_s: float = 0.1, window: tuple[float, float] | None = None) -> AlignedLog:
+    """The FT port of `sensor` and the state ports of the parts holding `joints`, aligned."""
+    root = Path(root)
+    if not root.is_dir():
+        raise InputFileError(f"dumper folder {root} does not exist or is not a folder")
+    if sensor not in port_map.sensors:
+        raise OptionError(f"sensor {sensor} has no port in the port map; add it under 'sensors' in --ports")
+    part, port = port_map.sensors[sensor]
+    folder = port_folder(root, port_map.prefix, part, port)
+    if folder is None:
+        raise InputFileError(f"dumper folder {root}: port folder {port_map.prefix}/{part}/{port} (with data.log) is "
+                             f"missing; it holds the readings of {sensor} (part {part})")
+    ft = read_analog(folder / "data.log")
+    columns: dict[str, tuple[str, int]] = {}
+    by_part: dict[str, list[str]] = {}
+    for joint in joints:
+        owner = port_map.part_of(joint)
+        if owner is None:
+            raise DataError(f"joint {joint}, which the model needs for {sensor}, is in no port of the port map; "
+                            "add its part under 'parts' in --ports")
+        columns[joint] = (owner, port_map.parts[owner].index(joint))
+        by_part.setdefault(owner, []).append(joint)
+    states = {}
+    for owner, needed in by_part.items():
+        folder = port_folder(root, port_map.prefix, owner, port_map.state_port)
+        if folder is None:
+            raise InputFileError(
+                f"dumper folder {root}: port folder {port_map.prefix}/{owner}/{port_map.state_port} (with data.log) is "
+                f"missing; it was looked for the joints {', '.join(needed)} of part {owner}")
+        width = max(columns[j][1] for j in needed) + 1
+        states[owner] = read_state(folder / "data.log", width)
+    return align(ft, states, columns, max_gap_s=max_gap_s, window=window)
