@@ -128,7 +128,11 @@ URDF_HELP = "Any URDF file instead of --model."
 
 @app.command("check-joints")
 def check_joints(
-    sweeps: Path = typer.Argument(..., help="Sweeps CSV/Parquet: joint, q_shoulder_pitch, q_shoulder_roll, q_shoulder_yaw, q_elbow [deg], tau_measured_nm [, direction]."),
+    sweeps: Optional[Path] = typer.Argument(None, help="Sweeps CSV/Parquet: joint, q_shoulder_pitch, q_shoulder_roll, q_shoulder_yaw, q_elbow (deg), tau_measured_nm [, direction]."),
+    dumper: Optional[Path] = typer.Option(None, "--dumper", help="yarpdatadumper folder instead of SWEEPS: static postures of <side>_arm/stateExt:o, its torque group as the measurement."),
+    ports: Optional[Path] = typer.Option(None, "--ports", help="YAML port map for other robots and setups."),
+    static_speed_deg_s: float = typer.Option(0.5, "--static-speed-deg-s", help="Dumper: a posture is static while every joint is slower than this (deg/s)."),
+    static_min_s: float = typer.Option(1.0, "--static-min-s", help="Dumper: shortest static segment (s)."),
     model: Optional[str] = typer.Option(None, "--model", help=MODEL_HELP),
     urdf: Optional[Path] = typer.Option(None, "--urdf", help=URDF_HELP),
     side: str = typer.Option("right", "--side", help="right or left arm."),
@@ -141,7 +145,9 @@ def check_joints(
     """Check the joint torque sensors against the gravity torques of the arm model."""
     from calib.procedures.check_joints import run_check_joints
 
-    _run(lambda: run_check_joints(sweeps, model=model, urdf=urdf, side=side, gravity=gravity, tolerance_nm=tolerance_nm,
+    _run(lambda: run_check_joints(sweeps, dumper=dumper, ports_path=ports, static_speed_deg_s=static_speed_deg_s,
+                                  static_min_s=static_min_s, model=model, urdf=urdf, side=side, gravity=gravity,
+                                  tolerance_nm=tolerance_nm,
                                   allow_out_of_range=allow_out_of_range, out_dir=out, write_report=not no_report))
 
 

@@ -73,11 +73,16 @@ def read_port_map(path: Path | None) -> PortMap:
     for name, value in (("prefix", prefix), ("state_port", state_port)):
         if not isinstance(value, str) or not value or "/" in value.strip("/") and name == "state_port":
             raise InputFileError(f"port map {path}: '{name}' must be a folder name")
-    parts = dict(base.parts)
-    for part, joints in (document.get("parts") or {}).items():
+    given = document.get("parts") or {}
+    if not isinstance(given, dict):
+        raise InputFileError(f"port map {path}: 'parts' must map part names to lists of joint names")
+    parts: dict[str, tuple[str, ...]] = {}
+    for part, joints in given.items():
         if not isinstance(joints, list) or not all(isinstance(j, str) or j is None for j in joints):
             raise InputFileError(f"port map {path}, part {shown(part)}: expected a list of joint names (null to skip)")
         parts[str(part)] = tuple("" if j is None else j for j in joints)
+    for part, joints in base.parts.items():  # the file's parts first: a joint it lists is looked up there
+        parts.setdefault(part, joints)
     sensors = dict(base.sensors)
     for sensor, spec in (document.get("sensors") or {}).items():
         if not isinstance(spec, dict) or not isinstance(spec.get("part"), str) or not isinstance(spec.get("port"), str):
@@ -390,3 +395,53 @@ def read_dumper(root: Path, sensor: str, joints: tuple[str, ...], port_map: Port
         width = max(columns[j][1] for j in needed) + 1
         states[owner] = read_state(folder / "data.log", width)
     return align(ft, states, columns, max_gap_s=max_gap_s, window=window)
+
+
+@dataclass(frozen=True)
+class StaticPostures:
+    """Static segments of a state stream, each averaged to one posture.
+
+    A segment is a run of samples in which every joint's speed (the dq group, deg/s)
+    stays below the threshold, lasting at least the minimum time; `q_deg` and
+    `torque_nm` are the segment means (segments x joints).
+    """
+
+    q_deg: np.ndarray
+    torque_nm: np.ndarray
+    start_s: np.ndarray
+    end_s: np.ndarray
+    samples: np.ndarray
+
+
+def static_postures(stream: Stream, speed_threshold_deg_s: float, min_duration_s: float) -> StaticPostures:
+    if not (np.isfinite(speed_threshold_deg_s) and speed_threshold_deg_s > 0):
+        raise OptionError("--static-speed-deg-s must be a positive number")
+    if not (np.isfinite(min_duration_s) and min_duration_s > 0):
+        raise OptionError("--static-min-s must be a positive number of seconds")
+    q, dq, torque, t = stream.groups["q"], stream.groups["dq"], stream.groups["torque"], stream.time_s
+    still = np.all(np.abs(dq) < speed_threshold_deg_s, axis=1)
+    edges = np.diff(np.concatenate([[0], still.astype(int), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)  # [start, end)
+    keep = [(a, b) for a, b in zip(starts, ends) if t[b - 1] - t[a] >= min_duration_s]
+    if not keep:
+        raise DataError(f"dumper log {stream.path}: no static segment (every joint slower than "
+                        f"{speed_threshold_deg_s:g} deg/s for at least {min_duration_s:g} s); "
+                        "lower --static-min-s or raise --static-speed-deg-s")
+    return StaticPostures(
+        q_deg=np.array([q[a:b].mean(axis=0) for a, b in keep]),
+        torque_nm=np.array([torque[a:b].mean(axis=0) for a, b in keep]),
+        start_s=np.array([t[a] for a, _ in keep]), end_s=np.array([t[b - 1] for _, b in keep]),
+        samples=np.array([b - a for a, b in keep]),
+    )
+
+
+def read_arm_state(root: Path, side: str, port_map: PortMap, n_joints: int) -> Stream:
+    """The stateExt:o stream of the `side` arm with the q, dq and torque groups."""
+    part = f"{side}_arm"
+    if part not in port_map.parts:
+        raise OptionError(f"the port map has no part {part}")
+    folder = port_folder(Path(root), port_map.prefix, part, port_map.state_port)
+    if folder is None:
+        raise InputFileError(f"dumper folder {root}: port folder {port_map.prefix}/{part}/{port_map.state_port} (with "
+                             f"data.log) is missing; it was looked for the joints of part {part}")
+    return read_state(folder / "data.log", n_joints, groups=("q", "dq", "torque"))

@@ -533,7 +533,7 @@ def simulate_dumper_log(
     board += rng.standard_normal(board.shape) * np.array([noise_n] * 3 + [noise_nm] * 3)
     keep_ft = np.ones(len(ft_time), dtype=bool)
     stale_rows = np.zeros(len(ft_time), dtype=bool)
-    if stale is not None:
+    if stale is not None and base + stale[0] + stale[1] / 100.0 < ft_time[-1]:
         first = int(np.searchsorted(ft_time, base + stale[0]))
         board[first + 1: first + stale[1]] = board[first]
         stale_rows[first + 1: first + stale[1]] = True
@@ -562,7 +562,7 @@ def simulate_dumper_log(
             if joint_part[joint] == part:
                 q_all[:, names.index(joint)] = full[:, k]
         degrees = np.rad2deg(q_all)
-        if gap is not None and gap[0] == part:
+        if gap is not None and gap[0] == part and base + gap[2] < times[-1]:
             inside = (times > base + gap[1]) & (times < base + gap[2])
             times, degrees = times[~inside], degrees[~inside]
             before = times[np.searchsorted(times, base + gap[1]) - 1]
@@ -585,3 +585,75 @@ def simulate_dumper_log(
         "n_ft_samples": int(len(ft_time)), "n_stale": int(stale_rows.sum()),
         "n_in_gap": int((dropped_by_gap & ~stale_rows).sum()),
     }
+
+
+def simulate_arm_static_dumper(
+    root,
+    *,
+    seed: int = 0,
+    model_name: str | None = None,
+    side: str = "right",
+    postures: int = 30,
+    hold_s: float = 2.5,
+    move_s: float = 1.0,
+    gain: float = 1.0,
+    offset_nm: float = 0.0,
+    noise_nm: float = 0.02,
+    rate_hz: float = 100.0,
+) -> dict:
+    """A yarpdatadumper stateExt:o of the `side` arm holding `postures` random postures
+    (hold, then a smooth cosine move to the next), 7 arm joints and 9 hand joints.
+    dq is the exact speed; the torque group is gain G(q) + offset + noise (N m), G from
+    the arm model. Returns the truth (postures held, gain, offset)."""
+    from pathlib import Path
+
+    from .dumper import PortMap
+    from .dynamics import ARM_JOINTS, load_arm
+
+    root = Path(root)
+    rng = np.random.default_rng(seed)
+    arm = load_arm(model_name, side=side)
+    n_arm = len(arm.joints)
+    span = arm.upper_rad - arm.lower_rad
+    held = arm.lower_rad + (0.15 + 0.7 * rng.uniform(size=(postures, n_arm))) * span
+    held[:, 4:] = 0.0  # wrists at rest
+    t_list, q_list, dq_list = [], [], []
+    t0 = 1457614036.0
+    period = hold_s + move_s
+    for k in range(postures):
+        t_hold = np.arange(0, hold_s, 1 / rate_hz)
+        t_list.append(t0 + k * period + t_hold)
+        q_list.append(np.repeat(held[k][None], len(t_hold), 0))
+        dq_list.append(np.zeros((len(t_hold), n_arm)))
+        if k + 1 < postures:
+            t_move = np.arange(0, move_s, 1 / rate_hz)
+            s = 0.5 * (1 - np.cos(np.pi * t_move / move_s))
+            ds = 0.5 * np.pi / move_s * np.sin(np.pi * t_move / move_s)
+            delta = held[k + 1] - held[k]
+            t_list.append(t0 + k * period + hold_s + t_move)
+            q_list.append(held[k][None] + s[:, None] * delta[None])
+            dq_list.append(ds[:, None] * delta[None])
+    times, q, dq = np.concatenate(t_list), np.vstack(q_list), np.vstack(dq_list)
+    torque = gain * arm.gravity_torques(q) + offset_nm + noise_nm * rng.standard_normal(q.shape)
+    port_map = PortMap()
+    part = f"{side}_arm"
+    n_part = 16
+    folder = root / port_map.prefix / part / port_map.state_port
+    folder.mkdir(parents=True, exist_ok=True)
+    name = f"/{port_map.prefix}/{part}/{port_map.state_port}"
+    (folder / "info.log").write_text(f"Type: Bottle;\n[{times[0] - 0.01:.6f}] {name} [connected]\n")
+
+    def group(values: np.ndarray) -> str:
+        padded = np.zeros(n_part)
+        padded[: len(values)] = values
+        return "(" + " ".join(f"{v:.6f}" for v in padded) + ") [ok]"
+
+    zeros = group(np.zeros(0))
+    lines = []
+    for k in range(len(times)):
+        lines.append(f"{20000 + k} {times[k]:.6f} {group(np.rad2deg(q[k]))} {group(np.rad2deg(dq[k]))} {zeros} "
+                     f"{zeros} {zeros} {zeros} {group(torque[k])} {zeros} {zeros} {zeros}")
+    (folder / "data.log").write_text("\n".join(lines) + "\n")
+    return {"side": side, "model": arm.label, "postures_deg": np.rad2deg(held).tolist(), "gain": gain,
+            "offset_nm": offset_nm, "noise_nm": noise_nm, "joints": [arm.full_name(j) for j in arm.joints],
+            "arm_joints": list(ARM_JOINTS[:n_arm])}

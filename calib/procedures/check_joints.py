@@ -9,7 +9,7 @@ import pandas as pd
 
 from .. import __version__
 from ..checks import Check, exit_code
-from ..dynamics import ARM_JOINTS, MAIN_JOINTS, ArmModel, load_arm
+from ..dynamics import ARM_JOINTS, MAIN_JOINTS, ArmModel, arm_postures_rad, load_arm, load_arm_from_options
 from ..errors import DataError, InputFileError, OptionError
 from ..io import (
     prepare_output_dir,
@@ -31,19 +31,6 @@ SCHEMA = "calib.check-joints/1"
 REQUIRED = ["joint", *[f"q_{j}" for j in MAIN_JOINTS], "tau_measured_nm"]
 
 
-def parse_gravity(text: str | None) -> tuple[float, float, float]:
-    """'gx,gy,gz' in m/s^2 (root frame)."""
-    if text is None:
-        return (0.0, 0.0, -9.81)
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 3 or not all(np.isfinite(values)):
-        raise OptionError(f"--gravity '{text}': expected three numbers gx,gy,gz in m/s^2")
-    return values  # type: ignore[return-value]
-
-
 def parse_posture(text: str) -> dict[str, float]:
     """'shoulder_pitch=-30,elbow=45' -> {short name: degrees}."""
     posture: dict[str, float] = {}
@@ -63,24 +50,6 @@ def parse_posture(text: str) -> dict[str, float]:
     return posture
 
 
-def _arm(model: str | None, urdf: Path | None, side: str, gravity: str | None) -> ArmModel:
-    if model is not None and urdf is not None:
-        raise OptionError("give either --model or --urdf, not both")
-    return load_arm(model_name=model, urdf=urdf, side=side, gravity=parse_gravity(gravity))
-
-
-def _postures_rad(frame: pd.DataFrame, path: Path, what: str, arm: ArmModel) -> tuple[np.ndarray, np.ndarray]:
-    """Posture matrix in degrees and radians (rows x arm joints); absent wrist columns are 0."""
-    columns = [f"q_{j}" for j in arm.joints]
-    present = [c for c in columns if c in frame.columns]
-    values = numeric_columns(frame, path, what, present)
-    degrees = np.zeros((len(frame), len(columns)))
-    for k, column in enumerate(columns):
-        if column in present:
-            degrees[:, k] = values[:, present.index(column)]
-    return degrees, np.deg2rad(degrees)
-
-
 def out_of_range_rows(arm: ArmModel, q_rad: np.ndarray) -> list[tuple[int, str, float]]:
     """(row, joint, degrees) for every angle outside the URDF limits (1e-6 rad slack)."""
     outside = (q_rad < arm.lower_rad - 1e-6) | (q_rad > arm.upper_rad + 1e-6)
@@ -97,7 +66,7 @@ def run_gravity(
         raise OptionError("give either --q NAME=DEG,... or --postures FILE")
     if postures is not None and out is None:
         raise OptionError("--postures needs --out FILE for the torques")
-    arm = _arm(model, urdf, side, gravity)
+    arm = load_arm_from_options(model, urdf, side, gravity)
     if q is not None:
         posture = parse_posture(q)
         missing = [name for name in posture if name not in arm.joints]
@@ -128,7 +97,7 @@ def run_gravity(
         # Chunked so that memory holds the input table plus one chunk of work, not a copy of it all.
         for start in range(0, len(frame), CSV_CHUNK_ROWS):
             chunk = frame.iloc[start : start + CSV_CHUNK_ROWS]
-            _, q_rad = _postures_rad(chunk, postures, "postures", arm)
+            _, q_rad = arm_postures_rad(chunk, postures, "postures", arm)
             torque = arm.gravity_torques(q_rad)
             yield chunk.assign(**{f"tau_{joint}": torque[:, k] for k, joint in enumerate(arm.joints)})
 
@@ -145,7 +114,7 @@ def read_sweeps(path: Path, arm: ArmModel):
         row = int(bad[0])
         raise InputFileError(f"sweeps file {path}, {row_label(path, row)}, column joint: unknown joint '{names[row]}'; "
                              f"use one of {', '.join(arm.joints)}")
-    degrees, q_rad = _postures_rad(frame, path, "sweeps", arm)
+    degrees, q_rad = arm_postures_rad(frame, path, "sweeps", arm)
     measured = numeric_columns(frame, path, "sweeps", ["tau_measured_nm"])[:, 0]
     direction = None
     if "direction" in frame.columns:
@@ -158,9 +127,38 @@ def read_sweeps(path: Path, arm: ArmModel):
     return frame, names, degrees, q_rad, measured, direction
 
 
+def read_dumper_sweeps(root: Path, arm: ArmModel, ports_path: Path | None, speed_threshold_deg_s: float,
+                       min_duration_s: float):
+    """Static postures of the arm from a dumper log, as sweeps: one row per posture and
+    main joint, the torque group as the measured torque."""
+    from ..dumper import read_arm_state, read_port_map, static_postures
+
+    port_map = read_port_map(ports_path)
+    part = port_map.parts.get(f"{arm.side}_arm", ())
+    columns = []
+    for joint in arm.joints:
+        full = arm.full_name(joint)
+        if full not in part:
+            raise DataError(f"joint {full} is in no port of the port map (part {arm.side}_arm)")
+        columns.append(part.index(full))
+    stream = read_arm_state(root, arm.side, port_map, max(columns) + 1)
+    static = static_postures(stream, speed_threshold_deg_s, min_duration_s)
+    degrees_all = static.q_deg[:, columns]
+    torque_all = static.torque_nm[:, columns]
+    main = [k for k, j in enumerate(arm.joints) if j in MAIN_JOINTS]
+    names = np.repeat(np.array([arm.joints[k] for k in main], dtype=object)[None, :], len(degrees_all), 0).T.ravel()
+    degrees = np.tile(degrees_all, (len(main), 1))
+    measured = np.concatenate([torque_all[:, k] for k in main])
+    return stream.path, static, names, degrees, np.deg2rad(degrees), measured, None
+
+
 def run_check_joints(
-    sweeps_path: Path,
+    sweeps_path: Path | None = None,
     *,
+    dumper: Path | None = None,
+    ports_path: Path | None = None,
+    static_speed_deg_s: float = 0.5,
+    static_min_s: float = 1.0,
     model: str | None = None,
     urdf: Path | None = None,
     side: str = "right",
@@ -171,12 +169,24 @@ def run_check_joints(
     write_report: bool = True,
 ) -> Outcome:
     """Compare every swept joint's sensor with the model's gravity torques."""
-    sweeps_path, out_dir = Path(sweeps_path), Path(out_dir)
-    if not tolerance_nm > 0:
-        raise OptionError("--tolerance-nm must be positive")
-    prepare_output_dir(out_dir, [sweeps_path], ("result.json", "report.html"))
-    arm = _arm(model, urdf, side, gravity)
-    frame, names, degrees, q_rad, measured, direction = read_sweeps(sweeps_path, arm)
+    out_dir = Path(out_dir)
+    if (sweeps_path is None) == (dumper is None):
+        raise OptionError("give either a sweeps file (CSV/Parquet) or --dumper DIR")
+    if not (np.isfinite(tolerance_nm) and tolerance_nm > 0):
+        raise OptionError("--tolerance-nm must be a positive number")
+    given = [Path(p) for p in (sweeps_path, ports_path) if p]
+    prepare_output_dir(out_dir, given, ("result.json", "report.html"))
+    arm = load_arm_from_options(model, urdf, side, gravity)
+    static = None
+    if dumper is not None:
+        source, static, names, degrees, q_rad, measured, direction = read_dumper_sweeps(
+            Path(dumper), arm, ports_path, static_speed_deg_s, static_min_s)
+        sweeps_path = source
+        n_samples = len(names)
+    else:
+        sweeps_path = Path(sweeps_path)
+        frame, names, degrees, q_rad, measured, direction = read_sweeps(sweeps_path, arm)
+        n_samples = len(frame)
     outside = out_of_range_rows(arm, q_rad)
     if outside and not allow_out_of_range:
         listed = ", ".join(f"{row_label(sweeps_path, r)} {j} = {d:.2f} deg" for r, j, d in outside[:4])
@@ -199,10 +209,14 @@ def run_check_joints(
                     f"gain {r.gain:.4g} +- {r.gain_std:.2g}, offset {r.offset_nm:.3g} +- {r.offset_std_nm:.2g} N m, "
                     f"RMS after correction {r.rms_after_correction_nm:.3g} N m") for r in results]
     code = exit_code(checks)
-    inputs = [describe_input(sweeps_path)]
+    inputs = [describe_input(p) for p in dict.fromkeys([sweeps_path, *given])]
     parameters = {"model": arm.label, "side": side, "gravity_m_per_s2": ",".join(f"{g:g}" for g in arm.gravity_m_per_s2),
                   "tolerance_nm": tolerance_nm, "allow_out_of_range": allow_out_of_range,
-                  "other_joints": "held at 0 (wrist joints unless given in the file)"}
+                  "other_joints": "held at 0 (wrist joints unless given in the file)",
+                  "input": "dumper static segments" if static is not None else "sweeps file"}
+    if static is not None:
+        parameters.update({"static_speed_deg_s": static_speed_deg_s, "static_min_s": static_min_s,
+                           "static_postures": int(len(static.q_deg))})
     document = {"schema": SCHEMA, "version": __version__, "model": arm.label, "side": side,
                 "inputs": [i.summary() for i in inputs], "parameters": parameters, "pass": code == 0,
                 "joints": [r.summary() for r in results], "checks": [c.summary() for c in checks]}
@@ -212,7 +226,9 @@ def run_check_joints(
         from ..report import joints_report
 
         report = joints_report(results, checks, inputs, parameters, out_dir, code == 0)
-    lines = [f"{arm.label} {side} arm, {len(frame)} samples; tolerance {tolerance_nm:g} N m RMS",
+    lines = [f"{arm.label} {side} arm, {n_samples} samples"
+             + (f" from {len(static.q_deg)} static postures of the dumper log" if static is not None else "")
+             + f"; tolerance {tolerance_nm:g} N m RMS",
              f"{'joint':<15} {'n':>4} {'RMS err':>8} {'max err':>8} {'R2':>7} {'gain':>14} {'offset N m':>16} "
              f"{'RMS corr.':>9} {'hyst.':>7}  result"]
     for r in results:

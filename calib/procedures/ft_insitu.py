@@ -242,7 +242,7 @@ def _prior(log: InsituLog, prior_path: Path | None, sensor: str) -> Prior:
         return Prior(np.eye(6), np.zeros(6), None, "identity secondary matrix, zero offset")
     if Path(prior_path).suffix.lower() != ".xml":
         raise OptionError("wrench readings (fx..tz, a dumper analog:o) are calibrated by wholeBodyDynamics' secondary "
-                          "matrix; --prior must be its XML configuration (or none: the identity)")
+                          "matrix; --prior must be its wholeBodyDynamics XML configuration (or none: the identity)")
     secondary = read_secondary(Path(prior_path), sensor)
     return Prior(secondary.matrix, -secondary.offset, secondary.temperature_coefficients,
                  f"{SECONDARY_GROUP} of {Path(prior_path).name}")
