@@ -27,7 +27,7 @@ from _measure import measure
 
 def main() -> None:
     from calib import insitu
-    from calib.dynamics import load_arm, sensor_load
+    from calib.dynamics import ARM_JOINTS, load_ft_sensor
     from calib.firmware import format_matrix_txt
     from calib.io import write_csv_atomic
     from calib.synth import simulate_insitu_log
@@ -44,9 +44,9 @@ def main() -> None:
         (workdir / "matrix_PRIOR.txt").write_text(format_matrix_txt(prior))
         print(f"{len(log):,} rows, {path.stat().st_size / 2**20:.0f} MiB of CSV")
 
-        arm = load_arm()
-        load = sensor_load(arm)
-        q = np.deg2rad(log[[f"q_{j}" for j in arm.joints]].to_numpy())
+        load = load_ft_sensor(sensor="r_arm_ft", fixed_frame="root_link")
+        columns = [f"q_{j[2:]}" if j[2:] in ARM_JOINTS else f"q_{j}" for j in load.joints]
+        q = np.deg2rad(log[columns].to_numpy())
         start = time.perf_counter()
         wrench = load.expected_wrench(q)
         wrench_s = time.perf_counter() - start

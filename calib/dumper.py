@@ -13,6 +13,7 @@ Pure parsing and alignment (numpy); the robot model is :mod:`calib.dynamics`' jo
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import repeat
 from pathlib import Path
 
 import numpy as np
@@ -165,60 +166,99 @@ def _line_number(lines: list[str], row: int) -> int:
 
 def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> Stream:
     """A `stateExt:o` data.log: `<seq> <time> (q) [ok] (dq) [ok] ...`; returns the time,
-    the positions (degrees, first group) and the requested groups."""
+    the positions (degrees, first group) and the requested groups.
+
+    The whole file is split with string methods (list comprehensions, one numpy
+    conversion per group); a line that does not fit is then found and named.
+    """
     _check_size(path)
     wanted = [STATE_GROUPS.index(g) for g in groups]
-    times: list[float] = []
-    collected: dict[int, list[str]] = {k: [] for k in wanted}
     with open(path, "rb") as handle:
-        for number, raw in enumerate(handle, start=1):
-            try:
-                line = raw.decode("ascii")
-            except UnicodeDecodeError:
-                raise _parse_error(path, number, "not a text line") from None
-            if not line.strip():
-                continue
-            head, sep, rest = line.partition("(")
-            fields = head.split()
-            if not sep or len(fields) != 2:
-                raise _parse_error(path, number, "expected '<sequence> <time> (positions) [ok] ...'")
-            try:
-                times.append(float(fields[1]))
-            except ValueError:
-                raise _parse_error(path, number, f"time '{shown(fields[1])}' is not a number") from None
-            chunks = rest.split("(")
-            for k in wanted:
-                if k >= len(chunks):
-                    raise _parse_error(path, number, f"no group {k + 1} ({STATE_GROUPS[k]})")
-                inside, close, _ = chunks[k].partition(")")
-                if not close:
-                    raise _parse_error(path, number, f"group {k + 1} ({STATE_GROUPS[k]}) is not closed by ')'")
-                collected[k].append(inside)
-    if not times:
+        data = handle.read()
+    try:
+        text = data.decode("ascii")
+    except UnicodeDecodeError as exc:
+        raise _parse_error(path, data[: exc.start].count(b"\n") + 1, "not a text line") from None
+    del data
+    lines = text.splitlines()
+    del text
+    if lines and not lines[-1].strip():
+        lines = [line for line in lines if line.strip()]
+    if not lines:
         raise InputFileError(f"dumper log {path} has no samples")
-    out: dict[str, np.ndarray] = {}
-    for k in wanted:
-        rows = collected[k]
-        lengths = np.fromiter((inside.strip().count(" ") + 1 for inside in rows), dtype=np.int64, count=len(rows))
-        width = int(lengths[0])
-        table = None
-        if width >= n_joints and np.all(lengths == width):
+    # positions of each group's parentheses, found in C (map over str.find); only the
+    # needed pieces of each line are copied
+    starts = list(map(str.find, lines, repeat("(")))
+    if min(starts) < 0:
+        index = starts.index(-1)
+        raise _parse_error(path, _nth_sample_line(path, index), "expected '<sequence> <time> (positions) [ok] ...'")
+    heads = [line[:start] for line, start in zip(lines, starts)]
+    head_values = _numbers(" ".join(heads))
+    if head_values is None or head_values.size != 2 * len(heads):
+        for index, head in enumerate(heads):
+            fields = head.split()
+            if len(fields) != 2:
+                raise _parse_error(path, _nth_sample_line(path, index), "expected '<sequence> <time> (positions) ...'")
             try:
-                table = np.array(" ".join(rows).split(), dtype=float)
+                float(fields[1])
+                float(fields[0])
             except ValueError:
-                table = None
-            if table is not None and table.size == len(rows) * width:
-                table = table.reshape(len(rows), width)[:, :n_joints]
-            else:
-                table = None
-        if table is None:
+                raise _parse_error(path, _nth_sample_line(path, index), f"'{shown(head.strip())}' is not a sequence "
+                                   "number and a time") from None
+    times = head_values.reshape(-1, 2)[:, 1]
+    del heads
+    out: dict[str, np.ndarray] = {}
+    for k in range(max(wanted) + 1):
+        ends = list(map(str.find, lines, repeat(")"), starts))
+        if min(ends) < 0:
+            index = ends.index(-1)
+            raise _parse_error(path, _nth_sample_line(path, index),
+                               f"group {k + 1} ({STATE_GROUPS[k]}) is missing or not closed by ')'")
+        if k in wanted:
+            rows = [line[a + 1: b] for line, a, b in zip(lines, starts, ends)]
+            out[STATE_GROUPS[k]] = _group_table(path, rows, k, n_joints)
+        if k < max(wanted):
+            starts = list(map(str.find, lines, repeat("("), ends))
+            if min(starts) < 0:
+                index = starts.index(-1)
+                raise _parse_error(path, _nth_sample_line(path, index), f"no group {k + 2} ({STATE_GROUPS[k + 1]})")
+    if not np.isfinite(times).all():
+        raise _parse_error(path, _nth_sample_line(path, int(np.flatnonzero(~np.isfinite(times))[0])), "time is not finite")
+    return Stream(path=path, time_s=times, values=out["q"] if "q" in out else next(iter(out.values())), groups=out)
+
+
+def _numbers(text: str) -> np.ndarray | None:
+    """Whitespace-separated numbers parsed in C; None if a token is not a number."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy warns (and stops) at a token it cannot parse
+        try:
+            return np.fromstring(text, sep=" ")
+        except (ValueError, DeprecationWarning):
+            return None
+
+
+def _group_table(path: Path, rows: list[str], k: int, n_joints: int) -> np.ndarray:
+    """(samples x n_joints) values of one group; every line must hold the same count."""
+    spaces = set(map(str.count, rows, repeat(" ")))  # one count per line, in C
+    width = len(rows[0].split())
+    table = None
+    if width >= n_joints and len(spaces) == 1:
+        values = _numbers(" ".join(rows))
+        if values is not None and values.size == len(rows) * width:
+            table = values.reshape(len(rows), width)[:, :n_joints]
+    if table is None:  # irregular spacing, or a real fault: count the values of each line exactly
+        lengths = {len(row.split()) for row in rows}
+        values = _numbers(" ".join(rows)) if len(lengths) == 1 else None
+        width = lengths.pop() if len(lengths) == 1 else 0
+        if values is None or width < n_joints or values.size != len(rows) * width:
             raise _group_error(path, rows, k, n_joints)
-        if not np.isfinite(table).all():
-            row = int(np.flatnonzero(~np.isfinite(table).all(axis=1))[0])
-            raise _parse_error(path, _nth_sample_line(path, row), "a value is not finite")
-        out[STATE_GROUPS[k]] = table
-    return Stream(path=path, time_s=np.array(times), values=out["q"] if "q" in out else next(iter(out.values())),
-                  groups=out)
+        table = values.reshape(len(rows), width)[:, :n_joints]
+    if not np.isfinite(table).all():
+        row = int(np.flatnonzero(~np.isfinite(table).all(axis=1))[0])
+        raise _parse_error(path, _nth_sample_line(path, row), "a value is not finite")
+    return table
 
 
 def _group_error(path: Path, rows: list[str], k: int, n_joints: int) -> InputFileError:

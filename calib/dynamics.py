@@ -169,7 +169,7 @@ def load_arm(
 
 
 # --------------------------------------------------------------------------------------
-# expected wrench at the arm FT sensor (in-situ calibration)
+# batch kinematics (expected FT measurements, in-situ calibration)
 
 
 WRENCH_CHUNK_ROWS = 65536
@@ -184,136 +184,6 @@ class PointMass:
     position_m: np.ndarray
 
 
-def _urdf_tree(path: Path) -> tuple[dict[str, tuple[float, np.ndarray]], dict[str, list[str]], dict[str, str]]:
-    """Link inertials (mass, COM in the link frame), children of each link, child link of each joint."""
-    import xml.etree.ElementTree as ET
-
-    try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError) as exc:
-        raise InputFileError(f"URDF file {path} could not be parsed: {exc}") from None
-    inertials: dict[str, tuple[float, np.ndarray]] = {}
-    for link in root.findall("link"):
-        inertial = link.find("inertial")
-        mass = 0.0
-        com = np.zeros(3)
-        if inertial is not None:
-            mass_node = inertial.find("mass")
-            mass = float(mass_node.get("value", 0.0)) if mass_node is not None else 0.0
-            origin = inertial.find("origin")
-            if origin is not None and origin.get("xyz"):
-                com = np.array([float(v) for v in origin.get("xyz").split()])
-        inertials[link.get("name")] = (mass, com)
-    children: dict[str, list[str]] = {}
-    joint_child: dict[str, str] = {}
-    for joint in root.findall("joint"):
-        parent, child = joint.find("parent").get("link"), joint.find("child").get("link")
-        children.setdefault(parent, []).append(child)
-        joint_child[joint.get("name")] = child
-    return inertials, children, joint_child
-
-
-def _subtree(children: dict[str, list[str]], root: str) -> list[str]:
-    found, stack = [], [root]
-    while stack:
-        link = stack.pop()
-        found.append(link)
-        stack.extend(children.get(link, []))
-    return found
-
-
-@dataclass
-class SensorLoad:
-    """Everything distal to an FT sensor, as point masses on the arm model's joints.
-
-    Convention (the URDF's `child_to_parent`, frame `child`): the expected reading is the
-    wrench the distal subtree (the sensor's child link and everything after it, plus any
-    payload) exerts on the proximal side at rest, i.e. its weight: f = M g_s and
-    tau = c_s x (M g_s), with g_s gravity in the sensor frame, c_s the subtree's centre of
-    mass in the sensor frame, torque about the sensor frame's origin. N and N m.
-    """
-
-    arm: ArmModel
-    sensor_frame: str
-    sensor_frame_id: int
-    masses: list[PointMass]
-    distal_links: tuple[str, ...]
-
-    @property
-    def total_mass_kg(self) -> float:
-        return float(sum(m.mass_kg for m in self.masses))
-
-    def with_payloads(self, payloads: Sequence[tuple[str, float, Sequence[float]]]) -> "SensorLoad":
-        """Add point masses (frame name, kg, COM offset in that frame, m); the frame must be distal."""
-        added = list(self.masses)
-        for frame, mass, offset in payloads:
-            added.append(self.point_mass_in_frame(frame, mass, offset))
-        return SensorLoad(self.arm, self.sensor_frame, self.sensor_frame_id, added, self.distal_links)
-
-    def point_mass_in_frame(self, frame: str, mass: float, offset: Sequence[float]) -> PointMass:
-        model = self.arm.model
-        if not model.existFrame(frame):
-            raise InputFileError(f"payload frame '{frame}' is not a frame of {self.arm.label}")
-        if frame not in self.distal_links and not self._frame_is_distal(frame):
-            raise InputFileError(f"payload frame '{frame}' is not distal to {self.sensor_frame}: "
-                                 "the sensor would not feel its weight")
-        f = model.frames[model.getFrameId(frame)]
-        position = f.placement.act(np.asarray(offset, dtype=float))
-        return PointMass(int(f.parentJoint), float(mass), np.asarray(position))
-
-    def _frame_is_distal(self, frame: str) -> bool:
-        model = self.arm.model
-        f = model.frames[model.getFrameId(frame)]
-        parent_frame = model.frames[f.parentFrame] if f.parentFrame < len(model.frames) else None
-        return parent_frame is not None and parent_frame.name != frame and parent_frame.name in self.distal_links
-
-    def expected_wrench(self, q_rad: np.ndarray, payload_masses: Sequence[Sequence[PointMass]] | None = None) -> np.ndarray:
-        """Expected sensor wrench (n x 6: fx fy fz [N], tx ty tz [N m]) for postures (n x joints).
-
-        `payload_masses[k]`, when given, adds point masses for row k (one list per row,
-        usually shared between rows of one payload configuration).
-        """
-        q_rad = np.atleast_2d(np.asarray(q_rad, dtype=float))
-        if q_rad.shape[0] > WRENCH_CHUNK_ROWS:  # bounded memory: (rows x joints x 3 x 3) per chunk
-            return np.vstack([
-                self.expected_wrench(q_rad[k : k + WRENCH_CHUNK_ROWS],
-                                     None if payload_masses is None else payload_masses[k : k + WRENCH_CHUNK_ROWS])
-                for k in range(0, q_rad.shape[0], WRENCH_CHUNK_ROWS)])
-        n = q_rad.shape[0]
-        rotations, translations = batch_joint_placements(self.arm, q_rad)  # indexed by joint id
-        frame = self.arm.model.frames[self.sensor_frame_id]
-        parent = frame.parentJoint
-        sensor_rotation = rotations[:, parent] @ frame.placement.rotation
-        sensor_translation = np.einsum("nij,j->ni", rotations[:, parent], frame.placement.translation) + translations[:, parent]
-        mass = np.zeros(n)
-        moment = np.zeros((n, 3))  # sum m_i p_i in the world frame
-
-        def accumulate(point: PointMass, rows: np.ndarray | slice):
-            j = point.joint_id
-            world = np.einsum("nij,j->ni", rotations[rows, j], point.position_m) + translations[rows, j]
-            mass[rows] += point.mass_kg
-            moment[rows] += point.mass_kg * world
-
-        for point in self.masses:
-            accumulate(point, slice(None))
-        if payload_masses is not None:
-            groups: dict[int, list[int]] = {}
-            for k, row in enumerate(payload_masses):
-                groups.setdefault(id(row), []).append(k)
-            for rows in groups.values():
-                index = np.asarray(rows)
-                for point in payload_masses[rows[0]]:
-                    accumulate(point, index)
-        gravity = self.arm.gravity_m_per_s2
-        force_world = mass[:, None] * gravity[None, :]
-        lever_world = moment - mass[:, None] * sensor_translation  # sum m_i (p_i - p_s)
-        torque_world = np.cross(lever_world, gravity[None, :])
-        # Express in the sensor frame: R^T v.
-        force = np.einsum("nji,nj->ni", sensor_rotation, force_world)
-        torque = np.einsum("nji,nj->ni", sensor_rotation, torque_world)
-        return np.hstack([force, torque])
-
-
 def _joint_axis(joint_model) -> np.ndarray:
     name = joint_model.shortname()
     fixed_axes = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
@@ -324,55 +194,42 @@ def _joint_axis(joint_model) -> np.ndarray:
     raise InputFileError(f"joint type {name} is not a revolute joint")
 
 
-def batch_joint_placements(arm, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World placement of every joint frame for many postures at once (numpy, no Python loop
-    over postures): oMi[j] = oMi[parent] * jointPlacement[j] * Rot(axis_j, q_j).
+def joint_placements_columns(arm, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World placement of every joint frame for many postures at once, posture index last:
+    rotations (njoints, 3, 3, n) and translations (njoints, 3, n), index 0 the universe
+    (the URDF root); oMi[j] = oMi[parent] * jointPlacement[j] * Rot(axis_j, q_j).
 
     `arm` is any model wrapper with `.model` (Pinocchio, revolute joints only) and
-    `.configuration(q_rad)`. Returns rotations (n, njoints, 3, 3) and translations
-    (n, njoints, 3), index 0 the universe (the URDF root). Checked against Pinocchio's
-    forwardKinematics by the tests.
+    `.configuration(q_rad)`. With the posture index last every product is a long vector
+    operation rather than n tiny matrix products.
     """
     model = arm.model
     q = arm.configuration(np.atleast_2d(q_rad))
     n = q.shape[0]
-    rotations = np.empty((n, model.njoints, 3, 3))
-    translations = np.empty((n, model.njoints, 3))
-    rotations[:, 0] = np.eye(3)
-    translations[:, 0] = 0.0
+    rotations = np.empty((model.njoints, 3, 3, n))
+    translations = np.empty((model.njoints, 3, n))
+    rotations[0] = np.eye(3)[:, :, None]
+    translations[0] = 0.0
+    identity = np.eye(3)[:, :, None]
     for j in range(1, model.njoints):
         parent = model.parents[j]
         placement = model.jointPlacements[j]
         axis = _joint_axis(model.joints[j])
         angle = q[:, model.idx_qs[j]]
         k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-        motion = (np.eye(3)[None] + np.sin(angle)[:, None, None] * k[None]
-                  + (1.0 - np.cos(angle))[:, None, None] * (k @ k)[None])
-        fixed = rotations[:, parent] @ placement.rotation
-        rotations[:, j] = fixed @ motion
-        translations[:, j] = np.einsum("nij,j->ni", rotations[:, parent], placement.translation) + translations[:, parent]
+        motion = identity + k[:, :, None] * np.sin(angle) + (k @ k)[:, :, None] * (1.0 - np.cos(angle))
+        parent_rotation = rotations[parent]
+        fixed = np.einsum("acn,cb->abn", parent_rotation, np.asarray(placement.rotation))
+        rotations[j] = np.einsum("acn,cbn->abn", fixed, motion)
+        translations[j] = np.einsum("acn,c->an", parent_rotation, np.asarray(placement.translation)) + translations[parent]
     return rotations, translations
 
 
-def sensor_load(arm: ArmModel, sensor_frame: str | None = None) -> SensorLoad:
-    """The links distal to the arm FT sensor (`<side>_arm_ft_sensor`) as point masses."""
-    model = arm.model
-    sensor_frame = sensor_frame or f"{SIDES[arm.side]}_arm_ft_sensor"
-    if not model.existFrame(sensor_frame):
-        raise InputFileError(f"URDF file {arm.urdf} has no frame {sensor_frame} (the arm FT sensor)")
-    inertials, children, joint_child = _urdf_tree(arm.urdf)
-    if sensor_frame not in joint_child:
-        raise InputFileError(f"URDF file {arm.urdf}: {sensor_frame} is not a joint whose child link could be weighed")
-    distal = _subtree(children, joint_child[sensor_frame])
-    masses = []
-    for link in distal:
-        mass, com = inertials.get(link, (0.0, np.zeros(3)))
-        if mass <= 0 or not model.existFrame(link):
-            continue
-        frame = model.frames[model.getFrameId(link)]
-        masses.append(PointMass(int(frame.parentJoint), mass, np.asarray(frame.placement.act(com))))
-    return SensorLoad(arm=arm, sensor_frame=sensor_frame, sensor_frame_id=model.getFrameId(sensor_frame),
-                      masses=masses, distal_links=tuple(distal))
+def batch_joint_placements(arm, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The same placements with the posture index first: rotations (n, njoints, 3, 3),
+    translations (n, njoints, 3). Checked against Pinocchio's forwardKinematics by the tests."""
+    rotations, translations = joint_placements_columns(arm, q_rad)
+    return np.moveaxis(rotations, 3, 0), np.moveaxis(translations, 2, 0)
 
 
 # --------------------------------------------------------------------------------------
@@ -618,35 +475,41 @@ class FTSensorModel:
                                      None if payload_masses is None else payload_masses[k: k + WRENCH_CHUNK_ROWS])
                 for k in range(0, q_rad.shape[0], WRENCH_CHUNK_ROWS)])
         n = q_rad.shape[0]
-        rotations, translations = batch_joint_placements(self, q_rad)
+        rotations, translations = joint_placements_columns(self, q_rad)  # (joints, 3, 3, n), (joints, 3, n)
         js, jf = self.sensor_joint_id, self.fixed_joint_id
-        sensor_rotation = rotations[:, js] @ self.sensor_rotation
-        sensor_position = np.einsum("nij,j->ni", rotations[:, js], self.sensor_translation) + translations[:, js]
-        fixed_rotation = rotations[:, jf] @ self.fixed_rotation
-        gravity = np.einsum("nij,j->ni", fixed_rotation, self.gravity_m_per_s2)  # in the root frame
+        sensor_rotation = np.einsum("acn,cb->abn", rotations[js], self.sensor_rotation)
+        sensor_position = np.einsum("acn,c->an", rotations[js], self.sensor_translation) + translations[js]
+        fixed_rotation = np.einsum("acn,cb->abn", rotations[jf], self.fixed_rotation)
+        gravity = np.einsum("abn,b->an", fixed_rotation, self.gravity_m_per_s2)  # in the root frame
         mass = np.zeros(n)
-        moment = np.zeros((n, 3))
+        moment = np.zeros((3, n))  # sum m_i p_i in the root frame
 
-        def accumulate(point: PointMass, rows):
-            j = point.joint_id
-            mass[rows] += point.mass_kg
-            moment[rows] += point.mass_kg * (np.einsum("nij,j->ni", rotations[rows, j], point.position_m)
-                                             + translations[rows, j])
+        def accumulate(points: Sequence[PointMass], rows):
+            by_joint: dict[int, list[float | np.ndarray]] = {}
+            for point in points:  # one mass and first moment per joint frame
+                entry = by_joint.setdefault(point.joint_id, [0.0, np.zeros(3)])
+                entry[0] += point.mass_kg
+                entry[1] = entry[1] + point.mass_kg * np.asarray(point.position_m)
+            for j, (m, first) in by_joint.items():
+                mass[rows] += m
+                moment[:, rows] += np.einsum("acn,c->an", rotations[j][:, :, rows], first) + m * translations[j][:, rows]
 
-        for point in self.masses:
-            accumulate(point, slice(None))
+        accumulate(self.masses, slice(None))
         if payload_masses is not None:
             groups: dict[int, list[int]] = {}
             for k, row in enumerate(payload_masses):
                 groups.setdefault(id(row), []).append(k)
             for rows in groups.values():
-                for point in payload_masses[rows[0]]:
-                    accumulate(point, np.asarray(rows))
-        force = mass[:, None] * gravity
-        torque = np.cross(moment - mass[:, None] * sensor_position, gravity)
-        force_s = np.einsum("nji,nj->ni", sensor_rotation, force)
-        torque_s = np.einsum("nji,nj->ni", sensor_rotation, torque)
-        return self.sign * np.hstack([force_s, torque_s])
+                if payload_masses[rows[0]]:
+                    accumulate(payload_masses[rows[0]], np.asarray(rows))
+        lever = moment - mass[None, :] * sensor_position
+        force = mass[None, :] * gravity
+        torque = np.stack([lever[1] * gravity[2] - lever[2] * gravity[1],
+                           lever[2] * gravity[0] - lever[0] * gravity[2],
+                           lever[0] * gravity[1] - lever[1] * gravity[0]])
+        force_s = np.einsum("ban,bn->an", sensor_rotation, force)
+        torque_s = np.einsum("ban,bn->an", sensor_rotation, torque)
+        return self.sign * np.vstack([force_s, torque_s]).T
 
 
 def load_ft_sensor(

@@ -10,13 +10,19 @@ import pytest
 
 from helpers import assert_refused, write_csv
 from calib import insitu
-from calib.dynamics import batch_joint_placements, load_arm, sensor_load
+from calib.dynamics import batch_joint_placements, load_arm, load_ft_sensor
 from calib.firmware import format_matrix_txt
 
 
 @pytest.fixture(scope="module")
 def arm():
     return load_arm()
+
+
+@pytest.fixture(scope="module")
+def load():
+    """The right arm FT sensor, robot on a pole (root_link fixed): torso and arm joints move."""
+    return load_ft_sensor(sensor="r_arm_ft", fixed_frame="root_link")
 
 
 @pytest.fixture(scope="module")
@@ -41,18 +47,17 @@ def test_batch_kinematics_equal_pinocchio(arm):
             np.testing.assert_allclose(translations[k, j], arm.data.oMi[j].translation, atol=1e-13)
 
 
-def test_expected_wrench_agrees_with_idyntree_kinematics_and_link_inertias(arm):
+def test_expected_wrench_agrees_with_idyntree_kinematics_and_link_inertias(load):
     """Independent computation: iDynTree's link placements and the URDF link inertias
     (iDynTree keeps every link, fixed joints included) summed over the links below the
     sensor's child link; weight in the sensor (= child link) frame, torque about its origin."""
     import idyntree.bindings as idt
 
-    load = sensor_load(arm)
     rng = np.random.default_rng(7)
-    q = rng.uniform(arm.lower_rad, arm.upper_rad, (25, len(arm.joints)))
+    q = rng.uniform(load.lower_rad, load.upper_rad, (25, len(load.joints)))
     ours = load.expected_wrench(q)
     loader = idt.ModelLoader()
-    assert loader.loadModelFromFile(str(arm.urdf))
+    assert loader.loadModelFromFile(str(load.urdf))
     model = loader.model().copy()
     kin_dyn = idt.KinDynComputations()
     kin_dyn.loadRobotModel(model)
@@ -75,8 +80,8 @@ def test_expected_wrench_agrees_with_idyntree_kinematics_and_link_inertias(arm):
     g = np.array([0.0, 0.0, -9.81])
     for k in range(25):
         joints = np.zeros(n)
-        for i, short in enumerate(arm.joints):
-            joints[names.index(arm.full_name(short))] = q[k, i]
+        for i, name in enumerate(load.joints):
+            joints[names.index(name)] = q[k, i]
         kin_dyn.setRobotState(np.eye(4), joints, np.zeros(6), np.zeros(n), g)
         sensor = kin_dyn.getWorldTransform("r_upper_arm").asHomogeneousTransform().toNumPy()
         force, torque = np.zeros(3), np.zeros(3)
@@ -91,9 +96,8 @@ def test_expected_wrench_agrees_with_idyntree_kinematics_and_link_inertias(arm):
     assert np.linalg.norm(ours[0, :3]) == pytest.approx(load.total_mass_kg * 9.81, rel=1e-12)
 
 
-def test_payload_adds_its_weight(arm):
-    load = sensor_load(arm)
-    q = np.zeros((1, len(arm.joints)))
+def test_payload_adds_its_weight(load):
+    q = np.zeros((1, len(load.joints)))
     payload = load.point_mass_in_frame("r_hand", 0.7, (0.0, 0.0, 0.0))
     difference = load.expected_wrench(q, [[payload]]) - load.expected_wrench(q)
     assert np.linalg.norm(difference[0, :3]) == pytest.approx(0.7 * 9.81, rel=1e-12)
@@ -172,14 +176,14 @@ def test_held_out_rows_are_the_end_of_each_recording():
     assert not insitu.holdout_mask(labels, None, 0.0)[0].any()
 
 
-def test_a_log_that_only_moves_the_shoulder_cannot_identify_every_direction(arm):
+def test_a_log_that_only_moves_the_shoulder_cannot_identify_every_direction(load):
     """Elbow and wrist fixed, no payload: the distal centre of mass is fixed in the sensor
     frame, so the torque c x f never has a component along c."""
-    load = sensor_load(arm)
     rng = np.random.default_rng(2)
-    q = np.zeros((2000, len(arm.joints)))
-    q[:, :3] = rng.uniform(arm.lower_rad[:3], arm.upper_rad[:3], (2000, 3))
-    q[:, 3] = np.deg2rad(60.0)
+    q = np.zeros((2000, len(load.joints)))
+    shoulder = [load.joints.index(f"r_shoulder_{j}") for j in ("pitch", "roll", "yaw")]
+    q[:, shoulder] = rng.uniform(load.lower_rad[shoulder], load.upper_rad[shoulder], (2000, 3))
+    q[:, load.joints.index("r_elbow")] = np.deg2rad(60.0)
     result = insitu.excitation(load.expected_wrench(q))
     assert not result.identifiable and result.weak.sum() >= 1
 
