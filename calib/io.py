@@ -38,13 +38,14 @@ class InputFile:
         return {"name": self.name, "sha256": self.sha256}
 
 
-def describe_input(path: Path) -> InputFile:
-    """Return the file's base name and the SHA-256 of its bytes."""
+def describe_input(path: Path, name: str | None = None) -> InputFile:
+    """Return the file's name (its base name unless `name` is given: a dumper's
+    data.log files are named by their port folder) and the SHA-256 of its bytes."""
     digest = hashlib.sha256()
     with open(path, "rb") as handle:
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
-    return InputFile(name=Path(path).name, sha256=digest.hexdigest())
+    return InputFile(name=name or Path(path).name, sha256=digest.hexdigest())
 
 
 def require_file(path: Path, what: str) -> Path:

@@ -375,7 +375,12 @@ def run_ft_insitu(
                        + (f": along those the result leans on the prior ({prior.description}; lambda = {lam:.3g})"
                           if lam else ": with lambda = 0 they are poorly determined; add postures or payloads that "
                           "load them, or pass --lambda to lean on the prior there"))
-    inputs = [describe_input(path) for path in dict.fromkeys([*log.paths, *given])]
+    def label(path: Path) -> str | None:
+        if dumper is not None and Path(path).is_relative_to(Path(dumper)):
+            return str(Path(path).relative_to(Path(dumper)))
+        return None
+
+    inputs = [describe_input(path, label(path)) for path in dict.fromkeys([*log.paths, *given])]
     parameters = {
         "model": sensor_model.label, "sensor": sensor, "fixed_frame": fixed_frame,
         "gravity_m_per_s2": [float(g) for g in sensor_model.gravity_m_per_s2],
