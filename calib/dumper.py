@@ -18,25 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .dynamics import ICUB_PARTS, ICUB_SENSORS
 from .errors import DataError, InputFileError, OptionError
 from .io import read_yaml, shown
 
-# iCub's parts and the joint names of their stateExt:o groups (the hands and eyes after
-# the named joints are not in the URDF and are ignored).
-ICUB_PARTS: dict[str, tuple[str, ...]] = {
-    "torso": ("torso_yaw", "torso_roll", "torso_pitch"),
-    "head": ("neck_pitch", "neck_roll", "neck_yaw"),
-    **{f"{side}_leg": tuple(f"{p}_{j}" for j in ("hip_pitch", "hip_roll", "hip_yaw", "knee", "ankle_pitch", "ankle_roll"))
-       for side, p in (("left", "l"), ("right", "r"))},
-    **{f"{side}_arm": tuple(f"{p}_{j}" for j in ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow",
-                                                   "wrist_prosup", "wrist_pitch", "wrist_yaw"))
-       for side, p in (("left", "l"), ("right", "r"))},
-}
-ICUB_SENSORS: dict[str, tuple[str, str]] = {
-    **{f"{p}_arm_ft": (f"{side}_arm", "analog:o") for side, p in (("left", "l"), ("right", "r"))},
-    **{f"{p}_leg_ft": (f"{side}_leg", "analog:o") for side, p in (("left", "l"), ("right", "r"))},
-    **{f"{p}_foot_ft": (f"{side}_foot", "analog:o") for side, p in (("left", "l"), ("right", "r"))},
-}
 STATE_GROUPS = ("q", "dq", "ddq", "motor_q", "motor_dq", "motor_ddq", "torque")
 MAX_LOG_BYTES = 8 * 1024**3
 
@@ -93,12 +78,25 @@ def read_port_map(path: Path | None) -> PortMap:
 
 
 def port_folder(root: Path, prefix: str, part: str, port: str) -> Path | None:
-    """The folder of a port: its name as dumped (colon kept) or with ':' written as '_'."""
+    """The folder of a port: its name as dumped (colon kept) or with ':' written as '_'.
+    Its info.log, when present, must say the dump is of Bottles."""
     for name in (port, port.replace(":", "_")):
         folder = Path(root) / prefix / part / name
         if (folder / "data.log").is_file():
+            check_info(folder / "info.log")
             return folder
     return None
+
+
+def check_info(path: Path) -> None:
+    """yarpdatadumper's info.log starts with `Type: Bottle;`; other types (images) are refused."""
+    if not path.is_file():
+        return
+    with open(path, "rb") as handle:
+        first = handle.readline(256).decode("ascii", errors="replace").strip()
+    if first.startswith("Type:") and first.removeprefix("Type:").strip().rstrip(";").strip() != "Bottle":
+        raise InputFileError(f"dumper port {path.parent}: info.log says '{shown(first)}'; only Bottle dumps "
+                             "(numbers as text) can be read")
 
 
 @dataclass(frozen=True)

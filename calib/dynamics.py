@@ -29,6 +29,24 @@ SIDES = {"right": "r", "left": "l"}
 DEFAULT_MODEL = "iCubGenova04"
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 
+# iCub's parts with the URDF names of the joints of their stateExt:o groups, in order (the
+# hands and eyes after the named joints are not in the URDF and are ignored), and the
+# part and port of each FT sensor (domain.md, last section).
+ICUB_PARTS: dict[str, tuple[str, ...]] = {
+    "torso": ("torso_yaw", "torso_roll", "torso_pitch"),
+    "head": ("neck_pitch", "neck_roll", "neck_yaw"),
+    **{f"{side}_leg": tuple(f"{p}_{j}" for j in ("hip_pitch", "hip_roll", "hip_yaw", "knee", "ankle_pitch", "ankle_roll"))
+       for side, p in (("left", "l"), ("right", "r"))},
+    **{f"{side}_arm": tuple(f"{p}_{j}" for j in ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow",
+                                                   "wrist_prosup", "wrist_pitch", "wrist_yaw"))
+       for side, p in (("left", "l"), ("right", "r"))},
+}
+ICUB_SENSORS: dict[str, tuple[str, str]] = {
+    **{f"{p}_arm_ft": (f"{side}_arm", "analog:o") for side, p in (("left", "l"), ("right", "r"))},
+    **{f"{p}_leg_ft": (f"{side}_leg", "analog:o") for side, p in (("left", "l"), ("right", "r"))},
+    **{f"{p}_foot_ft": (f"{side}_foot", "analog:o") for side, p in (("left", "l"), ("right", "r"))},
+}
+
 
 @contextlib.contextmanager
 def _captured_native_output() -> Iterator[list[str]]:
