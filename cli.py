@@ -8,6 +8,7 @@ code 2; a procedure's failed validation check is exit code 1. Heavy libraries
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import Callable, Optional
@@ -28,15 +29,54 @@ app.add_typer(simulate_app, name="simulate")
 app.add_typer(firmware_app, name="firmware")
 
 
-def _run(action: Callable[[], object]) -> None:
-    """Call a procedure, print its lines, exit with its code; CalibError -> exit 2."""
+def _terminal(text: str) -> str:
+    """Text safe for a terminal: control characters (ESC, NUL, ...) shown escaped."""
+    return "".join(c if c.isprintable() or c in "\t\n" else c.encode("unicode_escape").decode("ascii") for c in str(text))
+
+
+def _current_context():
+    """The running command's context (typer vendors click in recent versions)."""
+    try:
+        from typer._click.globals import get_current_context
+    except ImportError:  # typer with the click package
+        from click import get_current_context
+    return get_current_context(silent=True)
+
+
+def _run(action: Callable[[], object], out: Optional[Path] = None) -> None:
+    """Call a procedure, print its lines, exit with its code.
+
+    CalibError -> one line, exit 2; an interrupt -> one line, exit 130 (the output folder
+    is left as it was); any other exception is a bug in calib -> one line naming a log
+    file with the traceback, exit 3 (never 1, which means "a check failed").
+    """
     try:
         outcome = action()
     except CalibError as error:
-        typer.echo(f"calib: error: {error}", err=True)
+        typer.echo(f"calib: error: {_terminal(error)}", err=True)
         raise typer.Exit(2) from None
+    except KeyboardInterrupt:
+        if out is None:
+            context = _current_context()
+            out = context.params.get("out") if context is not None else None
+        where = f"; {out} left as it was" if out is not None else ""
+        typer.echo(f"calib: interrupted{where}", err=True)
+        raise typer.Exit(130) from None
+    except Exception as error:  # a bug: keep the traceback for the report, show one line
+        import tempfile
+        import traceback
+
+        log = Path(tempfile.gettempdir()) / f"calib-error-{os.getpid()}.log"
+        try:
+            log.write_text(traceback.format_exc(), encoding="utf-8")
+            where = f"; the traceback is in {log}"
+        except OSError:
+            where = ""
+        typer.echo(f"calib: internal error ({type(error).__name__}: {_terminal(str(error))[:200]}){where}; "
+                   "please report it", err=True)
+        raise typer.Exit(3) from None
     for line in getattr(outcome, "lines", ()):
-        typer.echo(line)
+        typer.echo(_terminal(line))
     raise typer.Exit(getattr(outcome, "exit_code", 0))
 
 
@@ -243,6 +283,7 @@ def truss_loads(
 @simulate_app.command("ft")
 def simulate_ft(
     out: Path = typer.Option(..., "--out", help="Output folder for loads.csv, raw.csv, truth.json."),
+    force: bool = typer.Option(False, "--force", help="Write into a non-empty --out (same-name files replaced, others kept)."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     samples_per_case: int = typer.Option(1000, "--samples-per-case", help="ADC samples per case (and in the tare block)."),
     noise_lsb: float = typer.Option(4.0, "--noise-lsb", help="Gaussian noise RMS in ADC counts."),
@@ -252,25 +293,27 @@ def simulate_ft(
     """Synthetic truss calibration from a known three-spoke sensor matrix and offset."""
     from calib.procedures.ft_matrix import run_simulate_ft
 
-    _run(lambda: run_simulate_ft(out, seed=seed, samples_per_case=samples_per_case, noise_lsb=noise_lsb, truss_path=truss,
+    _run(lambda: run_simulate_ft(out, force=force, seed=seed, samples_per_case=samples_per_case, noise_lsb=noise_lsb, truss_path=truss,
                                  workbench=workbench))
 
 
 @simulate_app.command("thermal")
 def simulate_thermal(
     out: Path = typer.Option(..., "--out", help="Output folder for sweep.csv and truth.json."),
+    force: bool = typer.Option(False, "--force", help="Write into a non-empty --out (same-name files replaced, others kept)."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     time_series: bool = typer.Option(False, "--time-series", help="Write samples every minute (time_s) showing the settling."),
 ) -> None:
     """Synthetic climate-chamber sweep of the arm's torque sensors and FT channels, with truth."""
     from calib.procedures.fit_temperature import run_simulate_thermal
 
-    _run(lambda: run_simulate_thermal(out, seed=seed, time_series=time_series))
+    _run(lambda: run_simulate_thermal(out, force=force, seed=seed, time_series=time_series))
 
 
 @simulate_app.command("joints")
 def simulate_joints(
     out: Path = typer.Option(..., "--out", help="Output folder for sweeps.csv and truth.json."),
+    force: bool = typer.Option(False, "--force", help="Write into a non-empty --out (same-name files replaced, others kept)."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     model: Optional[str] = typer.Option(None, "--model", help=MODEL_HELP),
     side: str = typer.Option("right", "--side", help="right or left arm."),
@@ -278,12 +321,13 @@ def simulate_joints(
     """Synthetic static joint sweeps from the arm model, with gain, offset, stiction, noise and a payload."""
     from calib.procedures.check_joints import run_simulate_joints
 
-    _run(lambda: run_simulate_joints(out, seed=seed, model=model, side=side))
+    _run(lambda: run_simulate_joints(out, force=force, seed=seed, model=model, side=side))
 
 
 @simulate_app.command("insitu")
 def simulate_insitu(
     out: Path = typer.Option(..., "--out", help="Output folder for log.csv, payloads.yaml, matrix_PRIOR.txt, truth.json (or a dumper folder)."),
+    force: bool = typer.Option(False, "--force", help="Write into a non-empty --out (same-name files replaced, others kept)."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     rows: int = typer.Option(20000, "--rows", help="Rows of the log (split over the payload recordings)."),
     model: Optional[str] = typer.Option(None, "--model", help=MODEL_HELP),
@@ -296,7 +340,7 @@ def simulate_insitu(
     """Synthetic in-situ log with known truth: the arm with payloads and temperature drift, or a dumper log."""
     from calib.procedures.ft_insitu import run_simulate_insitu
 
-    _run(lambda: run_simulate_insitu(out, seed=seed, rows=rows, model=model, side=side, dumper=dumper, sensor=sensor,
+    _run(lambda: run_simulate_insitu(out, force=force, seed=seed, rows=rows, model=model, side=side, dumper=dumper, sensor=sensor,
                                      fixed_frame=fixed_frame, seconds=seconds))
 
 
@@ -324,9 +368,30 @@ def firmware_compare(
 
 
 def main() -> None:
-    """Console-script entry point."""
-    app(prog_name="calib")
+    """Console-script entry point: usage errors are one line (exit 2), SIGTERM is an interrupt."""
+    import signal
+
+    def terminate(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, terminate)
+    try:
+        code = app(prog_name="calib", standalone_mode=False)
+    except KeyboardInterrupt:
+        typer.echo("calib: interrupted", err=True)
+        sys.exit(130)
+    except Exception as error:
+        # typer's (vendored) click raises UsageError and friends: one line, not a box
+        if not (hasattr(error, "format_message") and hasattr(error, "exit_code")):
+            raise
+        context = getattr(error, "ctx", None)
+        path = getattr(context, "command_path", None) or "calib"
+        message = error.format_message()
+        if message:  # no message: the help was shown (no arguments)
+            typer.echo(f"calib: error: {_terminal(message)} (see '{path} --help')", err=True)
+        sys.exit(2 if error.exit_code not in (0, 1) else error.exit_code)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -374,3 +374,163 @@ def read_small_text(path: Path, what: str, max_bytes: int) -> str:
     except UnicodeDecodeError as exc:
         line = data[: exc.start].count(b"\n") + 1
         raise InputFileError(f"{what} file {path}, line {line}: not a text file (byte 0x{data[exc.start]:02x})") from None
+
+
+# --------------------------------------------------------------------------------------
+# output folders: one complete run or untouched
+
+MANIFEST = ".calib-run"
+PARTIAL_SUFFIX = ".calib-partial"
+_PID_FILE = ".calib-pid"
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Atomically swap two paths (Linux renameat2 RENAME_EXCHANGE); False where unsupported."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd, rename_exchange = -100, 2
+    return renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
+
+
+def _owned_by_calib(folder: Path) -> list[str]:
+    """Files in `folder` that no calib run wrote (empty list: calib may replace it)."""
+    names = sorted(p.name for p in folder.iterdir())
+    if not names:
+        return []
+    manifest = folder / MANIFEST
+    written = set(manifest.read_text(encoding="utf-8").splitlines()) if manifest.is_file() else set()
+    return [name for name in names if name != MANIFEST and name not in written]
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _claim(stage: Path, out_dir: Path) -> None:
+    """Create the staging folder, which is also the lock of `out_dir`; a folder left by a
+    run that died (its pid gone) is calib's own and is removed first."""
+    import shutil
+
+    for _ in range(2):
+        try:
+            stage.mkdir()
+        except FileExistsError:
+            pid_file = stage / _PID_FILE
+            try:
+                pid = int(pid_file.read_text().strip())
+            except (OSError, ValueError):
+                pid = None
+            if pid is not None and pid != os.getpid() and _pid_alive(pid):
+                raise OutputError(f"another calib run (process {pid}) is writing {out_dir}; wait for it to finish "
+                                  "or choose another --out") from None
+            if pid is None and time_since_modified(stage) < 5.0:
+                raise OutputError(f"another calib run is starting in {out_dir}; wait for it or choose another --out") from None
+            shutil.rmtree(stage, ignore_errors=True)
+            continue
+        except OSError as exc:
+            raise OutputError(f"cannot write into {out_dir.parent}: {exc.strerror or exc}") from None
+        (stage / _PID_FILE).write_text(str(os.getpid()))
+        return
+    raise OutputError(f"cannot claim {out_dir}: a staging folder {stage} keeps reappearing")
+
+
+def time_since_modified(path: Path) -> float:
+    import time
+
+    try:
+        return time.time() - path.stat().st_mtime
+    except OSError:
+        return float("inf")
+
+
+def check_output_folder(out_dir: Path, inputs: Iterable[Path], merge: bool = False) -> None:
+    """Refuse, before any work, an --out that is a file, lies under a file, holds an input,
+    or holds files calib did not write (unless `merge`: then files are added beside them)."""
+    out_dir = Path(out_dir)
+    for parent in (out_dir, *out_dir.parents):
+        if parent.exists() and not parent.is_dir():
+            raise OutputError(f"cannot create output folder {out_dir}: {parent} is a file; choose another --out")
+    resolved = out_dir.resolve()
+    for item in inputs:
+        item = Path(item).resolve()
+        if item == resolved or resolved in item.parents:
+            raise OptionError(f"input {item} is inside the output folder {out_dir}, which a new run replaces; "
+                              "choose another --out")
+    if out_dir.is_dir() and not merge:
+        foreign = _owned_by_calib(out_dir)
+        if foreign:
+            raise OutputError(f"output folder {out_dir} holds files calib did not write ({shown(foreign[0])}"
+                              f"{' and more' if len(foreign) > 1 else ''}); choose an empty or new --out")
+
+
+def staged_output(out_dir: Path, inputs: Iterable[Path], body, merge: bool = False):
+    """Run `body(stage)` writing into a sibling staging folder, then swap it in place of
+    `out_dir`: after any run, interrupted or not, `out_dir` holds either its complete
+    previous content or the complete new content. The staging folder is also the lock
+    that refuses a second concurrent run. With `merge` (simulate --force) the new files
+    replace their namesakes in `out_dir` one by one and other files stay.
+
+    Returns what `body` returns, with the staging path in its text replaced by `out_dir`.
+    """
+    import dataclasses
+    import shutil
+
+    out_dir = Path(out_dir)
+    inputs = [Path(p) for p in inputs]
+    check_output_folder(out_dir, inputs, merge)
+    _make_dir(out_dir.parent)
+    stage = out_dir.parent / f".{out_dir.name}{PARTIAL_SUFFIX}"
+    partial = str(stage)
+    _claim(stage, out_dir)
+    try:
+        outcome = body(stage)
+        (stage / _PID_FILE).unlink()
+        names = sorted(p.name for p in stage.iterdir())
+        if merge and out_dir.is_dir():
+            for name in names:
+                os.replace(stage / name, out_dir / name)
+            previous = set(_manifest(out_dir))
+            _atomic_write(out_dir / MANIFEST, ("\n".join(sorted(previous | set(names))) + "\n").encode())
+            shutil.rmtree(stage, ignore_errors=True)
+        else:
+            _atomic_write(stage / MANIFEST, ("\n".join(names) + "\n").encode())
+            if out_dir.exists():
+                if not _exchange(stage, out_dir):
+                    old = out_dir.parent / f".{out_dir.name}.calib-old"
+                    shutil.rmtree(old, ignore_errors=True)
+                    os.replace(out_dir, old)
+                    os.replace(stage, out_dir)
+                    stage = old
+                shutil.rmtree(stage, ignore_errors=True)  # now the previous run's files (all calib's)
+            else:
+                os.replace(stage, out_dir)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    if dataclasses.is_dataclass(outcome):
+        def moved(value):
+            if isinstance(value, Path) and str(value).startswith(partial):
+                return Path(str(out_dir) + str(value)[len(partial):])
+            return value
+
+        outcome = dataclasses.replace(outcome, lines=tuple(line.replace(partial, str(out_dir)) for line in outcome.lines),
+                                      out_dir=moved(outcome.out_dir), report=moved(outcome.report))
+    return outcome
+
+
+def _manifest(folder: Path) -> list[str]:
+    path = folder / MANIFEST
+    return path.read_text(encoding="utf-8").splitlines() if path.is_file() else []

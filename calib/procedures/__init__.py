@@ -26,3 +26,37 @@ class Outcome:
     @property
     def passed(self) -> bool:
         return self.exit_code == 0
+
+
+def writes_output_folder(run):
+    """Decorator of a procedure with an `out_dir` argument: the procedure writes into a
+    staging folder that replaces `out_dir` only when it returns (see
+    :func:`calib.io.staged_output`). Every `Path` argument is an input that must not lie
+    inside `out_dir`. A `force` argument, when true, merges into a non-empty folder."""
+    import functools
+    import inspect
+
+    signature = inspect.signature(run)
+
+    @functools.wraps(run)
+    def wrapper(*args, **kwargs):
+        from ..io import staged_output
+
+        bound = signature.bind(*args, **kwargs)
+        bound.apply_defaults()
+        out_dir = Path(bound.arguments["out_dir"])
+        inputs = [value for name, value in bound.arguments.items() if name != "out_dir" and isinstance(value, Path)]
+        merge = bool(bound.arguments.get("force", False))
+        if "force" in signature.parameters and not merge and out_dir.is_dir() and any(out_dir.iterdir()):
+            from ..errors import OutputError
+
+            raise OutputError(f"--out {out_dir} is not empty; pass --force to write into it (files of the same "
+                              "names are replaced, others stay)")
+
+        def body(stage: Path):
+            bound.arguments["out_dir"] = stage
+            return run(*bound.args, **bound.kwargs)
+
+        return staged_output(out_dir, inputs, body, merge=merge)
+
+    return wrapper

@@ -25,7 +25,7 @@ from ..io import (
     write_text_atomic,
 )
 from ..joints import JointCheck, check_joint
-from . import Outcome
+from . import Outcome, writes_output_folder
 
 SCHEMA = "calib.check-joints/1"
 REQUIRED = ["joint", *[f"q_{j}" for j in MAIN_JOINTS], "tau_measured_nm"]
@@ -152,6 +152,7 @@ def read_dumper_sweeps(root: Path, arm: ArmModel, ports_path: Path | None, speed
     return stream.path, static, names, degrees, np.deg2rad(degrees), measured, None
 
 
+@writes_output_folder
 def run_check_joints(
     sweeps_path: Path | None = None,
     *,
@@ -265,7 +266,9 @@ def run_shoulder_coupling(r: float | None = None, as_json: bool = False) -> Outc
     return Outcome(exit_code=0, lines=tuple(lines))
 
 
-def run_simulate_joints(out_dir: Path, *, seed: int = 0, model: str | None = None, side: str = "right") -> Outcome:
+@writes_output_folder
+def run_simulate_joints(out_dir: Path, *, seed: int = 0, model: str | None = None, side: str = "right",
+                        force: bool = False) -> Outcome:
     from ..synth import simulate_joint_sweeps
 
     out_dir = Path(out_dir)

@@ -34,7 +34,7 @@ from ..thermal import (
     infer_legs,
     settle_step,
 )
-from . import Outcome
+from . import Outcome, writes_output_folder
 
 SCHEMA = "calib.fit-temperature/1"
 REQUIRED = ["sensor", "channel", "gauge", "temperature_c", "resistance_ohm"]
@@ -202,6 +202,7 @@ def _checks(results: list[ChannelResult]) -> list[Check]:
     return checks
 
 
+@writes_output_folder
 def run_fit_temperature(
     sweep_path: Path,
     *,
@@ -336,7 +337,8 @@ def _summary_lines(results: list[ChannelResult], checks: list[Check]) -> list[st
     return lines
 
 
-def run_simulate_thermal(out_dir: Path, *, seed: int = 0, time_series: bool = False) -> Outcome:
+@writes_output_folder
+def run_simulate_thermal(out_dir: Path, *, seed: int = 0, time_series: bool = False, force: bool = False) -> Outcome:
     """Write sweep.csv and truth.json for the arm's torque sensors and FT channels."""
     from ..synth import simulate_thermal_sweep
 

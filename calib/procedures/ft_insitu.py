@@ -35,7 +35,7 @@ from ..io import (
 )
 from ..wbd import SECONDARY as SECONDARY_GROUP
 from ..wbd import SecondaryCalibration, format_secondary
-from . import Outcome
+from . import Outcome, writes_output_folder
 
 SCHEMA = "calib.ft-insitu/1"
 NO_PAYLOAD = "none"
@@ -248,6 +248,7 @@ def _prior(log: InsituLog, prior_path: Path | None, sensor: str) -> Prior:
                  f"{SECONDARY_GROUP} of {Path(prior_path).name}")
 
 
+@writes_output_folder
 def run_ft_insitu(
     log_path: Path | None = None,
     prior_path: Path | None = None,
@@ -531,9 +532,10 @@ def _predict(log: InsituLog, beta: np.ndarray, t0_c: float) -> np.ndarray:
     return x @ beta[: x.shape[1]]
 
 
+@writes_output_folder
 def run_simulate_insitu(out_dir: Path, *, seed: int = 0, rows: int = 20000, model: str | None = None,
                         side: str = "right", dumper: bool = False, sensor: str = "r_leg_ft",
-                        fixed_frame: str = "l_sole", seconds: float = 120.0) -> Outcome:
+                        fixed_frame: str = "l_sole", seconds: float = 120.0, force: bool = False) -> Outcome:
     from ..synth import simulate_dumper_log, simulate_insitu_log
 
     if not 0 <= seed < 2**32:

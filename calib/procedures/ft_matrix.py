@@ -48,7 +48,7 @@ from ..io import (
 from ..resources import datasets_dir
 from ..truss import TrussLoads, load_truss
 from ..workbench import read_archive, saturation_error
-from . import Outcome
+from . import Outcome, writes_output_folder
 
 SCHEMA = "calib.ft-matrix/1"
 
@@ -190,6 +190,7 @@ def read_source(loads_path: Path | None, raw_path: Path | None, truss_path: Path
     return FTSource(loads, means, (label, Path(raw_path)), label, Path(raw_path), "raw")
 
 
+@writes_output_folder
 def run_ft_matrix(
     loads_path: Path | None = None,
     raw_path: Path | None = None,
@@ -503,6 +504,7 @@ def run_truss_loads(truss_path: Path, out_path: Path | None) -> Outcome:
     return Outcome(exit_code=0, lines=(text.rstrip("\n"),))
 
 
+@writes_output_folder
 def run_simulate_ft(
     out_dir: Path,
     *,
@@ -511,6 +513,7 @@ def run_simulate_ft(
     noise_lsb: float = 4.0,
     truss_path: Path | None = None,
     workbench: bool = False,
+    force: bool = False,
 ) -> Outcome:
     """Write synthetic samples from a known matrix and offset, with truth.json: a raw CSV
     with one tare (and loads.csv), or with `workbench` the acquisition archive (one file
