@@ -279,13 +279,51 @@ def write_csv_chunks(path: Path, chunks: Iterable[pd.DataFrame]) -> Path:
     with atomic_output(path) as handle:
         writer = None
         for chunk in chunks:
-            table = pa.Table.from_pandas(chunk, preserve_index=False)
+            table = pa.Table.from_pandas(neutralise_text_cells(chunk), preserve_index=False)
             if writer is None:
                 writer = pa_csv.CSVWriter(handle, table.schema, write_options=options)
             writer.write_table(table)
         if writer is not None:
             writer.close()
     return Path(path)
+
+
+FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r")
+
+
+def neutralise_cell(value: object) -> object:
+    """A text cell that a spreadsheet would run as a formula gets a leading apostrophe
+    (the OWASP rule: cells starting with = + - @ tab or CR); numbers are untouched."""
+    if isinstance(value, str) and value.startswith(FORMULA_PREFIXES):
+        return "'" + value
+    return value
+
+
+def neutralise_text_cells(frame: pd.DataFrame) -> pd.DataFrame:
+    """The frame with every text column neutralised (a copy only when something changes)."""
+    changed = {}
+    for name in frame.columns:
+        column = frame[name]
+        if isinstance(column.dtype, pd.CategoricalDtype):
+            categories = [neutralise_cell(c) for c in column.cat.categories]
+            if categories != list(column.cat.categories):
+                changed[name] = column.cat.rename_categories(categories) if len(set(categories)) == len(categories) \
+                    else column.astype(object).map(neutralise_cell)
+        elif column.dtype == object or pd.api.types.is_string_dtype(column.dtype):
+            mapped = column.map(neutralise_cell)
+            if not mapped.equals(column):
+                changed[name] = mapped
+    if not changed:
+        return frame
+    frame = frame.copy()
+    for name, column in changed.items():
+        frame[name] = column
+    return frame
+
+
+def csv_text(frame: pd.DataFrame) -> str:
+    """A frame as CSV text (LF), text cells neutralised against formula injection."""
+    return neutralise_text_cells(frame).to_csv(index=False, lineterminator="\n")
 
 
 def write_csv_atomic(path: Path, frame: pd.DataFrame) -> Path:
@@ -324,21 +362,50 @@ def write_json_atomic(path: Path, value: Any) -> Path:
     return write_text_atomic(path, dumps_json(value))
 
 
-def read_yaml(path: Path, what: str) -> Any:
-    """Parse a YAML file, refusing syntax errors with the file and line."""
+YAML_MAX_BYTES = 1024 * 1024
+YAML_MAX_DEPTH = 32
+
+
+def _strict_yaml_loader():
+    """yaml.SafeLoader refusing anchors and aliases (no "billion laughs" expansion) and
+    nesting deeper than YAML_MAX_DEPTH (no recursion blow-up)."""
     import yaml
 
-    path = require_file(path, what)
+    class StrictLoader(yaml.SafeLoader):
+        depth = 0
+
+        def compose_node(self, parent, index):
+            event = self.peek_event()
+            if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None) is not None:
+                mark = event.start_mark
+                raise yaml.YAMLError(f"line {mark.line + 1}: anchors and aliases (& and *) are not accepted")
+            self.depth += 1
+            if self.depth > YAML_MAX_DEPTH:
+                mark = event.start_mark
+                raise yaml.YAMLError(f"line {mark.line + 1}: nested deeper than {YAML_MAX_DEPTH} levels")
+            try:
+                return super().compose_node(parent, index)
+            finally:
+                self.depth -= 1
+
+    return StrictLoader
+
+
+def read_yaml(path: Path, what: str) -> Any:
+    """Parse a small YAML file strictly, refusing syntax errors with the file and line,
+    anchors/aliases, deep nesting and files over 1 MiB."""
+    import yaml
+
+    text = read_small_text(Path(path), what, YAML_MAX_BYTES)
     try:
-        with open(path, encoding="utf-8") as handle:
-            return yaml.safe_load(handle)
+        return yaml.load(text, Loader=_strict_yaml_loader())  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f", line {mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise InputFileError(f"{what} file {path}{where}: not valid YAML ({problem})") from None
-    except UnicodeDecodeError:
-        raise InputFileError(f"{what} file {path}: not a UTF-8 text file") from None
+        raise InputFileError(f"{what} file {path}{where}: not valid YAML ({shown(problem)})") from None
+    except RecursionError:
+        raise InputFileError(f"{what} file {path}: nested too deeply") from None
 
 
 SHOWN_MAX_CHARS = 80

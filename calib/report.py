@@ -13,12 +13,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
+import matplotlib
 import numpy as np
 from matplotlib.figure import Figure as MplFigure
 
 from . import AXES, AXIS_UNITS, CHANNELS, __version__
 from .checks import Check
 from .io import InputFile, write_bytes_atomic, write_text_atomic
+
+# User text (case, sensor and gauge names) is drawn literally, never parsed as mathtext:
+# a case named "$\\frac{a}$" must not crash the report.
+matplotlib.rcParams["text.parse_math"] = False
 
 DPI = 110
 PNG_METADATA = {"Software": None}  # no version string: same input, same bytes

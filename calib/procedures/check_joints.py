@@ -12,6 +12,7 @@ from ..checks import Check, exit_code
 from ..dynamics import ARM_JOINTS, MAIN_JOINTS, ArmModel, arm_postures_rad, load_arm, load_arm_from_options
 from ..errors import DataError, InputFileError, OptionError
 from ..io import (
+    csv_text,
     prepare_output_dir,
     prepare_output_file,
     describe_input,
@@ -272,8 +273,10 @@ def run_simulate_joints(out_dir: Path, *, seed: int = 0, model: str | None = Non
     from ..synth import simulate_joint_sweeps
 
     out_dir = Path(out_dir)
+    if not 0 <= seed < 2**32:
+        raise OptionError(f"--seed must be a whole number from 0 to 4294967295, not {seed}")
     frame, truth = simulate_joint_sweeps(seed=seed, model_name=model, side=side)
-    write_text_atomic(out_dir / "sweeps.csv", frame.to_csv(index=False, lineterminator="\n"))
+    write_text_atomic(out_dir / "sweeps.csv", csv_text(frame))
     write_json_atomic(out_dir / "truth.json", {"schema": "calib.simulate-joints/1", "version": __version__, **truth})
     return Outcome(exit_code=0, lines=(f"wrote {out_dir / 'sweeps.csv'} ({len(frame)} samples), {out_dir / 'truth.json'}",),
                    out_dir=out_dir)

@@ -13,6 +13,8 @@ from .. import __version__
 from ..checks import Check, exit_code
 from ..errors import DataError, InputFileError, OptionError
 from ..io import (
+    shown,
+    csv_text,
     prepare_output_dir,
     describe_input,
     numeric_columns,
@@ -89,11 +91,12 @@ def read_sweep(path: Path) -> pd.DataFrame:
     values = numeric_columns(frame, path, "sweep", numeric)
     for k, name in enumerate(numeric):
         frame[name] = values[:, k]
-    bad = np.flatnonzero(frame["resistance_ohm"].to_numpy() <= 0)
+    resistance = frame["resistance_ohm"].to_numpy()
+    bad = np.flatnonzero((resistance <= 0) | (resistance > 1e9))
     if bad.size:
         row = int(bad[0])
         raise InputFileError(f"sweep file {path}, {row_label(path, row)}, column resistance_ohm: "
-                             f"{frame['resistance_ohm'].iloc[row]:g} ohm; resistances must be positive")
+                             f"{frame['resistance_ohm'].iloc[row]:g} ohm; a gauge resistance must be positive and below 1 GOhm")
     low, high = TEMPERATURE_RANGE_C
     t = frame["temperature_c"].to_numpy()
     bad = np.flatnonzero((t < low) | (t > high))
@@ -111,6 +114,13 @@ def read_sweep(path: Path) -> pd.DataFrame:
         frame["leg"] = legs.to_numpy()
     for name in ("sensor", "channel", "gauge"):
         frame[name] = frame[name].astype(str)
+    if "time_s" in frame.columns:
+        for key, group in frame.groupby(["sensor", "channel", "gauge"], sort=False, observed=True):
+            steps = np.diff(group["time_s"].to_numpy())
+            if np.any(steps <= 0):
+                row = int(group.index[int(np.flatnonzero(steps <= 0)[0]) + 1])
+                raise InputFileError(f"sweep file {path}, {row_label(path, row)}, column time_s: time does not increase "
+                                     f"for {shown('/'.join(map(str, key)))}; rows out of order, or a repeated time")
     return frame
 
 
@@ -221,13 +231,19 @@ def run_fit_temperature(
     if spec.objective not in OBJECTIVES:
         raise OptionError(f"--objective must be one of {', '.join(OBJECTIVES)}, not '{spec.objective}'")
     spec = replace(spec, series=check_series(spec.series))
-    for name, value in (("tolerance-pct", spec.tolerance_pct), ("excitation-v", spec.excitation_v),
-                        ("adc-range-v", spec.adc_range_v), ("max-linearity-c", max_linearity_c),
-                        ("max-hysteresis-c", max_hysteresis_c)):
-        if not value > 0:
-            raise OptionError(f"--{name} must be positive")
-    if spec.amp_gain is not None and not spec.amp_gain > 0:
-        raise OptionError("--amp-gain must be positive")
+    for name, value, high in (("tolerance-pct", spec.tolerance_pct, 50), ("excitation-v", spec.excitation_v, 1000),
+                              ("adc-range-v", spec.adc_range_v, 1000), ("max-linearity-c", max_linearity_c, 100),
+                              ("max-hysteresis-c", max_hysteresis_c, 100)):
+        if not (np.isfinite(value) and 0 < value <= high):
+            raise OptionError(f"--{name} must be a positive number up to {high}, not {value}")
+    if spec.amp_gain is not None and not (np.isfinite(spec.amp_gain) and 0 < spec.amp_gain <= 1e6):
+        raise OptionError("--amp-gain must be a positive number up to 1e6")
+    if not (np.isfinite(t0_c) and -100 <= t0_c <= 200):
+        raise OptionError(f"--t0 must be a temperature between -100 and 200 C, not {t0_c}")
+    if not 1 <= spec.monte_carlo_draws <= 1_000_000:
+        raise OptionError(f"--draws must be between 1 and 1000000, not {spec.monte_carlo_draws}")
+    if not 0 <= spec.seed < 2**32:
+        raise OptionError(f"--seed must be a whole number from 0 to 4294967295, not {spec.seed}")
     if not 1 <= spec.adc_bits <= 32:
         raise OptionError("--adc-bits must be between 1 and 32")
     sensitivity_map = parse_sensitivities(list(sensitivities))
@@ -343,8 +359,10 @@ def run_simulate_thermal(out_dir: Path, *, seed: int = 0, time_series: bool = Fa
     from ..synth import simulate_thermal_sweep
 
     out_dir = Path(out_dir)
+    if not 0 <= seed < 2**32:
+        raise OptionError(f"--seed must be a whole number from 0 to 4294967295, not {seed}")
     sweep, truth = simulate_thermal_sweep(seed=seed, time_series=time_series)
-    write_text_atomic(out_dir / "sweep.csv", sweep.to_csv(index=False, lineterminator="\n"))
+    write_text_atomic(out_dir / "sweep.csv", csv_text(sweep))
     write_json_atomic(out_dir / "truth.json", {"schema": "calib.simulate-thermal/1", "version": __version__, **truth})
     return Outcome(exit_code=0, lines=(f"wrote {out_dir / 'sweep.csv'} ({len(sweep)} rows), {out_dir / 'truth.json'}",),
                    out_dir=out_dir)

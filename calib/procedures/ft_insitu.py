@@ -23,6 +23,7 @@ from ..firmware import (
 from ..insitu import MODEL_TITLES
 from ..ft import ADC_MAX, ADC_MIN
 from ..io import (
+    csv_text,
     prepare_output_dir,
     describe_input,
     numeric_columns,
@@ -555,7 +556,7 @@ def run_simulate_insitu(out_dir: Path, *, seed: int = 0, rows: int = 20000, mode
         raise OptionError("--rows must be between 100 and 10000000")
     frame, payload_text, prior, truth = simulate_insitu_log(seed=seed, rows=rows, model_name=model, side=side)
     prepare_output_dir(out_dir, [], ["log.csv", "payloads.yaml", "matrix_PRIOR.txt", "truth.json"])
-    write_text_atomic(out_dir / "log.csv", frame.to_csv(index=False, lineterminator="\n"))
+    write_text_atomic(out_dir / "log.csv", csv_text(frame))
     write_text_atomic(out_dir / "payloads.yaml", payload_text)
     write_text_atomic(out_dir / "matrix_PRIOR.txt", format_matrix_txt(prior), newline="\r\n")
     write_json_atomic(out_dir / "truth.json", {"schema": "calib.simulate-insitu/1", "version": __version__, **truth})

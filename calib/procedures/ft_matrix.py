@@ -34,6 +34,7 @@ from ..ft import (
     reduce_samples,
 )
 from ..io import (
+    csv_text,
     prepare_output_dir,
     prepare_output_file,
     describe_input,
@@ -497,7 +498,7 @@ def run_truss_loads(truss_path: Path, out_path: Path | None) -> Outcome:
     if out_path is not None:
         prepare_output_file(Path(out_path), [truss_path])
     frame = load_truss(truss_path).to_frame()
-    text = frame.to_csv(index=False, lineterminator="\n")
+    text = csv_text(frame)
     if out_path is not None:
         write_text_atomic(Path(out_path), text)
         return Outcome(exit_code=0, lines=(f"wrote {out_path}",))
@@ -562,10 +563,10 @@ def run_simulate_ft(
     prepare_output_dir(out_dir, [truss_path], ["loads.csv", "raw.csv", "truth.json"])
     synthetic = simulate_ft_samples(truss.cases, truss.wrench, samples_per_case=samples_per_case,
                                     noise_lsb=noise_lsb, seed=seed)
-    write_text_atomic(out_dir / "loads.csv", truss.to_frame().to_csv(index=False, lineterminator="\n"))
+    write_text_atomic(out_dir / "loads.csv", csv_text(truss.to_frame()))
     raw = pd.DataFrame(synthetic.counts, columns=list(CHANNELS))
     raw.insert(0, "case", synthetic.cases)
-    write_text_atomic(out_dir / "raw.csv", raw.to_csv(index=False, lineterminator="\n"))
+    write_text_atomic(out_dir / "raw.csv", csv_text(raw))
     truth.update({"matrix": synthetic.true_matrix.tolist(), "offset": synthetic.true_offset_counts.tolist()})
     write_json_atomic(out_dir / "truth.json", truth)
     lines = (f"wrote {out_dir / 'loads.csv'}, {out_dir / 'raw.csv'} ({len(raw)} samples), {out_dir / 'truth.json'}",)
