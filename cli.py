@@ -34,20 +34,11 @@ def _terminal(text: str) -> str:
     return "".join(c if c.isprintable() or c in "\t\n" else c.encode("unicode_escape").decode("ascii") for c in str(text))
 
 
-def _current_context():
-    """The running command's context (typer vendors click in recent versions)."""
-    try:
-        from typer._click.globals import get_current_context
-    except ImportError:  # typer with the click package
-        from click import get_current_context
-    return get_current_context(silent=True)
-
-
-def _run(action: Callable[[], object], out: Optional[Path] = None) -> None:
+def _run(action: Callable[[], object]) -> None:
     """Call a procedure, print its lines, exit with its code.
 
-    CalibError -> one line, exit 2; an interrupt -> one line, exit 130 (the output folder
-    is left as it was); any other exception is a bug in calib -> one line naming a log
+    CalibError -> one line, exit 2; an interrupt -> exit 130 (the output folder is left as
+    it was; main() says so); any other exception is a bug in calib -> one line naming a log
     file with the traceback, exit 3 (never 1, which means "a check failed").
     """
     try:
@@ -56,12 +47,7 @@ def _run(action: Callable[[], object], out: Optional[Path] = None) -> None:
         typer.echo(f"calib: error: {_terminal(error)}", err=True)
         raise typer.Exit(2) from None
     except KeyboardInterrupt:
-        if out is None:
-            context = _current_context()
-            out = context.params.get("out") if context is not None else None
-        where = f"; {out} left as it was" if out is not None else ""
-        typer.echo(f"calib: interrupted{where}", err=True)
-        raise typer.Exit(130) from None
+        raise typer.Exit(130) from None  # the one line is printed by main()
     except Exception as error:  # a bug: keep the traceback for the report, show one line
         import tempfile
         import traceback
@@ -368,18 +354,12 @@ def firmware_compare(
 
 
 def main() -> None:
-    """Console-script entry point: usage errors are one line (exit 2), SIGTERM is an interrupt."""
-    import signal
-
-    def terminate(signum, frame):
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, terminate)
+    """Run the app: usage errors are one line (exit 2). The console script is
+    calib._entry:main, which also turns SIGINT/SIGTERM at any moment into exit 130."""
     try:
         code = app(prog_name="calib", standalone_mode=False)
     except KeyboardInterrupt:
-        typer.echo("calib: interrupted", err=True)
-        sys.exit(130)
+        code = 130
     except Exception as error:
         # typer's (vendored) click raises UsageError and friends: one line, not a box
         if not (hasattr(error, "format_message") and hasattr(error, "exit_code")):
@@ -390,6 +370,8 @@ def main() -> None:
         if message:  # no message: the help was shown (no arguments)
             typer.echo(f"calib: error: {_terminal(message)} (see '{path} --help')", err=True)
         sys.exit(2 if error.exit_code not in (0, 1) else error.exit_code)
+    if code == 130:  # an interrupt, wherever it struck (typer turns one into exit 130)
+        raise KeyboardInterrupt
     sys.exit(code if isinstance(code, int) else 0)
 
 

@@ -531,7 +531,7 @@ def check_output_folder(out_dir: Path, inputs: Iterable[Path], merge: bool = Fal
         if parent.exists() and not parent.is_dir():
             raise OutputError(f"cannot create output folder {out_dir}: {parent} is a file; choose another --out")
     resolved = out_dir.resolve()
-    for item in inputs:
+    for item in ([] if merge else inputs):
         item = Path(item).resolve()
         if item == resolved or resolved in item.parents:
             raise OptionError(f"input {item} is inside the output folder {out_dir}, which a new run replaces; "
@@ -567,6 +567,10 @@ def staged_output(out_dir: Path, inputs: Iterable[Path], body, merge: bool = Fal
         (stage / _PID_FILE).unlink()
         names = sorted(p.name for p in stage.iterdir())
         if merge and out_dir.is_dir():
+            resolved_inputs = {p.resolve() for p in inputs}
+            clash = [name for name in names if (out_dir / name).resolve() in resolved_inputs]
+            if clash:
+                raise OptionError(f"output {out_dir / clash[0]} would overwrite an input file; choose another --out")
             for name in names:
                 os.replace(stage / name, out_dir / name)
             previous = set(_manifest(out_dir))

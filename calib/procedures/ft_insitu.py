@@ -85,12 +85,17 @@ def read_payloads(path: Path | None, load) -> dict[str, list]:
     if not isinstance(document, dict) or not document:
         raise InputFileError(f"payloads file {path}: expected a mapping label -> {{mass_kg, frame, com_m}}")
     for label, spec in document.items():
-        label = str(label).strip()
+        label = shown(str(label).strip())
         if not isinstance(spec, dict):
             raise InputFileError(f"payloads file {path}, payload {label}: expected mass_kg, frame and com_m")
+        unknown = sorted(str(k) for k in spec if k not in ("mass_kg", "frame", "com_m"))
+        if unknown:
+            raise InputFileError(f"payloads file {path}, payload {label}: unknown key '{shown(unknown[0])}'; the keys "
+                                 "are mass_kg, frame, com_m")
         mass = spec.get("mass_kg")
-        if isinstance(mass, bool) or not isinstance(mass, (int, float)) or not mass > 0:
-            raise InputFileError(f"payloads file {path}, payload {label}: 'mass_kg' must be a positive number")
+        if isinstance(mass, bool) or not isinstance(mass, (int, float)) or not 0 < mass <= 1000:
+            raise InputFileError(f"payloads file {path}, payload {label}: 'mass_kg' must be a positive number (kg, at "
+                                 "most 1000)")
         frame = spec.get("frame")
         if not isinstance(frame, str):
             raise InputFileError(f"payloads file {path}, payload {label}: 'frame' must name a URDF frame")

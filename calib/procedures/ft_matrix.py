@@ -65,6 +65,11 @@ def read_loads(path: Path) -> LoadTable:
     """Loads file: `case, fx, fy, fz, tx, ty, tz` (N, N m), optional positive `weight`."""
     frame = read_table(path, "loads", ["case", *AXES], text_columns=["case"])
     wrench = numeric_columns(frame, path, "loads", AXES)
+    huge = np.abs(wrench) > 1e9
+    if huge.any():
+        row, col = (int(v[0]) for v in np.nonzero(huge))
+        raise InputFileError(f"loads file {path}, {row_label(path, row)}, column {AXES[col]}: {wrench[row, col]:g} is "
+                             "not a load a calibration truss applies (|value| above 1e9 N or N m)")
     cases = [str(case) for case in frame["case"]]
     seen: dict[str, int] = {}
     for index, case in enumerate(cases):
@@ -79,9 +84,10 @@ def read_loads(path: Path) -> LoadTable:
     weights = None
     if "weight" in frame.columns:
         weights = numeric_columns(frame, path, "loads", ["weight"])[:, 0]
-        bad = np.flatnonzero(weights <= 0)
+        bad = np.flatnonzero((weights <= 0) | (weights > 1e6))
         if bad.size:
-            raise InputFileError(f"loads file {path}, {row_label(path, int(bad[0]))}, column weight: weights must be positive")
+            raise InputFileError(f"loads file {path}, {row_label(path, int(bad[0]))}, column weight: weights must be "
+                                 "positive and at most 1e6")
     return LoadTable(cases=tuple(cases), wrench=wrench, weights=weights)
 
 
