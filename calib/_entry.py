@@ -3,6 +3,7 @@ imported, so that Ctrl-C or SIGTERM at any moment ends in exit 130 and one line.
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 
@@ -21,6 +22,7 @@ def main() -> None:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, terminate)
+    code = 0
     try:
         from calib.cli import main as run
 
@@ -28,4 +30,16 @@ def main() -> None:
     except KeyboardInterrupt:
         out = _out_argument(sys.argv[1:])
         sys.stderr.write("calib: interrupted" + (f"; {out} left as it was" if out else "") + "\n")
-        sys.exit(130)
+        code = 130
+    except SystemExit as done:
+        code = done.code if isinstance(done.code, int) else (0 if done.code is None else 1)
+        if not isinstance(done.code, (int, type(None))):
+            sys.stderr.write(f"{done.code}\n")
+    # Leave without the interpreter's teardown: the work is done and flushed, and a signal
+    # arriving during finalisation (when Python has restored the default handlers) would
+    # otherwise kill the process without a word.
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        os._exit(code)

@@ -243,7 +243,7 @@ def test_interrupted_runs_leave_the_previous_complete_run(sim_ft_dir, tmp_path):
         process.send_signal(kind)
         _, stderr = process.communicate(timeout=60)
         code = process.returncode
-        assert code in (0, 130, -signal.SIGKILL), (code, stderr)
+        assert code in (0, 130, -signal.SIGKILL), (code, stderr)  # never a native abort, never a traceback
         if code == 130:
             assert stderr.decode().strip().endswith(f"calib: interrupted; {out} left as it was")
         assert "Traceback" not in stderr.decode()
