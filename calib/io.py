@@ -90,7 +90,12 @@ def read_table(
             if path.stat().st_size == 0:
                 raise InputFileError(f"{what} file {path} is empty")
             dtypes = {name: "category" for name in text_columns}
-            frame = pd.read_csv(path, dtype=dtypes, engine="pyarrow")
+            try:
+                frame = pd.read_csv(path, dtype=dtypes, engine="pyarrow")
+            except (ValueError, TypeError) as exc:  # pyarrow's casts ("NaN" in an integer column) name
+                if "cast" not in str(exc).lower():  # no row: read again with pandas' parser, whose values
+                    raise  # the column checks then name by row and column
+                frame = pd.read_csv(path, dtype=dtypes, engine="c", low_memory=False)
         else:
             frame = pd.read_parquet(path)
     except CalibError:
