@@ -86,7 +86,7 @@ def demo(out: Path = typer.Option(Path("reports"), "--out", help="Folder for the
 @app.command("ft-matrix")
 def ft_matrix(
     loads: Optional[Path] = typer.Option(None, "--loads", help="Loads CSV/Parquet: case, fx, fy, fz, tx, ty, tz (N, N m), optional weight."),
-    raw: Optional[Path] = typer.Option(None, "--raw", help="Raw CSV/Parquet: case, ch0..ch5 (signed ADC counts) [, group], one row per sample; case 'tare' = unloaded."),
+    raw: Optional[Path] = typer.Option(None, "--raw", help="Raw CSV/Parquet: case, ch0..ch5 (signed ADC counts) (optional: group), one row per sample; case 'tare' = unloaded."),
     truss: Optional[Path] = typer.Option(None, "--truss", help="Truss YAML giving the loads (instead of --loads) and the archive layout (default with --workbench: the shipped iCub V3 cross)."),
     workbench: Optional[Path] = typer.Option(None, "--workbench", help="Workbench acquisition folder: output1.dat, output3.dat .. output88.dat, each starting with its own tare."),
     block_samples: int = typer.Option(1000, "--block-samples", help="Samples per block in the workbench files."),
@@ -117,21 +117,21 @@ def ft_matrix(
 
 @app.command("fit-temperature")
 def fit_temperature(
-    sweep: Path = typer.Argument(..., help="Sweep CSV/Parquet: sensor, channel, gauge, temperature_c, resistance_ohm [, leg, time_s]."),
+    sweep: Path = typer.Argument(..., help="Sweep CSV/Parquet: sensor, channel, gauge, temperature_c, resistance_ohm (optional: leg, time_s)."),
     out: Path = typer.Option(Path("reports/fit-temperature"), "--out", help="Output folder."),
-    t0: float = typer.Option(20.0, "--t0", help="Reference temperature T0 of the gauge model [C]."),
-    max_linearity_c: float = typer.Option(0.1, "--max-linearity-c", help="Pass limit: largest linear-fit residual [C]."),
-    max_hysteresis_c: float = typer.Option(0.1, "--max-hysteresis-c", help="Pass limit: largest up/down difference [C]."),
+    t0: float = typer.Option(20.0, "--t0", help="Reference temperature T0 of the gauge model (C)."),
+    max_linearity_c: float = typer.Option(0.1, "--max-linearity-c", help="Pass limit: largest linear-fit residual (C)."),
+    max_hysteresis_c: float = typer.Option(0.1, "--max-hysteresis-c", help="Pass limit: largest up/down difference (C)."),
     topology: str = typer.Option("shunt-series", "--topology", help="shunt-series (Rp across the gauge, Rs in series) or series-shunt."),
     objective: str = typer.Option("match", "--objective", help="match (equal arms at every temperature) or drift (equal slopes only)."),
     series: str = typer.Option("E96", "--series", help="Standard resistor series: E24, E48, E96, E192 or none."),
-    tolerance_pct: float = typer.Option(1.0, "--tolerance-pct", help="Resistor tolerance for the Monte-Carlo [%]."),
+    tolerance_pct: float = typer.Option(1.0, "--tolerance-pct", help="Resistor tolerance for the Monte-Carlo (%)."),
     draws: int = typer.Option(2000, "--draws", help="Monte-Carlo draws."),
     seed: int = typer.Option(0, "--seed", help="Monte-Carlo seed."),
-    excitation_v: float = typer.Option(5.0, "--excitation-v", help="Bridge excitation [V]."),
+    excitation_v: float = typer.Option(5.0, "--excitation-v", help="Bridge excitation (V)."),
     amp_gain: Optional[float] = typer.Option(None, "--amp-gain", help="Amplifier gain, to express drift in ADC counts."),
-    adc_bits: int = typer.Option(16, "--adc-bits", help="ADC resolution [bits]."),
-    adc_range_v: float = typer.Option(5.0, "--adc-range-v", help="ADC input range [V]."),
+    adc_bits: int = typer.Option(16, "--adc-bits", help="ADC resolution (bits)."),
+    adc_range_v: float = typer.Option(5.0, "--adc-range-v", help="ADC input range (V)."),
     sensitivity: list[str] = typer.Option([], "--sensitivity-uv-per-v-per-unit",
                                           help="SENSOR=VALUE or SENSOR/CHANNEL=VALUE: bridge sensitivity, for the apparent load drift. Repeatable."),
     no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html."),
@@ -154,7 +154,7 @@ URDF_HELP = "Any URDF file instead of --model."
 
 @app.command("check-joints")
 def check_joints(
-    sweeps: Optional[Path] = typer.Argument(None, help="Sweeps CSV/Parquet: joint, q_shoulder_pitch, q_shoulder_roll, q_shoulder_yaw, q_elbow (deg), tau_measured_nm [, direction]."),
+    sweeps: Optional[Path] = typer.Argument(None, help="Sweeps CSV/Parquet: joint, q_shoulder_pitch, q_shoulder_roll, q_shoulder_yaw, q_elbow (deg), tau_measured_nm (optional: direction)."),
     dumper: Optional[Path] = typer.Option(None, "--dumper", help="yarpdatadumper folder instead of SWEEPS: static postures of <side>_arm/stateExt:o, its torque group as the measurement."),
     ports: Optional[Path] = typer.Option(None, "--ports", help="YAML port map for other robots and setups."),
     static_speed_deg_s: float = typer.Option(0.5, "--static-speed-deg-s", help="Dumper: a posture is static while every joint is slower than this (deg/s)."),
@@ -162,8 +162,8 @@ def check_joints(
     model: Optional[str] = typer.Option(None, "--model", help=MODEL_HELP),
     urdf: Optional[Path] = typer.Option(None, "--urdf", help=URDF_HELP),
     side: str = typer.Option("right", "--side", help="right or left arm."),
-    gravity: Optional[str] = typer.Option(None, "--gravity", help="gx,gy,gz in the root frame [m/s^2] (default 0,0,-9.81)."),
-    tolerance_nm: float = typer.Option(0.3, "--tolerance-nm", help="Pass limit: RMS error per joint [N m]."),
+    gravity: Optional[str] = typer.Option(None, "--gravity", help="gx,gy,gz in the root frame (m/s^2) (default 0,0,-9.81)."),
+    tolerance_nm: float = typer.Option(0.3, "--tolerance-nm", help="Pass limit: RMS error per joint (N m)."),
     allow_out_of_range: bool = typer.Option(False, "--allow-out-of-range", help="Use postures outside the URDF joint limits."),
     out: Path = typer.Option(Path("reports/check-joints"), "--out", help="Output folder."),
     no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html."),
@@ -179,13 +179,13 @@ def check_joints(
 
 @app.command("gravity")
 def gravity_command(
-    q: Optional[str] = typer.Option(None, "--q", help="Posture, e.g. shoulder_pitch=-30,shoulder_roll=20,shoulder_yaw=0,elbow=45 [deg]; others 0."),
-    postures: Optional[Path] = typer.Option(None, "--postures", help="CSV/Parquet of postures: q_<joint> columns [deg]."),
+    q: Optional[str] = typer.Option(None, "--q", help="Posture, e.g. shoulder_pitch=-30,shoulder_roll=20,shoulder_yaw=0,elbow=45 (deg); others 0."),
+    postures: Optional[Path] = typer.Option(None, "--postures", help="CSV/Parquet of postures: q_<joint> columns (deg)."),
     out: Optional[Path] = typer.Option(None, "--out", help="With --postures: CSV to write (adds tau_<joint> columns, N m)."),
     model: Optional[str] = typer.Option(None, "--model", help=MODEL_HELP),
     urdf: Optional[Path] = typer.Option(None, "--urdf", help=URDF_HELP),
     side: str = typer.Option("right", "--side", help="right or left arm."),
-    gravity: Optional[str] = typer.Option(None, "--gravity", help="gx,gy,gz in the root frame [m/s^2]."),
+    gravity: Optional[str] = typer.Option(None, "--gravity", help="gx,gy,gz in the root frame (m/s^2)."),
     json_output: bool = typer.Option(False, "--json", help="Print JSON (with --q)."),
 ) -> None:
     """Gravity torque of every arm joint (N m) for a posture or a file of postures."""
@@ -208,7 +208,7 @@ def shoulder_coupling(
 
 @app.command("ft-insitu")
 def ft_insitu(
-    log: Optional[Path] = typer.Argument(None, help="Log CSV/Parquet: q_<joint> (deg), ch0..ch5 (counts) or fx..tz (N, N m) [, temperature_c, payload, time_s]."),
+    log: Optional[Path] = typer.Argument(None, help="Log CSV/Parquet: q_<joint> (deg), ch0..ch5 (counts) or fx..tz (N, N m) (optional: temperature_c, payload, time_s)."),
     dumper: Optional[Path] = typer.Option(None, "--dumper", help="yarpdatadumper folder: <DIR>/icub/<part>/<port>/data.log (instead of LOG)."),
     ports: Optional[Path] = typer.Option(None, "--ports", help="YAML port map (prefix, state_port, parts, sensors) for other robots and setups."),
     sensor: Optional[str] = typer.Option(None, "--sensor", help="URDF FT sensor, e.g. r_arm_ft, l_leg_ft, r_foot_ft (default: the --side arm's)."),
@@ -257,7 +257,7 @@ def ft_insitu(
 
 @app.command("truss-loads")
 def truss_loads(
-    truss: Path = typer.Argument(..., help="Truss YAML: cases with name, mass_kg, direction, point_m [, weight]."),
+    truss: Path = typer.Argument(..., help="Truss YAML: cases with name, mass_kg, direction, point_m (optional: weight)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Loads CSV to write (default: print to stdout)."),
 ) -> None:
     """Compute the load of every truss case (F = m g u, T = p x F) as a loads CSV."""

@@ -33,3 +33,37 @@ def test_console_script_help_and_version(tmp_path):
 def test_usage_errors_exit_2_without_traceback(tmp_path):
     done = run_console_script("ft-matrix", "--loads", "x.csv", cwd=tmp_path)  # --raw missing
     assert done.returncode == 2 and "Traceback" not in done.stderr and "--raw" in done.stderr
+
+
+def _commands(command, path=()):
+    """(path, command) for every leaf command of the click tree."""
+    children = getattr(command, "commands", None)
+    if children:
+        for name, child in children.items():
+            yield from _commands(child, (*path, name))
+    else:
+        yield path, command
+
+
+def test_every_unit_in_the_options_help_shows_in_the_rendered_help(tmp_path):
+    """The help renderer eats [bracketed] text: units are written in parentheses, and every
+    one of them must appear in `--help` as the user sees it."""
+    import re
+
+    import typer
+
+    from calib.cli import app
+
+    root = typer.main.get_command(app)
+    checked = 0
+    for path, command in _commands(root):
+        result = run_console_script(*path, "--help", cwd=tmp_path)
+        assert result.returncode == 0, (path, result.stderr)
+        rendered = " ".join(result.stdout.replace("│", " ").split())
+        for param in command.params:
+            text = getattr(param, "help", None) or ""
+            assert "[" not in text, (path, param.name, text)
+            for unit in re.findall(r"\(([^()]{1,24})\)", text):
+                assert " ".join(unit.split()) in rendered, (path, param.name, unit)
+                checked += 1
+    assert checked > 40
