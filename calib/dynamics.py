@@ -254,6 +254,12 @@ def batch_joint_placements(arm, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarr
 # the robot's home: model loading, names, frames, any FT sensor with any fixed frame
 
 
+def _shown(text: object) -> str:
+    from .io import shown
+
+    return shown(text)
+
+
 def parse_gravity(text: str | None, default: Sequence[float] = DEFAULT_GRAVITY) -> tuple[float, float, float]:
     """'gx,gy,gz' in m/s^2; bounded so that no later product overflows."""
     if text is None:
@@ -262,11 +268,13 @@ def parse_gravity(text: str | None, default: Sequence[float] = DEFAULT_GRAVITY) 
         values = tuple(float(v) for v in str(text).split(","))
     except ValueError:
         values = ()
+    from .io import shown
+
     if len(values) != 3 or not all(np.isfinite(values)):
-        raise OptionError(f"--gravity '{text}': expected three numbers gx,gy,gz in m/s^2")
-    norm = float(np.linalg.norm(values))
+        raise OptionError(f"--gravity '{shown(text)}': expected three numbers gx,gy,gz in m/s^2")
+    norm = float(np.max(np.abs(values)))
     if norm > 1000:
-        raise OptionError(f"--gravity '{text}': |g| = {norm:.3g} m/s^2 is not a gravity (at most 1000)")
+        raise OptionError(f"--gravity '{shown(text)}': a component of {norm:.3g} m/s^2 is not a gravity (at most 1000)")
     return values  # type: ignore[return-value]
 
 
@@ -544,10 +552,10 @@ def load_ft_sensor(
     info = read_urdf_info(path)
     if sensor not in info.ft_sensors:
         known = ", ".join(sorted(info.ft_sensors)) or "none"
-        raise OptionError(f"--sensor '{sensor}' is not a six-axis FT sensor of {label} (its FT sensors: {known})")
+        raise OptionError(f"--sensor '{_shown(sensor)}' is not a six-axis FT sensor of {label} (its FT sensors: {known})")
     if fixed_frame not in info.links:
         sole = [name for name in info.links if name.endswith("sole")]
-        raise OptionError(f"--fixed-frame '{fixed_frame}' is not a link of {label} "
+        raise OptionError(f"--fixed-frame '{_shown(fixed_frame)}' is not a link of {label} "
                           f"(for example root_link{', ' + ', '.join(sorted(sole)) if sole else ''})")
     gravity = np.asarray(DEFAULT_GRAVITY if gravity is None else gravity, dtype=float)
     if gravity.shape != (3,) or not np.all(np.isfinite(gravity)) or np.linalg.norm(gravity) == 0:

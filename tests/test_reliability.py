@@ -304,3 +304,49 @@ def test_a_folder_with_foreign_files_is_refused_before_any_work(run_cli, sim_ft_
                            "--out", out), "holds files calib did not write", "thesis.tex")
     assert (out / "thesis.tex").read_text() == "precious"
     assert os.listdir(out) == ["thesis.tex"]
+
+
+# ---------------------------------------------------------------------------------------
+# options: any number is either accepted as meaningful or refused with a CalibError
+
+any_float = st.floats(allow_nan=True, allow_infinity=True)
+
+
+@settings(max_examples=300, deadline=None)
+@given(residual=any_float, loo=any_float, bits=any_float, quant=any_float)
+def test_ft_limits_accept_only_meaningful_values(residual, loo, bits, quant):
+    from calib.ft import FTLimits
+
+    limits = FTLimits(max_residual_pct=residual, max_loo_pct=loo, min_effective_bits=bits, max_quantization_pct=quant)
+    try:
+        limits.validate()
+    except CalibError:
+        return
+    assert all(np.isfinite(v) for v in (residual, loo, bits, quant)) and 0 <= bits <= 16
+
+
+@settings(max_examples=300, deadline=None)
+@given(holdout=any_float, lam=st.one_of(st.none(), any_float), tol=any_float, t0=any_float, gap=any_float)
+def test_insitu_options_accept_only_meaningful_values(holdout, lam, tol, t0, gap):
+    from calib.procedures.ft_insitu import InsituOptions
+
+    options = InsituOptions(holdout=holdout, lam=lam, tolerance_n=tol, tolerance_nm=tol, t0_c=t0, max_gap_s=gap)
+    try:
+        options.validate()
+    except CalibError:
+        return
+    assert 0 <= holdout <= 0.9 and np.isfinite(t0) and tol > 0 and np.isfinite(tol) and gap > 0
+
+
+@settings(max_examples=300, deadline=None)
+@given(text=st.one_of(st.text(max_size=40), st.lists(any_float, min_size=0, max_size=4).map(
+    lambda v: ",".join(repr(x) for x in v))))
+def test_gravity_option_is_three_bounded_numbers_or_refused(text):
+    from calib.dynamics import parse_gravity
+
+    try:
+        gravity = parse_gravity(text)
+    except CalibError as error:
+        assert "\n" not in str(error)
+        return
+    assert len(gravity) == 3 and np.all(np.isfinite(gravity)) and np.abs(gravity).max() <= 1000

@@ -12,6 +12,7 @@ from ..checks import Check, exit_code
 from ..dynamics import ARM_JOINTS, MAIN_JOINTS, ArmModel, arm_postures_rad, load_arm, load_arm_from_options
 from ..errors import DataError, InputFileError, OptionError
 from ..io import (
+    shown,
     csv_text,
     prepare_output_dir,
     prepare_output_file,
@@ -39,13 +40,13 @@ def parse_posture(text: str) -> dict[str, float]:
         name, sep, value = item.partition("=")
         name = name.strip()
         if not sep:
-            raise OptionError(f"--q '{item}': expected NAME=DEGREES")
+            raise OptionError(f"--q '{shown(item)}': expected NAME=DEGREES")
         if name not in ARM_JOINTS:
-            raise OptionError(f"--q: unknown joint '{name}'; use {', '.join(ARM_JOINTS)}")
+            raise OptionError(f"--q: unknown joint '{shown(name)}'; use {', '.join(ARM_JOINTS)}")
         try:
             posture[name] = float(value)
         except ValueError:
-            raise OptionError(f"--q {name}: '{value.strip()}' is not a number of degrees") from None
+            raise OptionError(f"--q {shown(name)}: '{shown(value.strip())}' is not a number of degrees") from None
         if not np.isfinite(posture[name]):
             raise OptionError(f"--q {name}: the angle must be finite")
     return posture

@@ -54,7 +54,7 @@ def parse_sensitivities(items: list[str]) -> dict[tuple[str, str | None], float]
             value = float("nan")
         if not match or not np.isfinite(value) or value == 0:
             raise OptionError(
-                f"--sensitivity-uv-per-v-per-unit '{item}': expected SENSOR=VALUE or SENSOR/CHANNEL=VALUE "
+                f"--sensitivity-uv-per-v-per-unit '{shown(item)}': expected SENSOR=VALUE or SENSOR/CHANNEL=VALUE "
                 "with a non-zero number (microvolt per volt per N or N m)"
             )
         parsed[(match.group(1), match.group(2))] = value
