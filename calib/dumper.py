@@ -130,8 +130,10 @@ def read_analog(path: Path, columns: int = 6) -> Stream:
             table = pd.read_csv(path, sep=r"\s+", header=None, dtype=np.float64, engine="c", encoding="ascii").to_numpy()
         except (ValueError, pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError):
             table = None
-    if table is not None and table.shape[1] == width and np.isfinite(table).all():
-        return Stream(path=path, time_s=table[:, 1], values=table[:, 2:])
+    if table is not None and table.shape[1] in (width, width + 1) and np.isfinite(table).all():
+        # yarpdatadumper --txTime adds the sender's time after the receive time: one more column
+        return Stream(path=path, time_s=table[:, 1], values=table[:, table.shape[1] - columns:])
+    first = None
     with open(path, "rb") as handle:
         for number, raw in enumerate(handle, start=1):
             try:
@@ -140,8 +142,12 @@ def read_analog(path: Path, columns: int = 6) -> Stream:
                 raise _parse_error(path, number, "not a text line") from None
             if not parts:
                 continue
-            if len(parts) != width:
-                raise _parse_error(path, number, f"{len(parts)} values, expected {width} (sequence, time, {columns} readings)")
+            if len(parts) not in (width, width + 1):
+                raise _parse_error(path, number, f"{len(parts)} values, expected {width} (sequence, time, {columns} "
+                                   f"readings) or {width + 1} (with the sender's time, --txTime)")
+            first = first or len(parts)
+            if len(parts) != first:
+                raise _parse_error(path, number, f"{len(parts)} values where the first line has {first}")
             for token in parts:
                 try:
                     value = float(token)
@@ -192,10 +198,11 @@ def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> S
         raise _parse_error(path, _nth_sample_line(path, index), "expected '<sequence> <time> (positions) [ok] ...'")
     heads = [line[:start] for line, start in zip(lines, starts)]
     head_values = _numbers(" ".join(heads))
-    if head_values is None or head_values.size != 2 * len(heads):
+    head_width = len(heads[0].split())  # 2, or 3 with the sender's time (yarpdatadumper --txTime)
+    if head_values is None or head_width not in (2, 3) or head_values.size != head_width * len(heads):
         for index, head in enumerate(heads):
             fields = head.split()
-            if len(fields) != 2:
+            if len(fields) != head_width or head_width not in (2, 3):
                 raise _parse_error(path, _nth_sample_line(path, index), "expected '<sequence> <time> (positions) ...'")
             try:
                 float(fields[1])
@@ -203,7 +210,7 @@ def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> S
             except ValueError:
                 raise _parse_error(path, _nth_sample_line(path, index), f"'{shown(head.strip())}' is not a sequence "
                                    "number and a time") from None
-    times = head_values.reshape(-1, 2)[:, 1]
+    times = head_values.reshape(-1, head_width)[:, 1]
     del heads
     out: dict[str, np.ndarray] = {}
     for k in range(max(wanted) + 1):

@@ -244,7 +244,9 @@ def test_dumper_refusals_name_the_port_file_line_or_joint(run_cli, standing, tmp
     analog = copy / "icub" / "right_leg" / "analog:o" / "data.log"
     ft_lines = analog.read_text().splitlines()
     _write(analog, ft_lines[:100] + [ft_lines[100] + " 7.0"] + ft_lines[101:])
-    assert_refused(_fit(run_cli, copy, tmp_path / "o"), "analog:o/data.log, line 101", "9 values, expected 8")
+    assert_refused(_fit(run_cli, copy, tmp_path / "o"), "analog:o/data.log, line 101", "9 values where the first line has 8")
+    _write(analog, ft_lines[:100] + [ft_lines[100] + " 7.0 8.0"] + ft_lines[101:])
+    assert_refused(_fit(run_cli, copy, tmp_path / "o"), "analog:o/data.log, line 101", "10 values, expected 8")
     _write(analog, ft_lines)
     ports = tmp_path / "ports.yaml"
     ports.write_text("parts:\n  left_leg: [l_hip_pitch, l_hip_roll, null, l_knee, l_ankle_pitch, l_ankle_roll]\n")
@@ -317,3 +319,18 @@ def test_check_joints_takes_static_postures_from_a_dumper_log(run_cli, tmp_path)
                    "no static segment")
     assert_refused(run_cli("check-joints", "--dumper", tmp_path / "dump", "--side", "left", "--out", out),
                    "left_arm/stateExt:o", "missing")
+
+
+def test_dumps_with_the_senders_time_are_read(run_cli, standing, tmp_path):
+    """yarpdatadumper --txTime writes `<seq> <receive time> <sender time> ...`."""
+    root, _ = standing
+    copy = tmp_path / "dump"
+    shutil.copytree(root, copy)
+    for data in copy.rglob("data.log"):
+        lines = data.read_text().splitlines()
+        data.write_text("\n".join(f"{line.split(' ', 2)[0]} {line.split(' ', 2)[1]} {float(line.split(' ', 2)[1]) - 0.002:.6f} "
+                                  f"{line.split(' ', 2)[2]}" for line in lines) + "\n")
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert _fit(run_cli, root, a, "--no-report").exit_code == 0
+    assert _fit(run_cli, copy, b, "--no-report").exit_code == 0
+    assert json.loads((a / "result.json").read_text())["matrix"] == json.loads((b / "result.json").read_text())["matrix"]
