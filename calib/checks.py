@@ -40,3 +40,21 @@ def all_passed(checks: list[Check]) -> bool:
 def exit_code(checks: list[Check]) -> int:
     """0 when every check passed, 1 otherwise."""
     return 0 if all_passed(checks) else 1
+
+
+def verdict_line(checks: list[Check]) -> str:
+    """The last line of every command: PASS, or FAIL with every failed check, its value
+    and its limit, worded so that it cannot be read as a pass."""
+    failed = [check for check in checks if not check.passed]
+    if not failed:
+        return f"PASS: all {len(checks)} checks passed"
+    parts = []
+    for check in failed:
+        if check.unit == "" and check.value in (0.0, 1.0):  # a yes/no requirement
+            parts.append(f"{check.name}: NO ({check.detail})" if check.detail else f"{check.name}: NO")
+        elif check.value is None:
+            parts.append(f"{check.name}: not computable ({check.detail})")
+        else:
+            parts.append(f"{check.name} = {check.value:.4g} {check.unit}, limit {check.comparison} {check.limit:g}".replace(
+                "  ", " "))
+    return f"FAIL: {len(failed)} of {len(checks)} checks failed: " + "; ".join(parts)

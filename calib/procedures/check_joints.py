@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
-from ..checks import Check, exit_code
+from ..checks import Check, exit_code, verdict_line
 from ..dynamics import ARM_JOINTS, MAIN_JOINTS, ArmModel, arm_postures_rad, load_arm, load_arm_from_options
 from ..errors import DataError, InputFileError, OptionError
 from ..io import (
@@ -239,8 +239,7 @@ def run_check_joints(
         lines.append(f"{r.name:<15} {r.n:>4} {r.rms_error_nm:>8.3f} {r.max_abs_error_nm:>8.3f} {r.r2:>7.4f} "
                      f"{r.gain:>7.4f}+-{r.gain_std:<6.4f} {r.offset_nm:>8.3f}+-{r.offset_std_nm:<6.3f} "
                      f"{r.rms_after_correction_nm:>9.3f} {hysteresis:>7}  {'pass' if r.passed else 'FAIL'}")
-    lines.append("PASS: every joint within tolerance" if code == 0 else
-                 "FAIL: " + ", ".join(r.name for r in results if not r.passed) + " outside tolerance")
+    lines.append(verdict_line(checks))
     lines.append(f"wrote {out_dir / 'result.json'}" + (f", {report}" if report else ""))
     failing = [r.name for r in results if not r.passed]
     return Outcome(exit_code=code, lines=tuple(lines), out_dir=out_dir, report=report, title="Joint torque sensors",

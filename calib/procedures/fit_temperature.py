@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
-from ..checks import Check, exit_code
+from ..checks import Check, exit_code, verdict_line
 from ..errors import DataError, InputFileError, OptionError
 from ..io import (
     shown,
@@ -344,12 +344,7 @@ def _summary_lines(results: list[ChannelResult], checks: list[Check]) -> list[st
     for r in results:
         if not r.feasible:
             lines.append(f"{r.sensor}/{r.channel} infeasible: {r.reason}; alternative: {r.alternative}")
-    failed = [c for c in checks if not c.passed]
-    if failed:
-        lines.append("FAIL: " + "; ".join(f"{c.name} ({c.detail})" if c.unit == "" else
-                                          f"{c.name} = {c.value:.3g} {c.unit} (limit {c.limit:g})" for c in failed))
-    else:
-        lines.append(f"PASS: all {len(checks)} checks")
+    lines.append(verdict_line(checks))
     return lines
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import AXES, AXIS_UNITS, CHANNELS, __version__
-from ..checks import Check, exit_code
+from ..checks import Check, exit_code, verdict_line
 from ..errors import DataError, InputFileError, OptionError
 from ..dynamics import ARM_JOINTS, SIDES
 from ..firmware import (
@@ -482,10 +482,7 @@ def run_ft_insitu(
     for name in betas:
         lines.append(f"  {MODEL_TITLES[name]:<27}" + " ".join(f"{v:>9.4g}" for v in rms[name]))
     lines.append(identifiability)
-    failed = [c for c in checks if not c.passed]
-    lines.append("PASS: every component within tolerance" if code == 0 else
-                 f"FAIL: {len(failed)} of {len(checks)} components outside tolerance: "
-                 + "; ".join(f"{c.name} = {c.value:.4g} {c.unit} (limit {c.limit:g})" for c in failed))
+    lines.append(verdict_line(checks))
     lines.extend(f"note: {text}" for text in withheld)
     lines.append(f"wrote {out_dir / 'result.json'}" + "".join(f", {out_dir / name}" for name in files)
                  + (f", {report}" if report else ""))

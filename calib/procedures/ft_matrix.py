@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from .. import AXES, AXIS_UNITS, CHANNELS, __version__
-from ..checks import exit_code
+from ..checks import exit_code, verdict_line
 from ..errors import DataError, InputFileError, OptionError
 from ..firmware import (
     FirmwareMatrix,
@@ -390,13 +390,7 @@ def _summary_lines(fit: FTFit, firmware: FirmwareMatrix, quantization_rms, check
     if prior_summary:
         diff = prior_summary["prediction_difference_rms"]
         lines.append("prior vs new, RMS prediction difference: " + ", ".join(f"{a} {v:.4g}" for a, v in diff.items()))
-    failed = [check for check in checks if not check.passed]
-    if failed:
-        lines.append(f"FAIL: {len(failed)} of {len(checks)} checks failed: " + "; ".join(
-            f"{c.name} = {c.value if c.value is None else round(c.value, 4)} {c.unit} (limit {c.comparison} {c.limit})"
-            for c in failed))
-    else:
-        lines.append(f"PASS: all {len(checks)} checks")
+    lines.append(verdict_line(checks))
     lines.extend(f"note: {text}" for text in outputs_firmware.withheld)
     written = [out_dir / name for name in outputs_firmware.names()] + [out_dir / "result.json"]
     lines.append("wrote " + ", ".join(str(p) for p in written) + (f", {report_path}" if report_path else ""))
