@@ -93,6 +93,8 @@ def _format_cell(value: Any) -> str:
     if isinstance(value, (float, np.floating)):
         if not np.isfinite(value):
             return "–"
+        if 1e4 <= abs(value) < 1e9:  # counts, ohms: every digit of the integer part, not 3.428e+04
+            return f"{value:.1f}".removesuffix(".0")
         return f"{value:.4g}"
     return str(value)
 
