@@ -164,6 +164,7 @@ def check_joints(
     side: str = typer.Option("right", "--side", help="right or left arm."),
     gravity: Optional[str] = typer.Option(None, "--gravity", help="gx,gy,gz in the root frame (m/s^2) (default 0,0,-9.81)."),
     tolerance_nm: float = typer.Option(0.3, "--tolerance-nm", help="Pass limit: RMS error per joint (N m)."),
+    max_gain_error: float = typer.Option(5.0, "--max-gain-error", help="Pass limit: |gain - 1| of measured against model torque per joint (%)."),
     allow_out_of_range: bool = typer.Option(False, "--allow-out-of-range", help="Use postures outside the URDF joint limits."),
     out: Path = typer.Option(Path("reports/check-joints"), "--out", help="Output folder."),
     no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html."),
@@ -173,7 +174,7 @@ def check_joints(
 
     _run(lambda: run_check_joints(sweeps, dumper=dumper, ports_path=ports, static_speed_deg_s=static_speed_deg_s,
                                   static_min_s=static_min_s, model=model, urdf=urdf, side=side, gravity=gravity,
-                                  tolerance_nm=tolerance_nm,
+                                  tolerance_nm=tolerance_nm, max_gain_error_pct=max_gain_error,
                                   allow_out_of_range=allow_out_of_range, out_dir=out, write_report=not no_report))
 
 

@@ -168,3 +168,20 @@ def test_bad_direction_side_gravity_and_q(run_cli, sweeps, tmp_path):
     assert_refused(run_cli("gravity", "--q", "knee=3"), "unknown joint 'knee'")
     assert_refused(run_cli("gravity", "--q", "elbow=abc"), "not a number")
     assert_refused(run_cli("gravity"), "--q")
+
+
+def test_a_gain_error_inside_the_rms_tolerance_fails_the_gain_check(run_cli, tmp_path):
+    """The shipped sweeps: the shoulder yaw's torques are small, so its 9 % gain error (the
+    unmodelled forearm payload) stays inside 0.3 N m RMS; the gain check catches it."""
+    from calib.resources import datasets_dir
+
+    out = tmp_path / "out"
+    result = run_cli("check-joints", datasets_dir() / "joints" / "sweeps.csv", "--out", out, "--no-report")
+    assert result.exit_code == 1
+    checks = {c["name"]: c for c in json.loads((out / "result.json").read_text())["checks"]}
+    assert checks["shoulder_yaw RMS error"]["pass"] and not checks["shoulder_yaw gain error"]["pass"]
+    assert checks["shoulder_yaw gain error"]["value"] == pytest.approx(9.3, abs=0.3)
+    assert checks["shoulder_roll gain error"]["pass"]
+    relaxed = run_cli("check-joints", datasets_dir() / "joints" / "sweeps.csv", "--out", tmp_path / "r",
+                      "--no-report", "--max-gain-error", "10", "--tolerance-nm", "0.4")
+    assert relaxed.exit_code == 0, relaxed.output

@@ -167,6 +167,7 @@ def run_check_joints(
     side: str = "right",
     gravity: str | None = None,
     tolerance_nm: float = 0.3,
+    max_gain_error_pct: float = 5.0,
     allow_out_of_range: bool = False,
     out_dir: Path = Path("reports/check-joints"),
     write_report: bool = True,
@@ -177,6 +178,8 @@ def run_check_joints(
         raise OptionError("give either a sweeps file (CSV/Parquet) or --dumper DIR")
     if not (np.isfinite(tolerance_nm) and tolerance_nm > 0):
         raise OptionError("--tolerance-nm must be a positive number")
+    if not (np.isfinite(max_gain_error_pct) and 0 < max_gain_error_pct <= 100):
+        raise OptionError("--max-gain-error must be a percentage in (0, 100]")
     given = [Path(p) for p in (sweeps_path, ports_path) if p]
     prepare_output_dir(out_dir, given, ("result.json", "report.html"))
     arm = load_arm_from_options(model, urdf, side, gravity)
@@ -211,10 +214,18 @@ def run_check_joints(
     checks = [Check(f"{r.name} RMS error", r.rms_error_nm, tolerance_nm, "N m", r.passed,
                     f"gain {r.gain:.4g} +- {r.gain_std:.2g}, offset {r.offset_nm:.3g} +- {r.offset_std_nm:.2g} N m, "
                     f"RMS after correction {r.rms_after_correction_nm:.3g} N m") for r in results]
+    # A sensor can sit inside the RMS tolerance with a wrong gain (small torques hide it):
+    # the gain of measured against model torque is judged on its own.
+    for r in results:
+        error_pct = 100.0 * abs(r.gain - 1.0)
+        checks.append(Check(f"{r.name} gain error", float(error_pct), max_gain_error_pct, "%",
+                            bool(error_pct <= max_gain_error_pct),
+                            f"gain {r.gain:.4g} +- {r.gain_std:.2g} (measured = gain x model + offset)"))
     code = exit_code(checks)
     inputs = [describe_input(p) for p in dict.fromkeys([sweeps_path, *given])]
     parameters = {"model": arm.label, "side": side, "gravity_m_per_s2": ",".join(f"{g:g}" for g in arm.gravity_m_per_s2),
-                  "tolerance_nm": tolerance_nm, "allow_out_of_range": allow_out_of_range,
+                  "tolerance_nm": tolerance_nm, "max_gain_error_pct": max_gain_error_pct,
+                  "allow_out_of_range": allow_out_of_range,
                   "other_joints": "held at 0 (wrist joints unless given in the file)",
                   "input": "dumper static segments" if static is not None else "sweeps file"}
     if static is not None:
@@ -234,17 +245,18 @@ def run_check_joints(
              + f"; tolerance {tolerance_nm:g} N m RMS",
              f"{'joint':<15} {'n':>4} {'RMS err':>8} {'max err':>8} {'R2':>7} {'gain':>14} {'offset N m':>16} "
              f"{'RMS corr.':>9} {'hyst.':>7}  result"]
+    failed_joint = {r.name: any(not c.passed for c in checks if c.name.startswith(r.name + " ")) for r in results}
     for r in results:
         hysteresis = "–" if r.hysteresis_nm is None else f"{r.hysteresis_nm:.3f}"
         lines.append(f"{r.name:<15} {r.n:>4} {r.rms_error_nm:>8.3f} {r.max_abs_error_nm:>8.3f} {r.r2:>7.4f} "
                      f"{r.gain:>7.4f}+-{r.gain_std:<6.4f} {r.offset_nm:>8.3f}+-{r.offset_std_nm:<6.3f} "
-                     f"{r.rms_after_correction_nm:>9.3f} {hysteresis:>7}  {'pass' if r.passed else 'FAIL'}")
+                     f"{r.rms_after_correction_nm:>9.3f} {hysteresis:>7}  {'FAIL' if failed_joint[r.name] else 'pass'}")
     lines.append(verdict_line(checks))
     lines.append(f"wrote {out_dir / 'result.json'}" + (f", {report}" if report else ""))
-    failing = [r.name for r in results if not r.passed]
+    failing = [c.name for c in checks if not c.passed]
     return Outcome(exit_code=code, lines=tuple(lines), out_dir=out_dir, report=report, title="Joint torque sensors",
                    summary=f"{len(results)} joints vs {arm.label} gravity; "
-                           + (f"outside {tolerance_nm:g} N m: {', '.join(failing)}" if failing else "all within tolerance"))
+                           + (f"failed: {', '.join(failing)}" if failing else "all within tolerance"))
 
 
 def run_shoulder_coupling(r: float | None = None, as_json: bool = False) -> Outcome:
