@@ -81,11 +81,14 @@ def read_secondary(path: Path, sensor: str) -> SecondaryCalibration:
         groups = [g for g in root.iter("group") if g.get("name") == group]
         if not groups:
             return None
-        for g in groups:
-            for p in g.iter("param"):
-                if p.get("name") == sensor:
-                    return _values(p.text, path, group, sensor, count)
-        raise InputFileError(f"wholeBodyDynamics file {path}: group {group} has no param for sensor {sensor}")
+        # the URDF sensor name (r_leg_ft), or the sensor joint's name (r_leg_ft_sensor) of older configurations
+        for name in (sensor, f"{sensor}_sensor"):
+            for g in groups:
+                for p in g.iter("param"):
+                    if p.get("name") == name:
+                        return _values(p.text, path, group, name, count)
+        raise InputFileError(f"wholeBodyDynamics file {path}: group {group} has no param for sensor {sensor} "
+                             f"(nor {sensor}_sensor)")
 
     matrix = param(SECONDARY, 36)
     if matrix is None:

@@ -334,3 +334,24 @@ def test_dumps_with_the_senders_time_are_read(run_cli, standing, tmp_path):
     assert _fit(run_cli, root, a, "--no-report").exit_code == 0
     assert _fit(run_cli, copy, b, "--no-report").exit_code == 0
     assert json.loads((a / "result.json").read_text())["matrix"] == json.loads((b / "result.json").read_text())["matrix"]
+
+
+def test_a_real_style_wholebodydynamics_configuration_is_read(tmp_path):
+    """A yarprobotinterface file with its DOCTYPE, nested device and the sensor joint's name."""
+    from calib.wbd import read_secondary
+
+    matrix = np.arange(36, dtype=float).reshape(6, 6) / 10
+    rows = ",\n".join(",".join(repr(float(v)) for v in row) for row in matrix)
+    xml = tmp_path / "wholebodydynamics.xml"
+    xml.write_text('<?xml version="1.0" encoding="UTF-8" ?>\n'
+                   '<!DOCTYPE devices PUBLIC "-//YARP//DTD yarprobotinterface 3.0//EN" '
+                   '"http://www.yarp.it/DTD/yarprobotinterfaceV3.0.dtd">\n'
+                   '<devices robot="iCubGenova04"><device name="wholebodydynamics" type="wholebodydynamics">\n'
+                   '<param name="axesNames">(torso_pitch,torso_roll)</param>\n'
+                   f'<group name="FT_SECONDARY_CALIBRATION"><param name="r_leg_ft_sensor">({rows})</param></group>\n'
+                   '<group name="FT_TEMPERATURE_COEFFICIENTS"><param name="r_leg_ft">(1 2 3 4 5 6 25)</param></group>\n'
+                   '</device></devices>\n')
+    calibration = read_secondary(xml, "r_leg_ft")
+    np.testing.assert_array_equal(calibration.matrix, matrix)
+    np.testing.assert_array_equal(calibration.offset, np.zeros(6))
+    assert calibration.t0_c == 25.0 and calibration.temperature_coefficients.tolist() == [1, 2, 3, 4, 5, 6]

@@ -275,3 +275,17 @@ def test_loads_too_small_for_the_firmware_format_fail_the_quantisation_check(run
 ])
 def test_option_combinations_are_refused(run_cli, args, fragment, tmp_path):
     assert_refused(run_cli("ft-matrix", *args, "--out", tmp_path / "o"), fragment)
+
+
+def test_archive_files_with_crlf_tabs_and_trailing_blanks_read_the_same(run_cli, archive_dir, tmp_path):
+    variant = tmp_path / "variant"
+    shutil.copytree(archive_dir, variant)
+    for path in variant.glob("output*.dat"):
+        lines = path.read_text().splitlines()
+        path.write_bytes(("\r\n".join("\t".join(line.split()) + " " for line in lines) + "\r\n\r\n").encode())
+    (variant / "output83.dat").rename(variant / "OUTPUT83.DAT")
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert _run(run_cli, archive_dir, a).exit_code == 0
+    result = _run(run_cli, variant, b)
+    assert result.exit_code == 0, result.output
+    assert json.loads((a / "result.json").read_text())["matrix"] == json.loads((b / "result.json").read_text())["matrix"]
