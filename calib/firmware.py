@@ -393,6 +393,16 @@ def parse_calibration_dat(text: str, path: Path) -> FirmwareMatrix:
     items = lines.items
     position = 0
 
+    def serial_value() -> str:
+        """The serial may be empty (a blank line) in files of unconfigured boards."""
+        nonlocal position
+        if position >= len(items) or items[position][1] != "Serial number:":
+            take(1, "Serial number:")  # refuses, naming what is there
+        if position + 1 < len(items) and items[position + 1][1].endswith(":"):
+            position += 1
+            return ""
+        return take(1, "Serial number:")[0][1]
+
     def take(count: int, header: str) -> list[tuple[int, str]]:
         nonlocal position
         if position >= len(items) or items[position][1] != header:
@@ -417,7 +427,7 @@ def parse_calibration_dat(text: str, path: Path) -> FirmwareMatrix:
         if board_type != BOARD_TYPES[3]:
             raise lines.error(n, f"board type '{_shown(board_type)}' with file version 3; the firmware updater "
                                  f"accepts only '{BOARD_TYPES[3]}'")
-        serial = take(1, "Serial number:")[0][1]
+        serial = serial_value()
         rows = take(6, "Amplifier registers:")
         registers = np.zeros((6, 6), dtype=np.int64)
         for k, (n, row) in enumerate(rows):
@@ -426,7 +436,7 @@ def parse_calibration_dat(text: str, path: Path) -> FirmwareMatrix:
                 raise lines.error(n, f"expected six register bytes as 0x00..0xff, found '{_shown(row)}'")
             registers[k] = [int(t, 16) for t in tokens]
     elif version == 2:
-        serial = take(1, "Serial number:")[0][1]
+        serial = serial_value()
         offsets = np.array([_decimal(t, lines, n, "DAC offset") for n, t in take(6, "Offsets:")], dtype=np.int64)
         for value, (n, _) in zip(offsets, items[position - 6: position]):
             if not 0 <= value <= DAC_OFFSET_MAX:

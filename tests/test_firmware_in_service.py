@@ -249,3 +249,13 @@ def test_a_gain_other_than_1_is_shown_as_ignored_by_the_driver(tmp_path, run_cli
     path.write_text("100\n" * 36 + "0\n" + "10\n" * 6)
     result = run_cli("firmware", "show", path)
     assert result.exit_code == 0 and "ignores the gain" in result.stdout
+
+
+def test_a_dat_of_an_unconfigured_board_with_an_empty_serial_is_read(tmp_path):
+    board = _board(np.arange(36).reshape(6, 6) - 18, [100] * 6)
+    lines = format_calibration_dat(board, "SN1", board).splitlines()
+    lines[5] = ""  # Serial number: (blank)
+    path = tmp_path / "calibrationData.dat"
+    path.write_text("\n".join(lines) + "\n")
+    firmware = read_firmware_file(path)
+    assert firmware.serial == "" and firmware.amplifier_registers.tolist() == REGISTERS.tolist()
