@@ -20,7 +20,7 @@ import numpy as np
 
 from .dynamics import ICUB_PARTS, ICUB_SENSORS
 from .errors import DataError, InputFileError, OptionError
-from .io import read_yaml, shown
+from .io import line_of_row, read_yaml, shown
 
 STATE_GROUPS = ("q", "dq", "ddq", "motor_q", "motor_dq", "motor_ddq", "torque")
 MAX_LOG_BYTES = 8 * 1024**3
@@ -158,16 +158,6 @@ def read_analog(path: Path, columns: int = 6) -> Stream:
     raise InputFileError(f"dumper log {path} has no samples")
 
 
-def _line_number(lines: list[str], row: int) -> int:
-    seen = -1
-    for number, line in enumerate(lines, start=1):
-        if line.strip():
-            seen += 1
-            if seen == row:
-                return number
-    return row + 1
-
-
 def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> Stream:
     """A `stateExt:o` data.log: `<seq> <time> (q) [ok] (dq) [ok] ...`; returns the time,
     the positions (degrees, first group) and the requested groups.
@@ -195,7 +185,7 @@ def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> S
     starts = list(map(str.find, lines, repeat("(")))
     if min(starts) < 0:
         index = starts.index(-1)
-        raise _parse_error(path, _nth_sample_line(path, index), "expected '<sequence> <time> (positions) [ok] ...'")
+        raise _parse_error(path, line_of_row(path, index), "expected '<sequence> <time> (positions) [ok] ...'")
     heads = [line[:start] for line, start in zip(lines, starts)]
     head_values = _numbers(" ".join(heads))
     head_width = len(heads[0].split())  # 2, or 3 with the sender's time (yarpdatadumper --txTime)
@@ -203,12 +193,12 @@ def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> S
         for index, head in enumerate(heads):
             fields = head.split()
             if len(fields) != head_width or head_width not in (2, 3):
-                raise _parse_error(path, _nth_sample_line(path, index), "expected '<sequence> <time> (positions) ...'")
+                raise _parse_error(path, line_of_row(path, index), "expected '<sequence> <time> (positions) ...'")
             try:
                 float(fields[1])
                 float(fields[0])
             except ValueError:
-                raise _parse_error(path, _nth_sample_line(path, index), f"'{shown(head.strip())}' is not a sequence "
+                raise _parse_error(path, line_of_row(path, index), f"'{shown(head.strip())}' is not a sequence "
                                    "number and a time") from None
     times = head_values.reshape(-1, head_width)[:, 1]
     del heads
@@ -217,7 +207,7 @@ def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> S
         ends = list(map(str.find, lines, repeat(")"), starts))
         if min(ends) < 0:
             index = ends.index(-1)
-            raise _parse_error(path, _nth_sample_line(path, index),
+            raise _parse_error(path, line_of_row(path, index),
                                f"group {k + 1} ({STATE_GROUPS[k]}) is missing or not closed by ')'")
         if k in wanted:
             rows = [line[a + 1: b] for line, a, b in zip(lines, starts, ends)]
@@ -226,9 +216,9 @@ def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> S
             starts = list(map(str.find, lines, repeat("("), ends))
             if min(starts) < 0:
                 index = starts.index(-1)
-                raise _parse_error(path, _nth_sample_line(path, index), f"no group {k + 2} ({STATE_GROUPS[k + 1]})")
+                raise _parse_error(path, line_of_row(path, index), f"no group {k + 2} ({STATE_GROUPS[k + 1]})")
     if not np.isfinite(times).all():
-        raise _parse_error(path, _nth_sample_line(path, int(np.flatnonzero(~np.isfinite(times))[0])), "time is not finite")
+        raise _parse_error(path, line_of_row(path, int(np.flatnonzero(~np.isfinite(times))[0])), "time is not finite")
     return Stream(path=path, time_s=times, values=out["q"] if "q" in out else next(iter(out.values())), groups=out)
 
 
@@ -262,7 +252,7 @@ def _group_table(path: Path, rows: list[str], k: int, n_joints: int) -> np.ndarr
         table = values.reshape(len(rows), width)[:, :n_joints]
     if not np.isfinite(table).all():
         row = int(np.flatnonzero(~np.isfinite(table).all(axis=1))[0])
-        raise _parse_error(path, _nth_sample_line(path, row), "a value is not finite")
+        raise _parse_error(path, line_of_row(path, row), "a value is not finite")
     return table
 
 
@@ -275,27 +265,16 @@ def _group_error(path: Path, rows: list[str], k: int, n_joints: int) -> InputFil
             try:
                 float(token)
             except ValueError:
-                return _parse_error(path, _nth_sample_line(path, index), f"'{shown(token)}' is not a number")
+                return _parse_error(path, line_of_row(path, index), f"'{shown(token)}' is not a number")
         if len(values) < n_joints:
-            return _parse_error(path, _nth_sample_line(path, index), f"group {k + 1} ({STATE_GROUPS[k]}) has "
+            return _parse_error(path, line_of_row(path, index), f"group {k + 1} ({STATE_GROUPS[k]}) has "
                                 f"{len(values)} values, expected at least {n_joints}")
         if expected is None:
             expected = len(values)
         elif len(values) != expected:
-            return _parse_error(path, _nth_sample_line(path, index), f"group {k + 1} ({STATE_GROUPS[k]}) has "
+            return _parse_error(path, line_of_row(path, index), f"group {k + 1} ({STATE_GROUPS[k]}) has "
                                 f"{len(values)} values where the first line has {expected}")
     return _parse_error(path, 1, f"group {k + 1} ({STATE_GROUPS[k]}) could not be read")
-
-
-def _nth_sample_line(path: Path, index: int) -> int:
-    seen = -1
-    with open(path, "rb") as handle:
-        for number, raw in enumerate(handle, start=1):
-            if raw.strip():
-                seen += 1
-                if seen == index:
-                    return number
-    return index + 1
 
 
 @dataclass(frozen=True)

@@ -60,6 +60,19 @@ def require_file(path: Path, what: str) -> Path:
     return path
 
 
+def line_of_row(path: Path, row: int) -> int:
+    """1-based line of a text file's 0-based data row, blank lines not counted (the
+    readers skip them). Reads the file again: only used to name a bad line."""
+    seen = -1
+    with open(path, "rb") as handle:
+        for number, raw in enumerate(handle, start=1):
+            if raw.strip():
+                seen += 1
+                if seen == row:
+                    return number
+    return row + 1
+
+
 def row_label(path: Path, index: int) -> str:
     """Human label of the 0-based data row `index` of a table file."""
     if Path(path).suffix.lower() == ".csv":

@@ -25,7 +25,7 @@ import pandas as pd
 from . import CHANNELS
 from .errors import DataError, InputFileError
 from .firmware import ADC_MID, UNSATURATED_MAX, UNSATURATED_MIN
-from .io import shown
+from .io import line_of_row, shown
 from .truss import TrussLoads
 
 COLUMNS = 7
@@ -69,18 +69,6 @@ def _diagnose(path: Path) -> InputFileError:
                     return InputFileError(f"workbench file {path}, line {number}, column {column}: '{shown(token)}' "
                                           "is not a finite number")
     return InputFileError(f"workbench file {path} could not be read as 7 whitespace-separated numbers per line")
-
-
-def _line_of_row(path: Path, row: int) -> int:
-    """1-based line of the 0-based data row (blank lines are skipped by the reader)."""
-    seen = -1
-    with open(path, "rb") as handle:
-        for number, raw in enumerate(handle, start=1):
-            if raw.strip():
-                seen += 1
-                if seen == row:
-                    return number
-    return row + 1
 
 
 def read_archive_file(path: Path) -> np.ndarray:
@@ -137,7 +125,7 @@ def read_archive(directory: Path, truss: TrussLoads, block_samples: int) -> Arch
         if bad.any():
             row, col = (int(v[0]) for v in np.nonzero(bad))
             raise InputFileError(
-                f"workbench file {path}, line {_line_of_row(path, row)}, {CHANNELS[col]}: {raw[row, col]:g} is not a raw "
+                f"workbench file {path}, line {line_of_row(path, row)}, {CHANNELS[col]}: {raw[row, col]:g} is not a raw "
                 "count 0..65535 (unsigned offset-binary); the archive must hold the board's raw ADC values")
         counts.append(raw - ADC_MID)
         labels = np.repeat(np.array(["tare", *names], dtype=object), block_samples)
@@ -161,7 +149,7 @@ def saturation_error(archive: ArchiveSamples) -> DataError | None:
     start = int(np.flatnonzero(archive.files == name)[0])
     n_cases = len({(archive.cases[r], archive.files[r]) for r in rows[:100000]})
     return DataError(
-        f"workbench file {path}, line {_line_of_row(path, row - start)}, case {archive.cases[row]}, {CHANNELS[col]}: "
+        f"workbench file {path}, line {line_of_row(path, row - start)}, case {archive.cases[row]}, {CHANNELS[col]}: "
         f"{archive.counts[row, col] + ADC_MID:g} is outside the strain2 unsaturated range "
         f"{UNSATURATED_MIN}..{UNSATURATED_MAX} ({rows.size} saturated values in {n_cases} block(s)); reduce the load "
         "or the amplifier gain, or pass --allow-saturated to use them anyway")
