@@ -14,6 +14,7 @@ import hashlib
 import json
 import math
 import os
+import signal
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -561,6 +562,36 @@ def check_output_folder(out_dir: Path, inputs: Iterable[Path], merge: bool = Fal
                               f"{' and more' if len(foreign) > 1 else ''}); choose an empty or new --out")
 
 
+def _commit(stage: Path, out_dir: Path, inputs: list[Path], merge: bool) -> None:
+    """Put the staged run in place of `out_dir` (see :func:`staged_output`)."""
+    import shutil
+
+    (stage / _PID_FILE).unlink()
+    names = sorted(p.name for p in stage.iterdir())
+    if merge and out_dir.is_dir():
+        resolved_inputs = {p.resolve() for p in inputs}
+        clash = [name for name in names if (out_dir / name).resolve() in resolved_inputs]
+        if clash:
+            raise OptionError(f"output {out_dir / clash[0]} would overwrite an input file; choose another --out")
+        for name in names:
+            os.replace(stage / name, out_dir / name)
+        previous = set(_manifest(out_dir))
+        _atomic_write(out_dir / MANIFEST, ("\n".join(sorted(previous | set(names))) + "\n").encode())
+        shutil.rmtree(stage, ignore_errors=True)
+        return
+    _atomic_write(stage / MANIFEST, ("\n".join(names) + "\n").encode())
+    if not out_dir.exists():
+        os.replace(stage, out_dir)
+        return
+    if not _exchange(stage, out_dir):
+        old = out_dir.parent / f".{out_dir.name}.calib-old"
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(out_dir, old)
+        os.replace(stage, out_dir)
+        stage = old
+    shutil.rmtree(stage, ignore_errors=True)  # now the previous run's files, all calib's
+
+
 def staged_output(out_dir: Path, inputs: Iterable[Path], body, merge: bool = False):
     """Run `body(stage)` writing into a sibling staging folder, then swap it in place of
     `out_dir`: after any run, interrupted or not, `out_dir` holds either its complete
@@ -582,33 +613,23 @@ def staged_output(out_dir: Path, inputs: Iterable[Path], body, merge: bool = Fal
     _claim(stage, out_dir)
     try:
         outcome = body(stage)
-        (stage / _PID_FILE).unlink()
-        names = sorted(p.name for p in stage.iterdir())
-        if merge and out_dir.is_dir():
-            resolved_inputs = {p.resolve() for p in inputs}
-            clash = [name for name in names if (out_dir / name).resolve() in resolved_inputs]
-            if clash:
-                raise OptionError(f"output {out_dir / clash[0]} would overwrite an input file; choose another --out")
-            for name in names:
-                os.replace(stage / name, out_dir / name)
-            previous = set(_manifest(out_dir))
-            _atomic_write(out_dir / MANIFEST, ("\n".join(sorted(previous | set(names))) + "\n").encode())
-            shutil.rmtree(stage, ignore_errors=True)
-        else:
-            _atomic_write(stage / MANIFEST, ("\n".join(names) + "\n").encode())
-            if out_dir.exists():
-                if not _exchange(stage, out_dir):
-                    old = out_dir.parent / f".{out_dir.name}.calib-old"
-                    shutil.rmtree(old, ignore_errors=True)
-                    os.replace(out_dir, old)
-                    os.replace(stage, out_dir)
-                    stage = old
-                shutil.rmtree(stage, ignore_errors=True)  # now the previous run's files (all calib's)
-            else:
-                os.replace(stage, out_dir)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
+    # The commit runs with SIGINT/SIGTERM held back: an interrupt then either came before
+    # it (the folder is as it was) or is ignored after it (the run is complete).
+    blocked = {signal.SIGINT, signal.SIGTERM}
+    previous_mask = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
+    try:
+        _commit(stage, out_dir, inputs, merge)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    finally:
+        try:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous_mask)
+        except KeyboardInterrupt:
+            pass  # arrived during the commit: the new run is complete
     if dataclasses.is_dataclass(outcome):
         def moved(value):
             if isinstance(value, Path) and str(value).startswith(partial):

@@ -5,11 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from .. import __version__
 from ..checks import Check, exit_code, verdict_line
-from ..dynamics import ARM_JOINTS, MAIN_JOINTS, ArmModel, arm_postures_rad, load_arm, load_arm_from_options
+from ..dynamics import ARM_JOINTS, MAIN_JOINTS, ArmModel, arm_postures_rad, load_arm_from_options
 from ..errors import DataError, InputFileError, OptionError
 from ..io import (
     shown,

@@ -458,7 +458,7 @@ def run_ft_insitu(
         from ..report import Table, insitu_report
 
         predictions = {name: _predict(log, beta, options.t0_c) for name, beta in betas.items()}
-        tables = _report_tables(log, prior, result_matrix, result_offset, temperature_coefficients, firmware, std,
+        tables = _report_tables(log, prior, result_matrix, result_offset, temperature_coefficients, firmware,
                                 offset_meaning)
         reading_kind = ("raw counts" if log.kind == "counts"
                         else "wrench readings: the wholeBodyDynamics secondary calibration")
@@ -499,8 +499,9 @@ def _choose_lambda(curve: list[tuple[float, float]]) -> float:
     return min(lam for lam, score in curve if score <= best * (1 + 1e-9))
 
 
-def _report_tables(log, prior, matrix, offset, temperature, firmware, std, offset_meaning):
-    unit = "counts" if log.kind == "counts" else "1"
+def _report_tables(log, prior, matrix, offset, temperature, firmware, offset_meaning):
+    """Tables of the in-situ report: the new terms, their change from the prior, the
+    firmware form (counts input) and what was dropped on reading."""
     rows = [[f"{axis} [{AXIS_UNITS[k]}]", *matrix[k]] for k, axis in enumerate(AXES)]
     columns = list(CHANNELS) if log.kind == "counts" else [f"{a} (board)" for a in AXES]
     tables = [("New matrix" + (" C (N or N m per count)" if log.kind == "counts" else " C2 (secondary, 1)"),
@@ -523,7 +524,6 @@ def _report_tables(log, prior, matrix, offset, temperature, firmware, std, offse
     if log.dropped:
         tables.append(("What was dropped on reading", ["reason", "samples"],
                        [[reason, count] for reason, count in log.dropped.items()]))
-    del unit, std
     return tables
 
 
