@@ -29,6 +29,14 @@ app.add_typer(simulate_app, name="simulate")
 app.add_typer(firmware_app, name="firmware")
 
 
+_QUIET = False  # --quiet: nothing on stdout but what the user asked for (errors stay on stderr)
+
+
+def _say(line: str) -> None:
+    if not _QUIET:
+        typer.echo(_terminal(line))
+
+
 def _terminal(text: str) -> str:
     """Text safe for a terminal: control characters (ESC, NUL, ...) shown escaped."""
     return "".join(c if c.isprintable() or c in "\t\n" else c.encode("unicode_escape").decode("ascii") for c in str(text))
@@ -62,12 +70,17 @@ def _run(action: Callable[[], object]) -> None:
                    "please report it", err=True)
         raise typer.Exit(3) from None
     for line in getattr(outcome, "lines", ()):
-        typer.echo(_terminal(line))
+        _say(line)
     raise typer.Exit(getattr(outcome, "exit_code", 0))
 
 
 @app.callback(invoke_without_command=True)
-def _root(version: bool = typer.Option(False, "--version", help="Print the version and exit.")) -> None:
+def _root(
+    version: bool = typer.Option(False, "--version", help="Print the version and exit."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print nothing but errors (exit codes unchanged)."),
+) -> None:
+    global _QUIET
+    _QUIET = quiet
     if version:
         from calib import __version__
 
@@ -80,7 +93,7 @@ def demo(out: Path = typer.Option(Path("reports"), "--out", help="Folder for the
     """Run every procedure on the shipped datasets and write OUT/index.html."""
     from calib.procedures.demo import run_demo
 
-    _run(lambda: run_demo(out))
+    _run(lambda: run_demo(out, progress=_say))
 
 
 @app.command("ft-matrix")
@@ -117,7 +130,7 @@ def ft_matrix(
 
 @app.command("fit-temperature")
 def fit_temperature(
-    sweep: Path = typer.Argument(..., help="Sweep CSV/Parquet: sensor, channel, gauge, temperature_c, resistance_ohm (optional: leg, time_s)."),
+    sweep: Path = typer.Argument(..., metavar="SWEEP", help="Sweep CSV/Parquet: sensor, channel, gauge, temperature_c, resistance_ohm (optional: leg, time_s)."),
     out: Path = typer.Option(Path("reports/fit-temperature"), "--out", help="Output folder."),
     t0: float = typer.Option(20.0, "--t0", help="Reference temperature T0 of the gauge model (C)."),
     max_linearity_c: float = typer.Option(0.1, "--max-linearity-c", help="Pass limit: largest linear-fit residual (C)."),
@@ -154,7 +167,7 @@ URDF_HELP = "Any URDF file instead of --model."
 
 @app.command("check-joints")
 def check_joints(
-    sweeps: Optional[Path] = typer.Argument(None, help="Sweeps CSV/Parquet: joint, q_shoulder_pitch, q_shoulder_roll, q_shoulder_yaw, q_elbow (deg), tau_measured_nm (optional: direction)."),
+    sweeps: Optional[Path] = typer.Argument(None, metavar="SWEEPS", help="Sweeps CSV/Parquet: joint, q_shoulder_pitch, q_shoulder_roll, q_shoulder_yaw, q_elbow (deg), tau_measured_nm (optional: direction)."),
     dumper: Optional[Path] = typer.Option(None, "--dumper", help="yarpdatadumper folder instead of SWEEPS: static postures of <side>_arm/stateExt:o, its torque group as the measurement."),
     ports: Optional[Path] = typer.Option(None, "--ports", help="YAML port map for other robots and setups."),
     static_speed_deg_s: float = typer.Option(0.5, "--static-speed-deg-s", help="Dumper: a posture is static while every joint is slower than this (deg/s)."),
@@ -209,7 +222,7 @@ def shoulder_coupling(
 
 @app.command("ft-insitu")
 def ft_insitu(
-    log: Optional[Path] = typer.Argument(None, help="Log CSV/Parquet: q_<joint> (deg), ch0..ch5 (counts) or fx..tz (N, N m) (optional: temperature_c, payload, time_s)."),
+    log: Optional[Path] = typer.Argument(None, metavar="LOG", help="Log CSV/Parquet: q_<joint> (deg), ch0..ch5 (counts) or fx..tz (N, N m) (optional: temperature_c, payload, time_s)."),
     dumper: Optional[Path] = typer.Option(None, "--dumper", help="yarpdatadumper folder: <DIR>/icub/<part>/<port>/data.log (instead of LOG)."),
     ports: Optional[Path] = typer.Option(None, "--ports", help="YAML port map (prefix, state_port, parts, sensors) for other robots and setups."),
     sensor: Optional[str] = typer.Option(None, "--sensor", help="URDF FT sensor, e.g. r_arm_ft, l_leg_ft, r_foot_ft (default: the --side arm's)."),
@@ -258,7 +271,7 @@ def ft_insitu(
 
 @app.command("truss-loads")
 def truss_loads(
-    truss: Path = typer.Argument(..., help="Truss YAML: cases with name, mass_kg, direction, point_m (optional: weight)."),
+    truss: Path = typer.Argument(..., metavar="TRUSS", help="Truss YAML: cases with name, mass_kg, direction, point_m (optional: weight)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Loads CSV to write (default: print to stdout)."),
 ) -> None:
     """Compute the load of every truss case (F = m g u, T = p x F) as a loads CSV."""
@@ -333,7 +346,7 @@ def simulate_insitu(
 
 @firmware_app.command("show")
 def firmware_show(
-    file: Path = typer.Argument(..., help="matrix_<SERIAL>.txt or calibrationData<SERIAL>.dat"),
+    file: Path = typer.Argument(..., metavar="FILE", help="matrix_<SERIAL>.txt or calibrationData<SERIAL>.dat"),
     json_output: bool = typer.Option(False, "--json", help="Print JSON instead of text."),
 ) -> None:
     """Print the physical matrix, the full scales and each row's overflow verdict (exit 1 if one can overflow)."""
@@ -344,8 +357,8 @@ def firmware_show(
 
 @firmware_app.command("compare")
 def firmware_compare(
-    a: Path = typer.Argument(..., help="First firmware file (.txt or .dat), e.g. the file you flashed."),
-    b: Path = typer.Argument(..., help="Second firmware file, e.g. what was read back from the board."),
+    a: Path = typer.Argument(..., metavar="A", help="First firmware file (.txt or .dat), e.g. the file you flashed."),
+    b: Path = typer.Argument(..., metavar="B", help="Second firmware file, e.g. what was read back from the board."),
     json_output: bool = typer.Option(False, "--json", help="Print JSON instead of text."),
 ) -> None:
     """Compare two firmware files entry by entry (exit 0 equal, 1 different)."""

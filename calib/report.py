@@ -119,6 +119,7 @@ class IndexEntry:
     href: str
     passed: bool | None
     summary: str
+    note: str = ""  # why a failure is expected (the demo's data fail on purpose)
 
 
 def render_index(entries: Sequence[IndexEntry], path: Path) -> Path:

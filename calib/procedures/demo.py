@@ -3,15 +3,29 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable
 
 from ..resources import datasets_dir
 from . import Outcome
 
 
-def run_demo(out_dir: Path = Path("reports")) -> Outcome:
+# Why the shipped data fail where they do: they were made to (datasets/README.md).
+EXPECTED_FAILURES = {
+    "fit-temperature": "On purpose: ft/ch4 cannot be compensated (its gauges' alpha ratio 1.02 is below their "
+                       "resistance ratio 1.05) and gauge sg2 of the elbow sensor reads 0.15 C high on the down leg "
+                       "(hysteresis).",
+    "check-joints": "On purpose: the elbow has a 0.6 N m stiction band (RMS error above 0.3 N m), and an "
+                    "unmodelled 0.12 kg payload on the forearm shows as a 9 % gain error of the shoulder yaw.",
+}
+
+
+def run_demo(out_dir: Path = Path("reports"), progress: Callable[[str], None] | None = None) -> Outcome:
     """Run each procedure on the shipped data into `out_dir`, then write index.html.
 
-    The exit code is the worst of the procedures' (0 when every check passed).
+    Each procedure's folder is replaced as one complete run (OUT itself may hold other
+    files, such as the repository's reports/README.md). `progress`, when given, receives
+    each procedure's verdict line as soon as it finishes. The demo exits 0 once every
+    report is written: the failures of the shipped data are on purpose (EXPECTED_FAILURES).
     """
     from ..report import IndexEntry, render_index
     from .check_joints import run_check_joints
@@ -21,36 +35,37 @@ def run_demo(out_dir: Path = Path("reports")) -> Outcome:
 
     out_dir = Path(out_dir)
     data = datasets_dir()
-    outcomes: list[tuple[str, Outcome]] = []
     lines: list[str] = []
-
+    say = progress or lines.append
+    archive = data / "ft" / "workbench"
+    insitu_data = data / "insitu"
+    steps = [
+        ("ft-matrix", lambda: run_ft_matrix(workbench_dir=archive, prior_path=archive / "calibrationDataSIM.dat",
+                                            out_dir=out_dir / "ft-matrix")),
+        ("fit-temperature", lambda: run_fit_temperature(data / "thermal" / "sweep.csv",
+                                                        out_dir=out_dir / "fit-temperature")),
+        ("check-joints", lambda: run_check_joints(data / "joints" / "sweeps.csv", out_dir=out_dir / "check-joints")),
+        ("ft-insitu", lambda: run_ft_insitu(insitu_data / "log.csv", insitu_data / "matrix_PRIOR.txt",
+                                            payloads_path=insitu_data / "payloads.yaml", serial="SN000",
+                                            options=InsituOptions(temperature=True, lambda_sweep=True),
+                                            out_dir=out_dir / "ft-insitu")),
+    ]
     loads_path = out_dir / "truss" / "loads.csv"
     run_truss_loads(data / "ft" / "truss_icub_v3.yaml", loads_path)  # writes the file
-    lines.append(f"truss-loads: wrote {loads_path} from truss_icub_v3.yaml")
-    archive = data / "ft" / "workbench"
-    ft = run_ft_matrix(workbench_dir=archive, prior_path=archive / "calibrationDataSIM.dat",
-                       out_dir=out_dir / "ft-matrix")
-    outcomes.append(("ft-matrix", ft))
-    thermal = run_fit_temperature(data / "thermal" / "sweep.csv", out_dir=out_dir / "fit-temperature")
-    outcomes.append(("fit-temperature", thermal))
-    joints = run_check_joints(data / "joints" / "sweeps.csv", out_dir=out_dir / "check-joints")
-    outcomes.append(("check-joints", joints))
-    insitu_data = data / "insitu"
-    insitu_run = run_ft_insitu(insitu_data / "log.csv", insitu_data / "matrix_PRIOR.txt",
-                               payloads_path=insitu_data / "payloads.yaml", serial="SN000",
-                               options=InsituOptions(temperature=True, lambda_sweep=True),
-                               out_dir=out_dir / "ft-insitu")
-    outcomes.append(("ft-insitu", insitu_run))
-
+    say(f"truss-loads: wrote {loads_path} from truss_icub_v3.yaml")
     entries = []
-    for name, outcome in outcomes:
-        lines.append(f"{name}: {'PASS' if outcome.passed else 'FAIL'}: {outcome.summary}")
+    for name, step in steps:
+        outcome = step()
+        expected = "" if outcome.passed else EXPECTED_FAILURES.get(name, "")
+        say(f"{name}: {'PASS' if outcome.passed else 'FAIL'}: {outcome.summary}"
+            + (" (on purpose, see index.html)" if expected else ""))
         entries.append(IndexEntry(
             title=outcome.title or name,
             href=str(outcome.report.relative_to(out_dir)) if outcome.report else "",
             passed=outcome.passed,
             summary=outcome.summary,
+            note=expected,
         ))
     index = render_index(entries, out_dir / "index.html")
-    lines.append(f"wrote {index}")
+    say(f"wrote {index}")
     return Outcome(exit_code=0, lines=tuple(lines), out_dir=out_dir, report=index)
