@@ -465,7 +465,7 @@ def run_ft_insitu(
         notes = [f"Model f = C v + b + k (T - T0) ({reading_kind}), least squares regularised towards the prior "
                  f"({prior.description}). Expected wrench: {sensor} of {sensor_model.label} held at {fixed_frame}, "
                  f"free side {sensor_model.free_side} ({sensor_model.total_mass_kg:.4g} kg)."]
-        notes += [f"Not written: {text}" for text in withheld]
+        notes += [f"Calibration files: {text}" for text in withheld]
         report = insitu_report(expected, predictions, held, log.payload, log.time_s, lambda_curve, lam, checks,
                                inputs, parameters, identifiability, rms, out_dir, code == 0,
                                title=f"FT sensor {sensor} in situ" + (" (evaluation)" if options.evaluate_only else ""),
