@@ -60,7 +60,7 @@ def test_demo_like_sweep_fails_at_the_elbow_only(run_cli, sim, tmp_path):
     result = run_cli("check-joints", sim / "sweeps.csv", "--out", tmp_path / "out")
     assert result.exit_code == 1, result.output
     document = json.loads((tmp_path / "out" / "result.json").read_text())
-    assert document["schema"] == "calib.check-joints/1" and document["model"] == "iCubGenova04"
+    assert document["schema"] == "calib.check-joints/1" and document["parameters"]["model"] == "iCubGenova04"
     verdicts = {j["name"]: j["pass"] for j in document["joints"]}
     assert verdicts == {"shoulder_pitch": True, "shoulder_roll": True, "shoulder_yaw": True, "elbow": False}
     for joint in document["joints"]:

@@ -222,7 +222,7 @@ def run_check_joints(
                             f"gain {r.gain:.4g} +- {r.gain_std:.2g} (measured = gain x model + offset)"))
     code = exit_code(checks)
     inputs = [describe_input(p) for p in dict.fromkeys([sweeps_path, *given])]
-    parameters = {"model": arm.label, "side": side, "gravity_m_per_s2": ",".join(f"{g:g}" for g in arm.gravity_m_per_s2),
+    parameters = {"model": arm.label, "side": side, "gravity_m_per_s2": [float(g) for g in arm.gravity_m_per_s2],
                   "tolerance_nm": tolerance_nm, "max_gain_error_pct": max_gain_error_pct,
                   "allow_out_of_range": allow_out_of_range,
                   "other_joints": "held at 0 (wrist joints unless given in the file)",
@@ -230,7 +230,7 @@ def run_check_joints(
     if static is not None:
         parameters.update({"static_speed_deg_s": static_speed_deg_s, "static_min_s": static_min_s,
                            "static_postures": int(len(static.q_deg))})
-    document = {"schema": SCHEMA, "version": __version__, "model": arm.label, "side": side,
+    document = {"schema": SCHEMA, "version": __version__,
                 "inputs": [i.summary() for i in inputs], "parameters": parameters, "pass": code == 0,
                 "joints": [r.summary() for r in results], "checks": [c.summary() for c in checks]}
     write_json_atomic(out_dir / "result.json", document)
