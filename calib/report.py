@@ -281,7 +281,7 @@ def thermal_channel_figure(result, out_dir: Path) -> FigureRef:
     ax_mc.set_ylabel("Monte-Carlo draws [count]")
     ax_mc.set_title(f"{len(result.monte_carlo_drift)} draws within +-{result.spec.tolerance_pct:g} %", fontsize=9)
     ax_mc.legend(fontsize=7)
-    verdict = "" if result.feasible else " (INFEASIBLE: best achievable shown)"
+    verdict = "" if result.feasible else f" (requested objective infeasible; shown: {result.built})"
     figure.suptitle(f"{result.sensor} / {result.channel}: compensate {result.compensated_gauge} "
                     f"({result.spec.topology}, objective {result.spec.objective}){verdict}")
     name = f"thermal_{_safe_filename(result.sensor)}_{_safe_filename(result.channel)}.png"
@@ -299,9 +299,10 @@ def thermal_report(results, checks, inputs, parameters, out_dir: Path, passed: b
     figures = [thermal_channel_figure(result, out_dir) for result in results]
     channel_rows, gauge_rows, step_rows = [], [], []
     for r in results:
-        channel_rows.append([f"{r.sensor}/{r.channel}", r.compensated_gauge, r.feasible, r.rs_ohm, r.rp_ohm,
+        channel_rows.append([f"{r.sensor}/{r.channel}", r.compensated_gauge, r.feasible, r.built, r.rs_ohm, r.rp_ohm,
                              r.rs_series_ohm, r.rp_series_ohm, r.drift_before, r.drift_after, r.drift_after_series,
-                             r.drift_p95_tolerance, r.offset_after_series_uv_per_v, r.span_factor,
+                             r.drift_p95_tolerance, r.peak_to_peak_before, r.peak_to_peak_after_series,
+                             r.offset_after_series_uv_per_v, r.span_factor,
                              r.power_rs_w, r.power_rp_w, r.adc_counts_per_c_after, r.load_drift_per_c])
         for g in r.gauges:
             gauge_rows.append([f"{r.sensor}/{r.channel} {g.name}", g.r0_ohm, g.alpha_per_c * 100, g.linearity_max_c,
@@ -311,10 +312,14 @@ def thermal_report(results, checks, inputs, parameters, out_dir: Path, passed: b
                                   s.duration_s, s.tau_s, s.settled, s.resistance_ohm])
     tables = [
         Table("Compensation per channel",
-              ["channel", "compensated gauge", "feasible", "Rs [ohm]", "Rp [ohm]", "Rs part", "Rp part",
-               "drift before", "drift after", "drift parts", "p95 tolerance", "offset parts [uV/V]", "span factor",
+              ["channel", "compensated gauge", "feasible", "built", "Rs [ohm]", "Rp [ohm]", "Rs part", "Rp part",
+               "drift before", "drift after", "drift parts", "p95 tolerance", "p-p before [uV/V]",
+               "p-p parts [uV/V]", "offset parts [uV/V]", "span factor",
                "P(Rs) [W]", "P(Rp) [W]", "ADC counts/C", "load drift [unit/C]"],
               channel_rows,
+              "What to build per channel: the requested objective's parts, or for an infeasible channel the "
+              "recommended alternative ('built'); never a compensation that drifts more than the bare bridge. "
+              "p-p: peak-to-peak of the bridge output over the swept range, which a slope can hide. "
               "Drifts in uV/V per C (least-squares slope of the half-bridge output over every measured point). "
               "Offset: output at T0 with the parts, for the DAC to trim. Span factor: sensitivity kept, (1 + k^2)/2. "
               "Power: largest over the sweep at the excitation voltage. Rp 'none': no shunt."),
@@ -325,7 +330,8 @@ def thermal_report(results, checks, inputs, parameters, out_dir: Path, passed: b
     notes = []
     for r in results:
         if not r.feasible:
-            notes.append(f"{r.sensor}/{r.channel} cannot be compensated: {r.reason}. Alternative: {r.alternative}.")
+            notes.append(f"{r.sensor}/{r.channel} cannot be compensated as asked: {r.reason}. Built instead: "
+                         f"{r.built}. Alternative: {r.alternative}.")
     if step_rows:
         tables.append(Table("Temperature steps (first-order settling)",
                             ["gauge", "leg", "set point [C]", "samples", "duration [s]", "tau [s]", "settled",

@@ -385,6 +385,20 @@ class ChannelResult:
     adc_counts_per_c_after: float | None = None
     load_drift_per_c: float | None = None
     sensitivity_uv_per_v_per_unit: float | None = None
+    built: str = "requested objective"  # what the parts above realise (see recommend_build)
+
+    @property
+    def peak_to_peak_before(self) -> float:
+        """Peak-to-peak bridge output over the swept range, uV/V: what a slope hides."""
+        return float(np.ptp(self.output_before) * UV)
+
+    @property
+    def peak_to_peak_after(self) -> float:
+        return float(np.ptp(self.output_after) * UV)
+
+    @property
+    def peak_to_peak_after_series(self) -> float:
+        return float(np.ptp(self.output_series) * UV)
 
     def summary(self) -> dict:
         return {
@@ -399,6 +413,7 @@ class ChannelResult:
             "feasible": self.feasible,
             "reason": self.reason or None,
             "alternative": self.alternative or None,
+            "built": self.built,
             "closed_form": {"rs_ohm": self.closed.rs_ohm, "rp_ohm": self.closed.rp_ohm, "k": self.closed.k},
             "rs_ohm": self.rs_ohm,
             "rp_ohm": self.rp_ohm,
@@ -409,6 +424,9 @@ class ChannelResult:
             "drift_after_uv_per_v_per_c": self.drift_after,
             "drift_after_series_uv_per_v_per_c": self.drift_after_series,
             "drift_p95_tolerance_uv_per_v_per_c": self.drift_p95_tolerance,
+            "peak_to_peak_before_uv_per_v": self.peak_to_peak_before,
+            "peak_to_peak_after_uv_per_v": self.peak_to_peak_after,
+            "peak_to_peak_after_series_uv_per_v": self.peak_to_peak_after_series,
             "offset_before_uv_per_v": self.offset_before_uv_per_v,
             "offset_after_uv_per_v": self.offset_after_uv_per_v,
             "offset_after_series_uv_per_v": self.offset_after_series_uv_per_v,
@@ -503,11 +521,14 @@ def compensate_channel(
     power_rs, power_rp = _powers(r_a, r_b, rs_series, gp_series, spec.topology, spec.excitation_v)
 
     drift_before = float(drift_slope(t, before) * UV)
+    fallback = None
     if not feasible:
         if spec.objective == "match":
             drift_spec = CompensationSpec(**{**spec.__dict__, "objective": "drift"})
             fallback = compensate_channel(sensor, channel, upper, lower, drift_spec, sensitivity_uv_per_v_per_unit)
-            if fallback.feasible:
+            if fallback.feasible and fallback.built != "requested objective":
+                alternative = f"--objective drift: {fallback.built}"
+            elif fallback.feasible:
                 alternative = (f"--objective drift: a shunt of {_ohm(fallback.rp_series_ohm)} ({spec.series}) across gauge "
                                f"{fallback.compensated_gauge} alone leaves {fallback.drift_after_series:.3g} uV/V/C of drift "
                                f"(from {fallback.drift_before:.3g}) and an offset of "
@@ -523,7 +544,7 @@ def compensate_channel(
     load_drift = None
     if sensitivity_uv_per_v_per_unit:
         load_drift = drift_series / sensitivity_uv_per_v_per_unit
-    return ChannelResult(
+    result = ChannelResult(
         sensor=sensor, channel=channel, gauges=(upper, lower), compensated_gauge=a.name, reference_gauge=b.name,
         spec=spec, closed=closed, feasible=feasible, reason=reason, alternative=alternative,
         rs_ohm=rs, rp_ohm=rp, rs_series_ohm=float(rs_series), rp_series_ohm=rp_series,
@@ -541,3 +562,50 @@ def compensate_channel(
         adc_counts_per_c_before=counts_before, adc_counts_per_c_after=counts_after,
         load_drift_per_c=load_drift, sensitivity_uv_per_v_per_unit=sensitivity_uv_per_v_per_unit,
     )
+    if not feasible:
+        usable = fallback if (spec.objective == "match" and fallback.feasible) else None
+        result = recommend_build(result, usable, "drift objective (match is infeasible)")
+    return never_worse_than_nothing(result)
+
+
+_BUILD_FIELDS = ("compensated_gauge", "reference_gauge", "rs_ohm", "rp_ohm", "rs_series_ohm", "rp_series_ohm",
+                 "drift_after", "drift_after_series", "drift_p95_tolerance", "offset_after_uv_per_v",
+                 "offset_after_series_uv_per_v", "span_factor", "power_rs_w", "power_rp_w", "output_after",
+                 "output_series", "monte_carlo_drift", "adc_counts_per_c_after", "load_drift_per_c")
+
+
+def recommend_build(result: ChannelResult, source: ChannelResult | None, built: str) -> ChannelResult:
+    """`result` (the requested objective, infeasible) carrying the parts and outputs of
+    what to build instead: `source` (the drift-objective shunt), or no parts at all.
+    Whatever a report shows as the thing to build is then the recommendation."""
+    from dataclasses import replace
+
+    if source is None:
+        return no_parts(result, "no parts: no feasible compensation of this channel")
+    label = built if source.built == "requested objective" else source.built
+    return replace(result, built=label, **{name: getattr(source, name) for name in _BUILD_FIELDS})
+
+
+def no_parts(result: ChannelResult, built: str) -> ChannelResult:
+    """The bare bridge: nothing soldered, the output and drift as measured."""
+    from dataclasses import replace
+
+    before = result.output_before
+    return replace(result, built=built, rs_ohm=0.0, rp_ohm=None, rs_series_ohm=0.0, rp_series_ohm=None,
+                   drift_after=result.drift_before, drift_after_series=result.drift_before,
+                   drift_p95_tolerance=abs(result.drift_before),
+                   offset_after_uv_per_v=result.offset_before_uv_per_v,
+                   offset_after_series_uv_per_v=result.offset_before_uv_per_v, span_factor=1.0, power_rs_w=0.0,
+                   power_rp_w=None, output_after=before, output_series=before,
+                   monte_carlo_drift=np.full_like(result.monte_carlo_drift, result.drift_before),
+                   adc_counts_per_c_after=result.adc_counts_per_c_before,
+                   load_drift_per_c=(None if result.load_drift_per_c is None else
+                                     result.drift_before / result.sensitivity_uv_per_v_per_unit))
+
+
+def never_worse_than_nothing(result: ChannelResult) -> ChannelResult:
+    """A compensation whose standard parts leave more drift (slope) or a larger
+    peak-to-peak output over the sweep than the bare bridge is not worth building."""
+    worse = (abs(result.drift_after_series) > abs(result.drift_before)
+             or result.peak_to_peak_after_series > result.peak_to_peak_before)
+    return no_parts(result, "no parts: every compensation found leaves more drift than none") if worse else result

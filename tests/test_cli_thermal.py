@@ -63,7 +63,17 @@ def test_simulated_sweep_shows_the_infeasible_channel_and_the_hysteretic_gauge(r
     assert {"sensor", "channel", "position", "value_ohm", "series", "tolerance_pct", "power_w"} <= set(bom.columns)
     from calib.parts import decade_values
 
-    assert "ch4" not in set(bom.channel[bom.sensor == "ft"])  # nothing to solder on an infeasible channel
+    # what is built on the infeasible channel is the recommended drift-objective shunt, never the
+    # infeasible match solution (which drifted twice as much as the bare bridge, the other way)
+    ch4 = bom[(bom.sensor == "ft") & (bom.channel == "ch4")]
+    channel = by_name[("ft", "ch4")]
+    assert ch4.position.tolist() == [f"Rp across gauge {channel['compensated_gauge']}"]
+    assert ch4.built.iloc[0].startswith("drift objective")
+    assert channel["built"].startswith("drift objective") and channel["rs_series_ohm"] == 0.0
+    assert abs(channel["drift_after_series_uv_per_v_per_c"]) < 0.05 * abs(channel["drift_before_uv_per_v_per_c"])
+    for channel in by_name.values():  # nothing built may drift more, or bow more, than the bare bridge
+        assert abs(channel["drift_after_series_uv_per_v_per_c"]) <= abs(channel["drift_before_uv_per_v_per_c"])
+        assert channel["peak_to_peak_after_series_uv_per_v"] <= channel["peak_to_peak_before_uv_per_v"]
     e96 = decade_values("E96")
     mantissa = bom.value_ohm / 10 ** np.floor(np.log10(bom.value_ohm))
     assert all(np.isclose(m, e96).any() for m in mantissa)

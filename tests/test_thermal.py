@@ -102,6 +102,27 @@ def test_infeasible_channel_reports_reason_and_alternative():
     assert "alpha ratio" in result.reason
     assert "--objective drift" in result.alternative and "best within the bounds" in result.alternative
     assert result.rs_ohm == 0.0  # the fit stops on the bound Rs >= 0
+    # what it reports to build is the drift objective's shunt, exactly the drift fit's parts
+    drift = compensate_channel("s", "c", a, b, CompensationSpec(objective="drift"))
+    assert result.built.startswith("drift objective")
+    assert (result.rp_series_ohm, result.rs_series_ohm) == (drift.rp_series_ohm, drift.rs_series_ohm)
+    np.testing.assert_array_equal(result.output_series, drift.output_series)
+    assert abs(result.drift_after_series) < 0.05 * abs(result.drift_before)
+
+
+def test_a_channel_nothing_can_improve_gets_no_parts():
+    """Gauges drifting in opposite directions: no shunt or series resistor equalises them,
+    and the bounded fits only make the bridge worse; nothing is built."""
+    from calib.procedures.fit_temperature import bill_of_materials
+
+    a = _linear_gauge("sg1", 1000.0, 0.008)
+    b = _linear_gauge("sg2", 1000.0, -0.004)
+    result = compensate_channel("s", "c", a, b, CompensationSpec())
+    assert not result.feasible and result.built.startswith("no parts")
+    assert result.rp_series_ohm is None and result.rs_series_ohm == 0.0
+    assert result.drift_after_series == result.drift_before
+    np.testing.assert_array_equal(result.output_series, result.output_before)
+    assert bill_of_materials([result]).empty
 
 
 def test_drift_objective_zeroes_the_drift_with_a_shunt_only():

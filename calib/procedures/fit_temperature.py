@@ -305,26 +305,25 @@ def run_fit_temperature(
 def bill_of_materials(results: list[ChannelResult]) -> pd.DataFrame:
     """One row per resistor to solder (snapped values; a 0 ohm Rs is a wire and is left out).
 
-    Infeasible channels are left out: their best bounded fit can make the drift worse,
-    and the report says what to do instead.
+    The parts are what each channel's result recommends building: the requested
+    objective's, or for an infeasible channel its recommended alternative (column
+    `built`); a channel where no compensation beats the bare bridge has no row.
     """
     rows = []
     for r in results:
-        if not r.feasible:
-            continue
         pair = f"{r.compensated_gauge}"
         if r.rp_series_ohm is not None:
             position = (f"Rp across gauge {pair}" if r.spec.topology == "shunt-series"
                         else f"Rp across gauge {pair} + Rs")
             rows.append([r.sensor, r.channel, position, r.rp_series_ohm, r.spec.series, r.spec.tolerance_pct,
-                         r.power_rp_w])
+                         r.power_rp_w, r.built])
         if r.rs_series_ohm > 0:
             position = (f"Rs in series with gauge {pair} and Rp" if r.spec.topology == "shunt-series"
                         else f"Rs in series with gauge {pair}")
             rows.append([r.sensor, r.channel, position, r.rs_series_ohm, r.spec.series, r.spec.tolerance_pct,
-                         r.power_rs_w])
+                         r.power_rs_w, r.built])
     return pd.DataFrame(rows, columns=["sensor", "channel", "position", "value_ohm", "series", "tolerance_pct",
-                                       "power_w"])
+                                       "power_w", "built"])
 
 
 def _fmt_ohm(value: float | None) -> str:
@@ -343,7 +342,8 @@ def _summary_lines(results: list[ChannelResult], checks: list[Check]) -> list[st
         )
     for r in results:
         if not r.feasible:
-            lines.append(f"{r.sensor}/{r.channel} infeasible: {r.reason}; alternative: {r.alternative}")
+            lines.append(f"{r.sensor}/{r.channel} infeasible: {r.reason}; built instead: {r.built}; "
+                         f"alternative: {r.alternative}")
     lines.append(verdict_line(checks))
     return lines
 
