@@ -369,20 +369,27 @@ def joint_figure(result, out_dir: Path) -> FigureRef:
         top.plot(angle, result.measured_nm, "o", color=RESIDUAL_COLOR, markersize=4, label="measured")
         bottom.plot(angle, result.error_nm, "o", color=RESIDUAL_COLOR, markersize=4)
     top.plot(angle[order], result.expected_nm[order], "-", color=LOO_COLOR, label="model gravity torque")
+    corrected = result.gain * result.expected_nm[order] + result.offset_nm
+    top.plot(angle[order], corrected, ":", color="black", linewidth=1.0,
+             label=f"model x {result.gain:.3f} + {result.offset_nm:.3f} N m (fitted gain, offset)")
     top.set_ylabel("torque [N m]")
-    top.legend(fontsize=8)
-    top.set_title(f"RMS error {result.rms_error_nm:.3f} N m, gain {result.gain:.3f}, offset {result.offset_nm:.3f} N m",
-                  fontsize=9)
+    top.legend(fontsize=7, loc="best", framealpha=0.8)
+    top.set_title(f"RMS error {result.rms_error_nm:.3f} N m (limit: RMS <= {result.tolerance_nm:g} N m; shaded below: "
+                  f"+-RMS), gain {result.gain:.3f}, offset {result.offset_nm:.3f} N m", fontsize=9)
     bottom.axhline(0, color="black", linewidth=0.5)
-    for limit in (result.tolerance_nm, -result.tolerance_nm):
-        bottom.axhline(limit, color=LOAD_COLOR, linestyle="--", linewidth=0.8)
+    # The limit is on the RMS of these errors, not on each point: show the RMS itself.
+    bottom.axhspan(-result.rms_error_nm, result.rms_error_nm, color=RESIDUAL_COLOR if not result.passed else LOO_COLOR,
+                   alpha=0.12, linewidth=0)
     bottom.set_xlabel(f"{result.name} angle [deg]")
     bottom.set_ylabel("measured - model [N m]")
-    figure.suptitle(f"{result.name}: sensor against the model's gravity torque ({'pass' if result.passed else 'FAIL'})")
+    figure.suptitle(f"{result.name}: sensor against the model's gravity torque "
+                    f"(RMS {'within' if result.passed else 'ABOVE'} its limit; the gain check is in the table)")
     return save_figure(
         figure, out_dir, f"joint_{_safe_filename(result.name)}.png", f"{result.name}",
         "Top: the sensor's reading and the gravity torque the model predicts at each static posture (as the "
-        "thesis's figure 5.8). Bottom: their difference, dashed lines at the tolerance. A constant gap is an "
+        "thesis's figure 5.8), and the model corrected by the fitted gain and offset (dotted). Bottom: their "
+        "difference; the shaded band is +-the RMS error, which the pass limit judges (an RMS limit, not a bound "
+        "on every point). A constant gap is an "
         "offset, a gap growing with the torque a gain error; up (filled) and down (open) readings apart by a band "
         "is stiction; a smooth residual shaped like the torque itself points at the model (an unmodelled mass).",
     )
