@@ -135,6 +135,7 @@ def fit_temperature(
     t0: float = typer.Option(20.0, "--t0", help="Reference temperature T0 of the gauge model (C)."),
     max_linearity_c: float = typer.Option(0.1, "--max-linearity-c", help="Pass limit: largest linear-fit residual (C)."),
     max_hysteresis_c: float = typer.Option(0.1, "--max-hysteresis-c", help="Pass limit: largest up/down difference (C)."),
+    max_residual_drift_uv_per_v: float = typer.Option(500.0, "--max-residual-drift-uv-per-v", help="Pass limit: peak-to-peak bridge output over the sweep with the parts to build (uV/V)."),
     topology: str = typer.Option("shunt-series", "--topology", help="shunt-series (Rp across the gauge, Rs in series) or series-shunt."),
     objective: str = typer.Option("match", "--objective", help="match (equal arms at every temperature) or drift (equal slopes only)."),
     series: str = typer.Option("E96", "--series", help="Standard resistor series: E24, E48, E96, E192 or none."),
@@ -158,6 +159,7 @@ def fit_temperature(
                             adc_bits=adc_bits, adc_range_v=adc_range_v)
     _run(lambda: run_fit_temperature(sweep, out_dir=out, t0_c=t0, max_linearity_c=max_linearity_c,
                                      max_hysteresis_c=max_hysteresis_c, spec=spec, sensitivities=sensitivity,
+                                     max_residual_drift_uv_per_v=max_residual_drift_uv_per_v,
                                      write_report=not no_report))
 
 

@@ -400,6 +400,26 @@ class ChannelResult:
     def peak_to_peak_after_series(self) -> float:
         return float(np.ptp(self.output_series) * UV)
 
+    @property
+    def counts_per_uv_per_v(self) -> float | None:
+        """ADC counts per uV/V of bridge output (with --amp-gain), else None."""
+        spec = self.spec
+        if spec.amp_gain is None:
+            return None
+        return spec.excitation_v * spec.amp_gain * 2**spec.adc_bits / spec.adc_range_v / UV
+
+    def peak_to_peak_in_units(self) -> dict:
+        """The three peak-to-peak figures in ADC counts and load units, when the gain and
+        the bridge sensitivity are given (None otherwise)."""
+        values = {"before": self.peak_to_peak_before, "after": self.peak_to_peak_after,
+                  "after_series": self.peak_to_peak_after_series}
+        counts, sensitivity = self.counts_per_uv_per_v, self.sensitivity_uv_per_v_per_unit
+        out = {}
+        for name, value in values.items():
+            out[f"peak_to_peak_{name}_counts"] = None if counts is None else value * counts
+            out[f"peak_to_peak_{name}_load"] = None if not sensitivity else value / sensitivity
+        return out
+
     def summary(self) -> dict:
         return {
             "sensor": self.sensor,
@@ -427,6 +447,7 @@ class ChannelResult:
             "peak_to_peak_before_uv_per_v": self.peak_to_peak_before,
             "peak_to_peak_after_uv_per_v": self.peak_to_peak_after,
             "peak_to_peak_after_series_uv_per_v": self.peak_to_peak_after_series,
+            **self.peak_to_peak_in_units(),
             "offset_before_uv_per_v": self.offset_before_uv_per_v,
             "offset_after_uv_per_v": self.offset_after_uv_per_v,
             "offset_after_series_uv_per_v": self.offset_after_series_uv_per_v,

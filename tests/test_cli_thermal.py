@@ -203,3 +203,31 @@ def test_gauges_measured_at_different_steps(run_cli, sweep, tmp_path):
 
 def test_missing_file(run_cli, tmp_path):
     assert_refused(run_cli("fit-temperature", tmp_path / "nope.csv"), "does not exist")
+
+
+def test_a_small_slope_does_not_hide_a_bow(run_cli, tmp_path):
+    """The shipped sweep's ft/ch0 is left with 1.6 uV/V/C of slope but bows about 214 uV/V
+    over 20-50 C: the peak-to-peak check judges the bow."""
+    from calib.resources import datasets_dir
+
+    out = tmp_path / "out"
+    result = run_cli("fit-temperature", datasets_dir() / "thermal" / "sweep.csv", "--out", out, "--no-report",
+                     "--max-residual-drift-uv-per-v", "150")
+    assert result.exit_code == 1
+    document = json.loads((out / "result.json").read_text())
+    checks = {c["name"]: c for c in document["checks"]}
+    ch0 = next(c for c in document["channels"] if (c["sensor"], c["channel"]) == ("ft", "ch0"))
+    assert abs(ch0["drift_after_series_uv_per_v_per_c"]) < 2.0
+    assert ch0["peak_to_peak_after_series_uv_per_v"] == pytest.approx(214, abs=5)
+    assert ch0["peak_to_peak_before_uv_per_v"] == pytest.approx(8019, abs=50)
+    assert not checks["ft/ch0 residual drift peak-to-peak"]["pass"]
+    assert checks["ft/ch3 residual drift peak-to-peak"]["pass"]  # about 41 uV/V
+    # in counts and load units when the amplifier gain and the sensitivity are given
+    result = run_cli("fit-temperature", datasets_dir() / "thermal" / "sweep.csv", "--out", tmp_path / "u",
+                     "--no-report", "--amp-gain", "100", "--sensitivity-uv-per-v-per-unit", "ft=2.0")
+    ch0 = next(c for c in json.loads((tmp_path / "u" / "result.json").read_text())["channels"]
+               if (c["sensor"], c["channel"]) == ("ft", "ch0"))
+    counts_per_uv_per_v = 5.0 * 100 * 2**16 / 5.0 / 1e6
+    assert ch0["peak_to_peak_after_series_counts"] == pytest.approx(ch0["peak_to_peak_after_series_uv_per_v"]
+                                                                    * counts_per_uv_per_v)
+    assert ch0["peak_to_peak_after_series_load"] == pytest.approx(ch0["peak_to_peak_after_series_uv_per_v"] / 2.0)

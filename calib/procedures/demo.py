@@ -13,7 +13,7 @@ from . import Outcome
 EXPECTED_FAILURES = {
     "fit-temperature": "On purpose: ft/ch4 cannot be compensated (its gauges' alpha ratio 1.02 is below their "
                        "resistance ratio 1.05) and gauge sg2 of the elbow sensor reads 0.15 C high on the down leg "
-                       "(hysteresis).",
+                       "(hysteresis), which also leaves that bridge bowing about 550 uV/V over the sweep.",
     "check-joints": "On purpose: the elbow has a 0.6 N m stiction band (RMS error above 0.3 N m), and an "
                     "unmodelled 0.12 kg payload on the forearm shows as a 9 % gain error of the shoulder yaw.",
 }

@@ -189,7 +189,7 @@ def _gauge_fits(frame: pd.DataFrame, path: Path, t0_c: float, max_lin: float, ma
     return channels
 
 
-def _checks(results: list[ChannelResult]) -> list[Check]:
+def _checks(results: list[ChannelResult], max_residual_drift_uv_per_v: float) -> list[Check]:
     checks = []
     for result in results:
         label = f"{result.sensor}/{result.channel}"
@@ -209,6 +209,13 @@ def _checks(results: list[ChannelResult]) -> list[Check]:
                                               for s in unsettled) or "every step lasted at least 5 tau"))
         checks.append(Check(f"{label} compensation feasible", 1.0 if result.feasible else 0.0, 1.0, "", result.feasible,
                             result.reason or f"compensate {result.compensated_gauge}", comparison=">="))
+        # what is left over the sweep with the parts to build, not only its slope
+        left = result.peak_to_peak_after_series
+        checks.append(Check(f"{label} residual drift peak-to-peak", left, max_residual_drift_uv_per_v, "uV/V",
+                            bool(left <= max_residual_drift_uv_per_v),
+                            f"bridge output over {result.temperature_c.min():g}..{result.temperature_c.max():g} C with "
+                            f"{result.built}: {left:.4g} uV/V (before {result.peak_to_peak_before:.4g}); slope "
+                            f"{result.drift_after_series:.3g} uV/V/C"))
     return checks
 
 
@@ -220,6 +227,7 @@ def run_fit_temperature(
     t0_c: float = 20.0,
     max_linearity_c: float = 0.1,
     max_hysteresis_c: float = 0.1,
+    max_residual_drift_uv_per_v: float = 500.0,
     spec: CompensationSpec = CompensationSpec(),
     sensitivities: list[str] = (),
     write_report: bool = True,
@@ -238,6 +246,8 @@ def run_fit_temperature(
             raise OptionError(f"--{name} must be a positive number up to {high}, not {value}")
     if spec.amp_gain is not None and not (np.isfinite(spec.amp_gain) and 0 < spec.amp_gain <= 1e6):
         raise OptionError("--amp-gain must be a positive number up to 1e6")
+    if not (np.isfinite(max_residual_drift_uv_per_v) and max_residual_drift_uv_per_v > 0):
+        raise OptionError("--max-residual-drift-uv-per-v must be a positive number")
     if not (np.isfinite(t0_c) and -100 <= t0_c <= 200):
         raise OptionError(f"--t0 must be a temperature between -100 and 200 C, not {t0_c}")
     if not 1 <= spec.monte_carlo_draws <= 1_000_000:
@@ -260,12 +270,13 @@ def run_fit_temperature(
     for (sensor, channel), (upper, lower) in channels.items():
         sensitivity = sensitivity_map.get((sensor, channel), sensitivity_map.get((sensor, None)))
         results.append(compensate_channel(sensor, channel, upper, lower, spec, sensitivity))
-    checks = _checks(results)
+    checks = _checks(results, max_residual_drift_uv_per_v)
     code = exit_code(checks)
 
     inputs = [describe_input(sweep_path)]
     parameters = {
         "t0_c": t0_c, "max_linearity_c": max_linearity_c, "max_hysteresis_c": max_hysteresis_c,
+        "max_residual_drift_uv_per_v": max_residual_drift_uv_per_v,
         "topology": spec.topology, "objective": spec.objective, "series": spec.series,
         "tolerance_pct": spec.tolerance_pct, "monte_carlo_draws": spec.monte_carlo_draws, "seed": spec.seed,
         "excitation_v": spec.excitation_v, "amp_gain": spec.amp_gain, "adc_bits": spec.adc_bits,
