@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
-import matplotlib
 import numpy as np
 from matplotlib.figure import Figure as MplFigure
 
@@ -21,9 +20,13 @@ from . import AXES, AXIS_UNITS, CHANNELS, __version__
 from .checks import Check
 from .io import InputFile, write_bytes_atomic, write_text_atomic
 
-# User text (case, sensor and gauge names) is drawn literally, never parsed as mathtext:
-# a case named "$\\frac{a}$" must not crash the report.
-matplotlib.rcParams["text.parse_math"] = False
+
+
+def _literal(text: object) -> str:
+    """User text (case, sensor, gauge, payload names) as matplotlib draws it literally:
+    every "$" escaped, so a case named "$\\frac{a}$" is shown, never parsed as mathtext
+    (which would crash the report)."""
+    return str(text).replace("$", r"\$")
 
 DPI = 110
 PNG_METADATA = {"Software": None}  # no version string: same input, same bytes
@@ -164,7 +167,7 @@ def ft_figures(
         limit = float(np.abs(residual[:, k]).max()) * 1.15 or 1.0
         zoom.set_ylim(-limit, limit)
     for ax in axes[-1]:
-        ax.set_xticks(x[::tick_step], [cases[i] for i in x[::tick_step]], rotation=90, fontsize=7)
+        ax.set_xticks(x[::tick_step], [_literal(cases[i]) for i in x[::tick_step]], rotation=90, fontsize=7)
         ax.set_xlabel("load case")
     axes[0, 0].legend(fontsize=8, loc="best")
     figure.suptitle("Applied load per case and component, with the fit residual stacked on it")
@@ -185,7 +188,7 @@ def ft_figures(
         unit = AXIS_UNITS[k]
         ax.set_ylabel(f"{AXES[k]} residual² [{unit}²]" if unit == "N" else f"{AXES[k]} residual² [(N m)²]")
     for ax in axes[-1]:
-        ax.set_xticks(x[::tick_step], [cases[i] for i in x[::tick_step]], rotation=90, fontsize=7)
+        ax.set_xticks(x[::tick_step], [_literal(cases[i]) for i in x[::tick_step]], rotation=90, fontsize=7)
         ax.set_xlabel("load case")
     axes[0, 0].legend(fontsize=8)
     figure.suptitle("Residual quadratic error per case and component")
@@ -252,11 +255,11 @@ def thermal_channel_figure(result, out_dir: Path) -> FigureRef:
     grid = np.linspace(result.temperature_c.min(), result.temperature_c.max(), 50)
     for gauge, color in zip(result.gauges, (LOO_COLOR, RESIDUAL_COLOR)):
         up = gauge.leg == "up"
-        ax_r.plot(gauge.temperature_c[up], gauge.resistance_ohm[up], "^", color=color, label=f"{gauge.name} up")
+        ax_r.plot(gauge.temperature_c[up], gauge.resistance_ohm[up], "^", color=color, label=_literal(f"{gauge.name} up"))
         ax_r.plot(gauge.temperature_c[~up], gauge.resistance_ohm[~up], "v", color=color, mfc="none",
-                  label=f"{gauge.name} down")
+                  label=_literal(f"{gauge.name} down"))
         ax_r.plot(grid, gauge.resistance_at(grid), "-", color=color, linewidth=0.8,
-                  label=f"{gauge.name} fit, alpha {gauge.alpha_per_c * 100:.3g} %/C")
+                  label=_literal(f"{gauge.name} fit, alpha {gauge.alpha_per_c * 100:.3g} %/C"))
     ax_r.set_xlabel("temperature [C]")
     ax_r.set_ylabel("gauge resistance [ohm]")
     ax_r.set_title("Gauges: measured (up/down legs) and linear fits", fontsize=9)
@@ -282,8 +285,8 @@ def thermal_channel_figure(result, out_dir: Path) -> FigureRef:
     ax_mc.set_title(f"{len(result.monte_carlo_drift)} draws within +-{result.spec.tolerance_pct:g} %", fontsize=9)
     ax_mc.legend(fontsize=7)
     verdict = "" if result.feasible else f" (requested objective infeasible; shown: {result.built})"
-    figure.suptitle(f"{result.sensor} / {result.channel}: compensate {result.compensated_gauge} "
-                    f"({result.spec.topology}, objective {result.spec.objective}){verdict}")
+    figure.suptitle(_literal(f"{result.sensor} / {result.channel}: compensate {result.compensated_gauge} "
+                             f"({result.spec.topology}, objective {result.spec.objective}){verdict}"))
     name = f"thermal_{_safe_filename(result.sensor)}_{_safe_filename(result.channel)}.png"
     return save_figure(
         figure, out_dir, name, f"{result.sensor} / {result.channel}",
@@ -295,8 +298,38 @@ def thermal_channel_figure(result, out_dir: Path) -> FigureRef:
     )
 
 
+def thermal_overview_figure(results, limit_uv_per_v: float | None, out_dir: Path) -> FigureRef:
+    """Every channel's peak-to-peak bridge output over the sweep, before and after."""
+    figure = _new_figure(10, 4.8, left=0.09, right=0.98, bottom=0.3, top=0.88)
+    ax = figure.subplots()
+    x = np.arange(len(results))
+    width = 0.27
+    series = [("uncompensated", [r.peak_to_peak_before for r in results], LOAD_COLOR),
+              ("fitted resistors", [r.peak_to_peak_after for r in results], LOO_COLOR),
+              ("standard parts (what to build)", [r.peak_to_peak_after_series for r in results], RESIDUAL_COLOR)]
+    for k, (label, values, color) in enumerate(series):
+        ax.bar(x + (k - 1) * width, values, width=width, color=color, label=label)
+    if limit_uv_per_v:
+        ax.axhline(limit_uv_per_v, color="black", linestyle="--", linewidth=0.8,
+                   label=f"limit {limit_uv_per_v:g} uV/V (standard parts)")
+    ax.set_yscale("log")
+    ax.set_xticks(x, [_literal(f"{r.sensor}/{r.channel}") for r in results], rotation=35, ha="right", fontsize=8)
+    ax.set_xlabel("sensor/channel")
+    ax.set_ylabel("peak-to-peak output over the sweep [uV/V]")
+    ax.set_title("Peak-to-peak drift of every channel before and after compensation")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.42), ncol=4, frameon=False)
+    return save_figure(
+        figure, out_dir, "thermal_overview.png", "Drift of every channel",
+        "Peak-to-peak of each half bridge's output over the swept temperatures (log scale): grey uncompensated, "
+        "blue with the fitted resistors, red with the standard parts to build. A red bar above the dashed limit "
+        "is a channel whose compensation leaves too much drift, whatever its slope says; a red bar as tall as the "
+        "grey one is a channel left uncompensated.",
+    )
+
+
 def thermal_report(results, checks, inputs, parameters, out_dir: Path, passed: bool) -> Path:
-    figures = [thermal_channel_figure(result, out_dir) for result in results]
+    figures = [thermal_overview_figure(results, parameters.get("max_residual_drift_uv_per_v"), out_dir)]
+    figures += [thermal_channel_figure(result, out_dir) for result in results]
     channel_rows, gauge_rows, step_rows = [], [], []
     for r in results:
         channel_rows.append([f"{r.sensor}/{r.channel}", r.compensated_gauge, r.feasible, r.built, r.rs_ohm, r.rp_ohm,
@@ -484,7 +517,7 @@ def insitu_report(expected, predictions, held, payload, time_s, lambda_curve, la
         for index, label in enumerate(labels):
             rows_label = keep[np.asarray(payload)[keep] == label]
             ax.plot(expected[rows_label, a], expected[rows_label, b], ".", markersize=2,
-                    color=palette[index % len(palette)], label=str(label))
+                    color=palette[index % len(palette)], label=_literal(label))
         ax.set_xlabel(f"{AXES[a]} [N]")
         ax.set_ylabel(f"{AXES[b]} [N]")
         ax.set_aspect("equal", adjustable="datalim")
