@@ -78,7 +78,7 @@ def test_simulated_sweep_shows_the_infeasible_channel_and_the_hysteretic_gauge(r
     mantissa = bom.value_ohm / 10 ** np.floor(np.log10(bom.value_ohm))
     assert all(np.isclose(m, e96).any() for m in mantissa)
     html = (tmp_path / "out" / "report.html").read_text()
-    assert html.count("data:image/png;base64,") == 9 and "cannot be compensated" in html
+    assert html.count("data:image/png;base64,") == 10 and "cannot be compensated" in html  # overview + 9 channels
     assert (tmp_path / "out" / "thermal_ft_ch4.png").is_file()
 
 
