@@ -145,37 +145,50 @@ def ft_figures(
     matrix: np.ndarray,
     noise_counts: np.ndarray,
     out_dir: Path,
+    prior_matrix: np.ndarray | None = None,
 ) -> list[FigureRef]:
-    """The figures of an FT calibration report (thesis figures 5.6 and 5.7, C, noise)."""
+    """The figures of an FT calibration report (thesis figures 5.6 and 5.7, C, noise,
+    and the change from the prior matrix when there is one)."""
     x = np.arange(len(cases))
     tick_step = max(1, len(cases) // 24)
     refs = []
 
-    figure = _new_figure(11, 7.5, right=0.93, wspace=0.35)
+    figure = _new_figure(11, 8, right=0.93, wspace=0.35, bottom=0.14, top=0.91)
     axes = figure.subplots(3, 2, sharex=True)
     for k, ax in enumerate(axes.T.ravel()):
+        largest_load = float(np.abs(loads[:, k]).max()) or 1.0
+        largest_residual = float(np.abs(residual[:, k]).max())
+        # the residual is stacked magnified by a power of ten (its largest at about 10 % of the
+        # largest load) so that the segment is visible; the factor is in the title
+        factor = 10.0 ** max(0, np.floor(np.log10(0.1 * largest_load / largest_residual))) if largest_residual else 1.0
         ax.bar(x, loads[:, k], color=LOAD_COLOR, label="applied load")
-        ax.bar(x, residual[:, k], bottom=loads[:, k], color=RESIDUAL_COLOR, label="residual (stacked)")
+        ax.bar(x, residual[:, k] * factor, bottom=loads[:, k], color=RESIDUAL_COLOR,
+               label="residual, magnified (stacked)")
         ax.set_ylabel(f"{AXES[k]} [{AXIS_UNITS[k]}]")
-        ax.set_title(f"{AXES[k]}: max |residual| {np.abs(residual[:, k]).max():.3g} {AXIS_UNITS[k]}", fontsize=9)
+        ax.set_title(f"{AXES[k]}: max |residual| {largest_residual:.3g} {AXIS_UNITS[k]} (stacked x{factor:.0e})",
+                     fontsize=9)
         ax.axhline(0, color="black", linewidth=0.5)
-        ax.margins(y=0.08)
+        ax.set_ylim(-1.25 * largest_load, 1.25 * largest_load)
         zoom = ax.twinx()
-        zoom.plot(x, residual[:, k], "_", color=RESIDUAL_COLOR, markersize=9, markeredgewidth=2, label="residual (right axis)")
-        zoom.set_ylabel(f"residual [{AXIS_UNITS[k]}]", color=RESIDUAL_COLOR, fontsize=8)
-        zoom.tick_params(axis="y", labelcolor=RESIDUAL_COLOR, labelsize=7)
-        limit = float(np.abs(residual[:, k]).max()) * 1.15 or 1.0
+        zoom.plot(x, residual[:, k], "_", color="black", markersize=9, markeredgewidth=1.5,
+                  label="residual, true scale (right axis)")
+        zoom.set_ylabel(f"residual [{AXIS_UNITS[k]}]", fontsize=8)
+        zoom.tick_params(axis="y", labelsize=7)
+        limit = largest_residual * 1.15 or 1.0
         zoom.set_ylim(-limit, limit)
     for ax in axes[-1]:
         ax.set_xticks(x[::tick_step], [_literal(cases[i]) for i in x[::tick_step]], rotation=90, fontsize=7)
         ax.set_xlabel("load case")
-    axes[0, 0].legend(fontsize=8, loc="best")
+    handles = axes[0, 0].get_legend_handles_labels()
+    twin_handles = zoom.get_legend_handles_labels()
+    figure.legend(handles[0] + twin_handles[0], handles[1] + twin_handles[1], loc="lower center", ncol=3, fontsize=8,
+                  frameon=False)
     figure.suptitle("Applied load per case and component, with the fit residual stacked on it")
     refs.append(save_figure(
         figure, out_dir, "loads_residuals.png", "Applied loads and residuals",
         "Grey bars are the applied loads, red segments the residual C v - F stacked on top (as in the "
-        "thesis's figure 5.6); the red dashes repeat the residual on its own scale (right axis). A good "
-        "calibration shows no visible red segment on the bars; one case whose dash stands far from the "
+        "thesis's figure 5.6), magnified by the power of ten in each title so that they show; the black dashes "
+        "are the residual at its true scale (right axis). One case whose segment or dash stands far from the "
         "others points at a wrong weight or lever arm, or a slipped hook.",
     ))
 
@@ -237,6 +250,30 @@ def ft_figures(
         "16-bit ADC (16 - log2 of the noise). The thesis saw 2-3 noise bits (about 13 effective bits); one "
         "channel far noisier than the rest points at a loose connector or a damaged gauge.",
     ))
+    if prior_matrix is not None:
+        figure = _new_figure(8, 5.5, left=0.2, right=0.95, bottom=0.12, top=0.9)
+        ax = figure.subplots()
+        scale = np.abs(prior_matrix).max(axis=1, keepdims=True)
+        scale = np.where(scale > 0, scale, 1.0)
+        change = (matrix - prior_matrix) / scale * 100
+        bound = float(np.abs(change).max()) or 1.0
+        image = ax.imshow(change, cmap="RdBu_r", vmin=-bound, vmax=bound)
+        for i in range(6):
+            for j in range(6):
+                ax.text(j, i, f"{change[i, j]:.2g}", ha="center", va="center", fontsize=8,
+                        color="white" if abs(change[i, j]) > 0.6 * bound else "black")
+        ax.set_xticks(range(6), CHANNELS)
+        ax.set_yticks(range(6), [f"{a} [{u}/count]" for a, u in zip(AXES, AXIS_UNITS)])
+        ax.set_xlabel("raw ADC channel")
+        ax.set_ylabel("wrench component")
+        figure.colorbar(image, ax=ax, label="(new - prior) / max_j |prior_ij| [%]")
+        ax.set_title("Change of the matrix from the prior, % of each row's largest prior entry")
+        refs.append(save_figure(
+            figure, out_dir, "matrix_vs_prior.png", "New matrix against the prior",
+            "Each cell is the change of C_ij from the prior file, in % of that row's largest prior entry. A sensor "
+            "recalibrated on the bench typically moves by a few %; one cell or one row far from the rest points at "
+            "a damaged gauge, swapped channels, or a prior of another sensor.",
+        ))
     return refs
 
 

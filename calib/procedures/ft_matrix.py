@@ -336,7 +336,7 @@ def run_ft_matrix(
 
     output_names = ["result.json", "calibration_matrix.csv", "residuals.csv", *outputs_firmware.names()]
     if write_report:
-        output_names += ["report.html", *FT_FIGURES]
+        output_names += ["report.html", *FT_FIGURES, *([PRIOR_FIGURE] if prior is not None else [])]
     matrix_frame = pd.DataFrame(fit.matrix, columns=list(CHANNELS))
     matrix_frame.insert(0, "component", list(AXES))
     write_csv_atomic(out_dir / "calibration_matrix.csv", matrix_frame)
@@ -371,6 +371,7 @@ def run_ft_matrix(
 
 
 FT_FIGURES = ("loads_residuals.png", "residual_squared.png", "matrix_heatmap.png", "noise.png")
+PRIOR_FIGURE = "matrix_vs_prior.png"
 
 
 def _summary_lines(fit: FTFit, firmware: FirmwareMatrix, quantization_rms, checks, out_dir, outputs_firmware,
@@ -406,7 +407,8 @@ def _write_report(fit, means, firmware, checks, quantization_rms, prior_summary,
     grouped = means.grouped
 
     figures = ft_figures(fit.cases, fit.loads, fit.residual, fit.loo_residual, fit.matrix,
-                         means.pooled_noise_counts, out_dir)
+                         means.pooled_noise_counts, out_dir,
+                         prior_matrix=None if prior_summary is None else np.array(prior_summary["matrix"]))
     axis_rows = []
     pct = fit.percent_of_range(fit.residual_rms)
     loo_pct = fit.percent_of_range(fit.loo_rms)
@@ -462,6 +464,10 @@ def _write_report(fit, means, firmware, checks, quantization_rms, prior_summary,
               [[case, *([case_groups[i]] if grouped else []), *fit.residual[i], fit.weights[i], fit.leverage[i]]
                for i, case in enumerate(fit.cases)],
               "Weight: the case's least-squares weight (it multiplies its squared error)."),
+        Table("Residual per case, % of each component's range", ["case", *[f"{a} [%]" for a in AXES]],
+              [[case, *fit.percent_of_range(fit.residual[i])] for i, case in enumerate(fit.cases)],
+              "The residual of each case as a share of the component's applied range (the pass limits are on "
+              "the RMS of these)."),
         Table("Samples per case: noise and effective resolution",
               ["case", "samples", *[f"{ch} std [counts]" for ch in CHANNELS], "worst effective bits"],
               [[case, int(means.n_samples[k]), *means.std_counts[k], float(np.nanmin(effective[k])) if np.isfinite(effective[k]).any() else None]
