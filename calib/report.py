@@ -9,6 +9,7 @@ names and checksums, the parameters and the tool's version.
 from __future__ import annotations
 
 import base64
+import contextvars
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -102,6 +103,10 @@ def _format_cell(value: Any) -> str:
     return str(value)
 
 
+# Set by `calib demo` while it runs: each report then links back to the index.
+INDEX_LINK: contextvars.ContextVar[str | None] = contextvars.ContextVar("calib_index_link", default=None)
+
+
 def render_report(doc: ReportDoc, out_dir: Path, filename: str = "report.html") -> Path:
     """Render `doc` as one self-contained HTML file in `out_dir`."""
     from jinja2 import Environment, PackageLoader
@@ -112,7 +117,7 @@ def render_report(doc: ReportDoc, out_dir: Path, filename: str = "report.html") 
     for figure in doc.figures:
         data = (Path(out_dir) / figure.filename).read_bytes()
         images[figure.filename] = base64.b64encode(data).decode("ascii")
-    html = environment.get_template("report.html.j2").render(doc=doc, images=images)
+    html = environment.get_template("report.html.j2").render(doc=doc, images=images, index_link=INDEX_LINK.get())
     return write_text_atomic(Path(out_dir) / filename, html)
 
 

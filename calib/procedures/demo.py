@@ -53,19 +53,25 @@ def run_demo(out_dir: Path = Path("reports"), progress: Callable[[str], None] | 
     loads_path = out_dir / "truss" / "loads.csv"
     run_truss_loads(data / "ft" / "truss_icub_v3.yaml", loads_path)  # writes the file
     say(f"truss-loads: wrote {loads_path} from truss_icub_v3.yaml")
+    from ..report import INDEX_LINK
+
     entries = []
-    for name, step in steps:
-        outcome = step()
-        expected = "" if outcome.passed else EXPECTED_FAILURES.get(name, "")
-        say(f"{name}: {'PASS' if outcome.passed else 'FAIL'}: {outcome.summary}"
-            + (" (on purpose, see index.html)" if expected else ""))
-        entries.append(IndexEntry(
-            title=outcome.title or name,
-            href=str(outcome.report.relative_to(out_dir)) if outcome.report else "",
-            passed=outcome.passed,
-            summary=outcome.summary,
-            note=expected,
-        ))
+    token = INDEX_LINK.set("../index.html")  # every report of the demo links back to index.html
+    try:
+        for name, step in steps:
+            outcome = step()
+            expected = "" if outcome.passed else EXPECTED_FAILURES.get(name, "")
+            say(f"{name}: {'PASS' if outcome.passed else 'FAIL'}: {outcome.summary}"
+                + (" (on purpose, see index.html)" if expected else ""))
+            entries.append(IndexEntry(
+                title=outcome.title or name,
+                href=str(outcome.report.relative_to(out_dir)) if outcome.report else "",
+                passed=outcome.passed,
+                summary=outcome.summary,
+                note=expected,
+            ))
+    finally:
+        INDEX_LINK.reset(token)
     index = render_index(entries, out_dir / "index.html")
     say(f"wrote {index}")
     return Outcome(exit_code=0, lines=tuple(lines), out_dir=out_dir, report=index)
