@@ -131,6 +131,9 @@ def read_analog(path: Path, columns: int = 6) -> Stream:
         except (ValueError, pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError):
             table = None
     if table is not None and table.shape[1] in (width, width + 1) and np.isfinite(table).all():
+        if table.shape[1] == width + 1 and not np.all(np.abs(table[:, 2] - table[:, 1]) < 3600):
+            raise _parse_error(path, 1, f"{width + 1} values per line, and the third is not a sender time "
+                                        f"(yarpdatadumper --txTime): expected sequence, time and {columns} readings")
         # yarpdatadumper --txTime adds the sender's time after the receive time: one more column
         return Stream(path=path, time_s=table[:, 1], values=table[:, table.shape[1] - columns:])
     first = None

@@ -355,3 +355,14 @@ def test_a_real_style_wholebodydynamics_configuration_is_read(tmp_path):
     np.testing.assert_array_equal(calibration.matrix, matrix)
     np.testing.assert_array_equal(calibration.offset, np.zeros(6))
     assert calibration.t0_c == 25.0 and calibration.temperature_coefficients.tolist() == [1, 2, 3, 4, 5, 6]
+
+
+def test_an_extra_reading_is_not_taken_for_a_sender_time(tmp_path):
+    """Seven readings per line (a port that adds one) must not be read as --txTime lines."""
+    from calib.dumper import read_analog
+    from calib.errors import InputFileError
+
+    path = tmp_path / "data.log"
+    path.write_text("".join(f"{k} {1457614036 + 0.01 * k:.6f} 1 2 3 4 5 6 7\n" for k in range(20)))
+    with pytest.raises(InputFileError, match="not a sender time"):
+        read_analog(path)
