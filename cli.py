@@ -372,6 +372,9 @@ def firmware_compare(
 def main() -> None:
     """Run the app: usage errors are one line (exit 2). The console script is
     calib._entry:main, which also turns SIGINT/SIGTERM at any moment into exit 130."""
+    import calib.procedures
+
+    calib.procedures.COMMAND_LINE = ("calib", *sys.argv[1:])
     try:
         code = app(prog_name="calib", standalone_mode=False)
     except KeyboardInterrupt:

@@ -59,3 +59,16 @@ def test_check_joints_result_has_no_duplicated_keys(demo):
     document = json.loads((demo / "check-joints" / "result.json").read_text())
     assert "model" not in document and "side" not in document
     assert document["parameters"]["gravity_m_per_s2"] == [0.0, 0.0, -9.81]
+
+
+def test_a_result_records_the_command_line_that_made_it(tmp_path):
+    from helpers import run_console_script
+
+    from calib.resources import datasets_dir
+
+    sweeps = str(datasets_dir() / "joints" / "sweeps.csv")
+    done = run_console_script("check-joints", sweeps, "--out", "out", "--no-report", cwd=tmp_path)
+    assert done.returncode == 1, done.stderr  # the shipped sweeps fail on purpose
+    document = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert document["command_line"] == ["calib", "check-joints", sweeps, "--out", "out", "--no-report"]
+    _validate(document)

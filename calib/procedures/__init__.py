@@ -10,6 +10,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+# The command line of the running `calib` process (set by the console entry); every
+# result.json records it, so that a result says how it was made. None in library use.
+COMMAND_LINE: tuple[str, ...] | None = None
+
+
+def command_line() -> list[str] | None:
+    return None if COMMAND_LINE is None else list(COMMAND_LINE)
+
 
 @dataclass(frozen=True)
 class Outcome:

@@ -26,7 +26,7 @@ from ..io import (
     write_text_atomic,
 )
 from ..joints import JointCheck, check_joint
-from . import Outcome, writes_output_folder
+from . import Outcome, command_line, writes_output_folder
 
 SCHEMA = "calib.check-joints/1"
 REQUIRED = ["joint", *[f"q_{j}" for j in MAIN_JOINTS], "tau_measured_nm"]
@@ -230,7 +230,7 @@ def run_check_joints(
     if static is not None:
         parameters.update({"static_speed_deg_s": static_speed_deg_s, "static_min_s": static_min_s,
                            "static_postures": int(len(static.q_deg))})
-    document = {"schema": SCHEMA, "version": __version__,
+    document = {"schema": SCHEMA, "version": __version__, "command_line": command_line(),
                 "inputs": [i.summary() for i in inputs], "parameters": parameters, "pass": code == 0,
                 "joints": [r.summary() for r in results], "checks": [c.summary() for c in checks]}
     write_json_atomic(out_dir / "result.json", document)

@@ -36,7 +36,7 @@ from ..thermal import (
     infer_legs,
     settle_step,
 )
-from . import Outcome, writes_output_folder
+from . import Outcome, command_line, writes_output_folder
 
 SCHEMA = "calib.fit-temperature/1"
 REQUIRED = ["sensor", "channel", "gauge", "temperature_c", "resistance_ohm"]
@@ -292,7 +292,8 @@ def run_fit_temperature(
             summary["steps"] = steps
         channel_summaries.append(summary)
     document = {
-        "schema": SCHEMA, "version": __version__, "inputs": [i.summary() for i in inputs], "parameters": parameters,
+        "schema": SCHEMA, "version": __version__, "command_line": command_line(),
+        "inputs": [i.summary() for i in inputs], "parameters": parameters,
         "pass": code == 0, "channels": channel_summaries, "checks": [c.summary() for c in checks],
     }
     write_csv_atomic(out_dir / "resistors.csv", bill_of_materials(results))

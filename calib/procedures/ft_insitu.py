@@ -36,7 +36,7 @@ from ..io import (
 )
 from ..wbd import SECONDARY as SECONDARY_GROUP
 from ..wbd import SecondaryCalibration, format_secondary
-from . import Outcome, writes_output_folder
+from . import Outcome, command_line, writes_output_folder
 
 SCHEMA = "calib.ft-insitu/1"
 NO_PAYLOAD = "none"
@@ -404,7 +404,8 @@ def run_ft_insitu(
                            "the fixed frame: the weight of the free side, sensor frame, torque about its origin",
     }
     document = {
-        "schema": SCHEMA, "version": __version__, "inputs": [i.summary() for i in inputs], "parameters": parameters,
+        "schema": SCHEMA, "version": __version__, "command_line": command_line(),
+        "inputs": [i.summary() for i in inputs], "parameters": parameters,
         "pass": code == 0, "n_rows": n, "n_train": int(train.sum()), "n_holdout": int(held.sum()),
         "n_recordings": int(recording.max() + 1) if n else 0,
         "dropped": dict(log.dropped),

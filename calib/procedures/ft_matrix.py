@@ -49,7 +49,7 @@ from ..io import (
 from ..resources import datasets_dir
 from ..truss import TrussLoads, load_truss
 from ..workbench import read_archive, saturation_error
-from . import Outcome, writes_output_folder
+from . import Outcome, command_line, writes_output_folder
 
 SCHEMA = "calib.ft-matrix/1"
 
@@ -296,6 +296,7 @@ def run_ft_matrix(
     result = {
         "schema": SCHEMA,
         "version": __version__,
+        "command_line": command_line(),
         "inputs": [item.summary() for item in input_files],
         "parameters": parameters,
         "pass": code == 0,
