@@ -284,26 +284,40 @@ def write_text_atomic(path: Path, text: str, newline: str = "\n") -> Path:
 CSV_CHUNK_ROWS = 65536
 
 
-def write_csv_chunks(path: Path, chunks: Iterable[pd.DataFrame]) -> Path:
-    """Stream data frames with identical columns into one CSV file, atomically.
-
-    Arrow's CSV writer (about 10x pandas' on numeric tables): floats in their shortest
-    round-trip form, text quoted, empty fields for missing values, booleans true/false.
-    Memory stays at one chunk, whatever the table's length.
-    """
+def _write_csv(handle: BinaryIO, chunks: Iterable[pd.DataFrame]) -> None:
+    """The one CSV style of every file calib writes: Arrow's CSV writer (about 10x pandas'
+    on numeric tables), floats in their shortest round-trip form, no -0.0, text quoted
+    when needed, empty fields for missing values, booleans true/false, LF line ends, text
+    cells neutralised against formula injection."""
     import pyarrow as pa
     import pyarrow.csv as pa_csv
 
     options = pa_csv.WriteOptions(quoting_style="needed")
+    writer = None
+    for chunk in chunks:
+        table = pa.Table.from_pandas(_without_negative_zero(neutralise_text_cells(chunk)), preserve_index=False)
+        if writer is None:
+            writer = pa_csv.CSVWriter(handle, table.schema, write_options=options)
+        writer.write_table(table)
+    if writer is not None:
+        writer.close()
+
+
+def _without_negative_zero(frame: pd.DataFrame) -> pd.DataFrame:
+    floats = [name for name in frame.columns if pd.api.types.is_float_dtype(frame[name])]
+    if not floats:
+        return frame
+    frame = frame.copy()
+    for name in floats:
+        frame[name] = frame[name] + 0.0  # -0.0 + 0.0 is 0.0; NaN stays NaN
+    return frame
+
+
+def write_csv_chunks(path: Path, chunks: Iterable[pd.DataFrame]) -> Path:
+    """Stream data frames with identical columns into one CSV file, atomically; memory
+    stays at one chunk, whatever the table's length (see :func:`_write_csv`)."""
     with atomic_output(path) as handle:
-        writer = None
-        for chunk in chunks:
-            table = pa.Table.from_pandas(neutralise_text_cells(chunk), preserve_index=False)
-            if writer is None:
-                writer = pa_csv.CSVWriter(handle, table.schema, write_options=options)
-            writer.write_table(table)
-        if writer is not None:
-            writer.close()
+        _write_csv(handle, chunks)
     return Path(path)
 
 
@@ -341,8 +355,12 @@ def neutralise_text_cells(frame: pd.DataFrame) -> pd.DataFrame:
 
 
 def csv_text(frame: pd.DataFrame) -> str:
-    """A frame as CSV text (LF), text cells neutralised against formula injection."""
-    return neutralise_text_cells(frame).to_csv(index=False, lineterminator="\n")
+    """A frame as CSV text in the one style of :func:`_write_csv`."""
+    import io
+
+    buffer = io.BytesIO()
+    _write_csv(buffer, [frame])
+    return buffer.getvalue().decode("utf-8")
 
 
 def write_csv_atomic(path: Path, frame: pd.DataFrame) -> Path:
