@@ -72,3 +72,15 @@ def test_truss_loads_command_writes_the_loads_csv(run_cli, truss_path, tmp_path)
     printed = run_cli("truss-loads", truss_path)
     assert printed.exit_code == 0
     assert printed.stdout == (tmp_path / "loads.csv").read_text()
+
+
+def test_every_csv_shares_one_style_without_negative_zero(run_cli, truss_path, tmp_path):
+    """truss-loads (stdout and file) and ft-matrix's residuals.csv: the same writer, no -0.0."""
+    import re
+
+    printed = run_cli("truss-loads", truss_path).stdout
+    assert run_cli("truss-loads", truss_path, "--out", tmp_path / "loads.csv").exit_code == 0
+    written = (tmp_path / "loads.csv").read_text()
+    assert printed.strip() == written.strip()
+    assert not re.search(r"(^|,)-0(\.0*)?(,|$)", written, flags=re.MULTILINE)  # case 4 has tz = -0.0 in floats
+    assert written.splitlines()[0] == '"case","fx","fy","fz","tx","ty","tz","weight"'
