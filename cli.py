@@ -42,6 +42,20 @@ def _terminal(text: str) -> str:
     return "".join(c if c.isprintable() or c in "\t\n" else c.encode("unicode_escape").decode("ascii") for c in str(text))
 
 
+def _working():
+    """A spinner with the elapsed time on a terminal while a command works (steps take
+    seconds: model loading, fits, figures); nothing when stderr is not a terminal or
+    with --quiet."""
+    import contextlib
+
+    if _QUIET or not sys.stderr.isatty():
+        return contextlib.nullcontext()
+    from rich.console import Console
+
+    command = " ".join(sys.argv[1:3]) if len(sys.argv) > 1 else ""
+    return Console(stderr=True).status(f"calib {command}: working ...", spinner="dots")
+
+
 def _run(action: Callable[[], object]) -> None:
     """Call a procedure, print its lines, exit with its code.
 
@@ -50,7 +64,8 @@ def _run(action: Callable[[], object]) -> None:
     file with the traceback, exit 3 (never 1, which means "a check failed").
     """
     try:
-        outcome = action()
+        with _working():
+            outcome = action()
     except CalibError as error:
         typer.echo(f"calib: error: {_terminal(error)}", err=True)
         raise typer.Exit(2) from None
