@@ -457,8 +457,7 @@ def joint_figure(result, out_dir: Path) -> FigureRef:
                    alpha=0.12, linewidth=0)
     bottom.set_xlabel(f"{result.name} angle [deg]")
     bottom.set_ylabel("measured - model [N m]")
-    figure.suptitle(f"{result.name}: sensor against the model's gravity torque "
-                    f"(RMS {'within' if result.passed else 'ABOVE'} its limit; the gain check is in the table)")
+    figure.suptitle(f"{result.name}: sensor against the model (RMS {'within' if result.passed else 'ABOVE'} its limit)")
     return save_figure(
         figure, out_dir, f"joint_{_safe_filename(result.name)}.png", f"{result.name}",
         "Top: the sensor's reading and the gravity torque the model predicts at each static posture (as the "
@@ -470,16 +469,26 @@ def joint_figure(result, out_dir: Path) -> FigureRef:
     )
 
 
-def joints_report(results, checks, inputs, parameters, out_dir: Path, passed: bool) -> Path:
+def joints_report(results, checks, inputs, parameters, out_dir: Path, passed: bool,
+                  held_postures: dict[str, dict[str, tuple[float, float]]] | None = None) -> Path:
     figures = [joint_figure(result, out_dir) for result in results]
     rows = [[r.name, r.n, r.rms_error_nm, r.max_abs_error_nm, r.r2, r.gain, r.gain_std, r.offset_nm, r.offset_std_nm,
              r.rms_after_correction_nm, r.hysteresis_nm, "pass" if r.passed else "FAIL"] for r in results]
     tables = [Table("Joints", ["joint", "samples", "RMS error [N m]", "max |error| [N m]", "R²", "gain", "gain std",
                                "offset [N m]", "offset std [N m]", "RMS after gain/offset [N m]", "hysteresis [N m]",
-                               "result"], rows,
+                               "RMS check"], rows,
                     "Error = measured - model. Gain and offset: least squares of measured = gain x model + offset, "
                     "standard errors from the residual scatter. Hysteresis: mean (moving +) - (moving -) reading at "
                     "postures reached both ways, a stiction estimate. Shoulder yaw is read by the FT sensor's tau_z.")]
+    if held_postures:
+        columns = list(next(iter(held_postures.values())))
+        tables.append(Table(
+            "Posture of the other joints during each sweep", ["swept joint", *[f"{j} [deg]" for j in columns]],
+            [[joint, *["swept" if other == joint else (f"{lo:.4g}" if abs(hi - lo) < 1e-9 else f"{lo:.4g} .. {hi:.4g}")
+                       for other, (lo, hi) in values.items()]]
+             for joint, values in held_postures.items()],
+            "The range of every other joint's angle over the swept joint's rows (one value: held still). The "
+            "gravity torque of a joint depends on the posture of the joints beyond it."))
     doc = ReportDoc(
         title="Joint torque sensors against gravity", command="calib check-joints", passed=passed, inputs=inputs,
         parameters=parameters, checks=checks, tables=tables, figures=figures,

@@ -238,7 +238,12 @@ def run_check_joints(
     if write_report:
         from ..report import joints_report
 
-        report = joints_report(results, checks, inputs, parameters, out_dir, code == 0)
+        held = {}
+        for r in results:
+            rows = names == r.name
+            held[r.name] = {other: (float(degrees[rows, k].min()), float(degrees[rows, k].max()))
+                            for k, other in enumerate(arm.joints)}
+        report = joints_report(results, checks, inputs, parameters, out_dir, code == 0, held_postures=held)
     lines = [f"{arm.label} {side} arm, {n_samples} samples"
              + (f" from {len(static.q_deg)} static postures of the dumper log" if static is not None else "")
              + f"; tolerance {tolerance_nm:g} N m RMS",
