@@ -218,12 +218,13 @@ def gravity_command(
     side: str = typer.Option("right", "--side", help="right or left arm."),
     gravity: Optional[str] = typer.Option(None, "--gravity", help="gx,gy,gz in the root frame (m/s^2)."),
     json_output: bool = typer.Option(False, "--json", help="Print JSON (with --q)."),
+    allow_out_of_range: bool = typer.Option(False, "--allow-out-of-range", help="Accept postures outside the URDF joint limits."),
 ) -> None:
     """Gravity torque of every arm joint (N m) for a posture or a file of postures."""
     from calib.procedures.check_joints import run_gravity
 
     _run(lambda: run_gravity(q=q, postures=postures, out=out, model=model, urdf=urdf, side=side, gravity=gravity,
-                             as_json=json_output))
+                             as_json=json_output, allow_out_of_range=allow_out_of_range))
 
 
 @app.command("shoulder-coupling")

@@ -21,7 +21,7 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
-from .errors import InputFileError, OptionError
+from .errors import DataError, InputFileError, OptionError
 
 ARM_JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_prosup", "wrist_pitch", "wrist_yaw")
 MAIN_JOINTS = ARM_JOINTS[:4]
@@ -615,3 +615,28 @@ def load_ft_sensor(
         fixed_joint_id=int(fixed.parentJoint), fixed_rotation=np.asarray(fixed.placement.rotation),
         fixed_translation=np.asarray(fixed.placement.translation),
     )
+
+
+def check_joint_angles(joints: Sequence[str], lower_rad: np.ndarray, upper_rad: np.ndarray, q_rad: np.ndarray,
+                       where: str, row_name=lambda row: f"row {row + 1}", allow_out_of_range: bool = False) -> list[str]:
+    """Refuse angles outside the URDF limits (unless `allow_out_of_range`) and return notes:
+    when every angle is small enough to be radians, say so (angles are in degrees).
+
+    `where` names the input ("sweeps file X", "--q"); `row_name(row)` labels a row.
+    """
+    q_rad = np.atleast_2d(np.asarray(q_rad, dtype=float))
+    notes = []
+    degrees = np.rad2deg(q_rad)
+    if q_rad.size and np.abs(degrees).max() <= np.pi + 1e-9 and np.abs(degrees).max() > 0:
+        notes.append(f"{where}: every angle is within +-3.15, so these look like radians; angles are in degrees")
+    outside = (q_rad < lower_rad - 1e-6) | (q_rad > upper_rad + 1e-6)
+    if outside.any() and not allow_out_of_range:
+        rows, cols = np.nonzero(outside)
+        listed = ", ".join(f"{row_name(int(r))} {joints[c]} = {degrees[r, c]:.2f} deg" for r, c in zip(rows[:4], cols[:4]))
+        more = f" and {len(rows) - 4} more" if len(rows) > 4 else ""
+        limits = "; ".join(f"{joints[c]} {np.rad2deg(lower_rad[c]):.1f}..{np.rad2deg(upper_rad[c]):.1f}"
+                           for c in sorted(set(cols.tolist())))
+        hint = " (they look like radians: angles are in degrees)" if notes else ""
+        raise DataError(f"{where}: posture(s) outside the URDF joint limits: {listed}{more} (limits in deg: "
+                        f"{limits}){hint}; pass --allow-out-of-range to use them")
+    return notes

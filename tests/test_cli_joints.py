@@ -185,3 +185,17 @@ def test_a_gain_error_inside_the_rms_tolerance_fails_the_gain_check(run_cli, tmp
     relaxed = run_cli("check-joints", datasets_dir() / "joints" / "sweeps.csv", "--out", tmp_path / "r",
                       "--no-report", "--max-gain-error", "10", "--tolerance-nm", "0.4")
     assert relaxed.exit_code == 0, relaxed.output
+
+
+def test_gravity_checks_the_angles_against_the_urdf_limits_and_spots_radians(run_cli, tmp_path):
+    refused = run_cli("gravity", "--q", "shoulder_pitch=-300")
+    assert_refused(refused, "outside the URDF joint limits", "shoulder_pitch = -300.00 deg", "--allow-out-of-range")
+    assert run_cli("gravity", "--q", "shoulder_pitch=-300", "--allow-out-of-range").exit_code == 0
+    radians = run_cli("gravity", "--q", "shoulder_pitch=-0.52,shoulder_roll=0.35,shoulder_yaw=0.2")
+    assert radians.exit_code == 0 and "these look like radians; angles are in degrees" in radians.stdout
+    degrees = run_cli("gravity", "--q", "shoulder_pitch=-30,shoulder_roll=20,elbow=45")
+    assert degrees.exit_code == 0 and "radians" not in degrees.stdout
+    postures = tmp_path / "postures.csv"
+    pd.DataFrame({"q_shoulder_pitch": [-30.0, -300.0], "q_elbow": [45.0, 45.0]}).to_csv(postures, index=False)
+    assert_refused(run_cli("gravity", "--postures", postures, "--out", tmp_path / "t.csv"),
+                   "postures file", "row 2 (line 3) shoulder_pitch = -300.00 deg")

@@ -8,7 +8,7 @@ import numpy as np
 
 from .. import __version__
 from ..checks import Check, exit_code, verdict_line
-from ..dynamics import ARM_JOINTS, MAIN_JOINTS, ArmModel, arm_postures_rad, load_arm_from_options
+from ..dynamics import ARM_JOINTS, MAIN_JOINTS, ArmModel, arm_postures_rad, check_joint_angles, load_arm_from_options
 from ..errors import DataError, InputFileError, OptionError
 from ..io import (
     shown,
@@ -51,16 +51,10 @@ def parse_posture(text: str) -> dict[str, float]:
     return posture
 
 
-def out_of_range_rows(arm: ArmModel, q_rad: np.ndarray) -> list[tuple[int, str, float]]:
-    """(row, joint, degrees) for every angle outside the URDF limits (1e-6 rad slack)."""
-    outside = (q_rad < arm.lower_rad - 1e-6) | (q_rad > arm.upper_rad + 1e-6)
-    rows, cols = np.nonzero(outside)
-    return [(int(r), arm.joints[c], float(np.rad2deg(q_rad[r, c]))) for r, c in zip(rows, cols)]
-
-
 def run_gravity(
     *, q: str | None = None, postures: Path | None = None, out: Path | None = None, model: str | None = None,
     urdf: Path | None = None, side: str = "right", gravity: str | None = None, as_json: bool = False,
+    allow_out_of_range: bool = False,
 ) -> Outcome:
     """Gravity torque of every arm joint for one posture (--q) or a file of postures."""
     if (q is None) == (postures is None):
@@ -74,6 +68,9 @@ def run_gravity(
         if missing:
             raise OptionError(f"--q: the model has no joint {arm.full_name(missing[0])}")
         degrees = np.array([[posture.get(j, 0.0) for j in arm.joints]])
+        given = [k for k, j in enumerate(arm.joints) if j in posture]  # the joints left at 0 are not the user's
+        notes = check_joint_angles([arm.joints[k] for k in given], arm.lower_rad[given], arm.upper_rad[given],
+                                   np.deg2rad(degrees[:, given]), "--q", lambda row: "the posture", allow_out_of_range)
         torque = arm.gravity_torques(np.deg2rad(degrees))[0]
         if as_json:
             document = {"model": arm.label, "side": side, "q_deg": {j: float(d) for j, d in zip(arm.joints, degrees[0])},
@@ -81,6 +78,7 @@ def run_gravity(
             return Outcome(exit_code=0, lines=(dumps_json(document).rstrip("\n"),))
         lines = [f"{arm.label} {side} arm, gravity torques (N m):"]
         lines += [f"  {j:<15} q = {d:8.3f} deg   tau = {t:10.5f} N m" for j, d, t in zip(arm.joints, degrees[0], torque)]
+        lines += [f"note: {note}" for note in notes]
         return Outcome(exit_code=0, lines=tuple(lines))
     postures, out = Path(postures), Path(out)
     prepare_output_file(out, [postures])
@@ -99,6 +97,10 @@ def run_gravity(
         for start in range(0, len(frame), CSV_CHUNK_ROWS):
             chunk = frame.iloc[start : start + CSV_CHUNK_ROWS]
             _, q_rad = arm_postures_rad(chunk, postures, "postures", arm)
+            present = [k for k, j in enumerate(arm.joints) if f"q_{j}" in chunk.columns]
+            check_joint_angles([arm.joints[k] for k in present], arm.lower_rad[present], arm.upper_rad[present],
+                               q_rad[:, present], f"postures file {postures}",
+                               lambda row: row_label(postures, start + row), allow_out_of_range)
             torque = arm.gravity_torques(q_rad)
             yield chunk.assign(**{f"tau_{joint}": torque[:, k] for k, joint in enumerate(arm.joints)})
 
@@ -192,14 +194,9 @@ def run_check_joints(
         sweeps_path = Path(sweeps_path)
         frame, names, degrees, q_rad, measured, direction = read_sweeps(sweeps_path, arm)
         n_samples = len(frame)
-    outside = out_of_range_rows(arm, q_rad)
-    if outside and not allow_out_of_range:
-        listed = ", ".join(f"{row_label(sweeps_path, r)} {j} = {d:.2f} deg" for r, j, d in outside[:4])
-        more = f" and {len(outside) - 4} more" if len(outside) > 4 else ""
-        limits = "; ".join(f"{j} {np.rad2deg(lo):.1f}..{np.rad2deg(hi):.1f}"
-                           for j, lo, hi in zip(arm.joints, arm.lower_rad, arm.upper_rad) if j in {o[1] for o in outside})
-        raise DataError(f"sweeps file {sweeps_path}: posture(s) outside the URDF joint limits: {listed}{more} "
-                        f"(limits in deg: {limits}); pass --allow-out-of-range to use them")
+    angle_notes = check_joint_angles(arm.joints, arm.lower_rad, arm.upper_rad, q_rad,
+                                     f"sweeps file {sweeps_path}", lambda row: row_label(sweeps_path, row),
+                                     allow_out_of_range)
     expected_all = arm.gravity_torques(q_rad)
     results: list[JointCheck] = []
     for k, joint in enumerate(arm.joints):
@@ -255,6 +252,7 @@ def run_check_joints(
         lines.append(f"{r.name:<15} {r.n:>4} {r.rms_error_nm:>8.3f} {r.max_abs_error_nm:>8.3f} {r.r2:>7.4f} "
                      f"{r.gain:>7.4f}+-{r.gain_std:<6.4f} {r.offset_nm:>8.3f}+-{r.offset_std_nm:<6.3f} "
                      f"{r.rms_after_correction_nm:>9.3f} {hysteresis:>7}  {'FAIL' if failed_joint[r.name] else 'pass'}")
+    lines.extend(f"note: {note}" for note in angle_notes)
     lines.append(verdict_line(checks))
     lines.append(f"wrote {out_dir / 'result.json'}" + (f", {report}" if report else ""))
     failing = [c.name for c in checks if not c.passed]
