@@ -142,6 +142,26 @@ def render_index(entries: Sequence[IndexEntry], path: Path) -> Path:
 # ft-matrix figures
 
 
+def _matrix_figure(values: np.ndarray, text: list[list[str]], bound: float, row_labels: list[str],
+                   colour_label: str, title: str, top: float) -> MplFigure:
+    """A 6x6 heat map (rows fx..tz, columns ch0..ch5) with each cell's text, coloured
+    symmetrically within +-bound; the cells over 60 % of it get white text."""
+    figure = _new_figure(8, 5.5, left=0.2, right=0.95, bottom=0.12, top=top)
+    ax = figure.subplots()
+    image = ax.imshow(values, cmap="RdBu_r", vmin=-bound, vmax=bound)
+    for i in range(6):
+        for j in range(6):
+            ax.text(j, i, text[i][j], ha="center", va="center", fontsize=8,
+                    color="white" if abs(values[i, j]) > 0.6 * bound else "black")
+    ax.set_xticks(range(6), CHANNELS)
+    ax.set_yticks(range(6), row_labels)
+    ax.set_xlabel("raw ADC channel")
+    ax.set_ylabel("wrench component")
+    figure.colorbar(image, ax=ax, label=colour_label)
+    ax.set_title(title)
+    return figure
+
+
 def ft_figures(
     cases: Sequence[str],
     loads: np.ndarray,
@@ -217,21 +237,12 @@ def ft_figures(
         "cannot predict from the rest: the calibration leans on it, so re-check or repeat it.",
     ))
 
-    figure = _new_figure(8, 5.5, left=0.2, right=0.95, bottom=0.12, top=0.92)
-    ax = figure.subplots()
     row_scale = np.abs(matrix).max(axis=1, keepdims=True)
-    image = ax.imshow(matrix / row_scale, cmap="RdBu_r", vmin=-1, vmax=1)
-    for i in range(6):
-        for j in range(6):
-            dark = abs(matrix[i, j] / row_scale[i, 0]) > 0.6
-            ax.text(j, i, f"{matrix[i, j] * 1e3:.3g}", ha="center", va="center", fontsize=8,
-                    color="white" if dark else "black")
-    ax.set_xticks(range(6), CHANNELS)
-    ax.set_yticks(range(6), [f"{a} [m{u}/count]" for a, u in zip(AXES, AXIS_UNITS)])
-    ax.set_xlabel("raw ADC channel")
-    ax.set_ylabel("wrench component")
-    figure.colorbar(image, ax=ax, label="C_ij / max_j |C_ij| (row-normalised, 1)")
-    ax.set_title("Calibration matrix C (values in mN or mN m per count)")
+    normalised = matrix / row_scale
+    figure = _matrix_figure(normalised, [[f"{matrix[i, j] * 1e3:.3g}" for j in range(6)] for i in range(6)], 1.0,
+                            [f"{a} [m{u}/count]" for a, u in zip(AXES, AXIS_UNITS)],
+                            "C_ij / max_j |C_ij| (row-normalised, 1)",
+                            "Calibration matrix C (values in mN or mN m per count)", top=0.92)
     refs.append(save_figure(
         figure, out_dir, "matrix_heatmap.png", "Calibration matrix",
         "Each cell is C_ij, coloured relative to its row's largest entry. A three-spoke sensor shows two "
@@ -256,23 +267,14 @@ def ft_figures(
         "channel far noisier than the rest points at a loose connector or a damaged gauge.",
     ))
     if prior_matrix is not None:
-        figure = _new_figure(8, 5.5, left=0.2, right=0.95, bottom=0.12, top=0.9)
-        ax = figure.subplots()
         scale = np.abs(prior_matrix).max(axis=1, keepdims=True)
         scale = np.where(scale > 0, scale, 1.0)
         change = (matrix - prior_matrix) / scale * 100
-        bound = float(np.abs(change).max()) or 1.0
-        image = ax.imshow(change, cmap="RdBu_r", vmin=-bound, vmax=bound)
-        for i in range(6):
-            for j in range(6):
-                ax.text(j, i, f"{change[i, j]:.2g}", ha="center", va="center", fontsize=8,
-                        color="white" if abs(change[i, j]) > 0.6 * bound else "black")
-        ax.set_xticks(range(6), CHANNELS)
-        ax.set_yticks(range(6), [f"{a} [{u}/count]" for a, u in zip(AXES, AXIS_UNITS)])
-        ax.set_xlabel("raw ADC channel")
-        ax.set_ylabel("wrench component")
-        figure.colorbar(image, ax=ax, label="(new - prior) / max_j |prior_ij| [%]")
-        ax.set_title("Change of the matrix from the prior, % of each row's largest prior entry")
+        figure = _matrix_figure(change, [[f"{change[i, j]:.2g}" for j in range(6)] for i in range(6)],
+                                float(np.abs(change).max()) or 1.0,
+                                [f"{a} [{u}/count]" for a, u in zip(AXES, AXIS_UNITS)],
+                                "(new - prior) / max_j |prior_ij| [%]",
+                                "Change of the matrix from the prior, % of each row's largest prior entry", top=0.9)
         refs.append(save_figure(
             figure, out_dir, "matrix_vs_prior.png", "New matrix against the prior",
             "Each cell is the change of C_ij from the prior file, in % of that row's largest prior entry. A sensor "
