@@ -72,6 +72,10 @@ def _run(action: Callable[[], object]) -> None:
     except KeyboardInterrupt:
         raise typer.Exit(130) from None  # the one line is printed by main()
     except Exception as error:  # a bug: keep the traceback for the report, show one line
+        from calib._entry import interrupted
+
+        if interrupted():  # the interrupt surfaced as another error inside a C extension
+            raise typer.Exit(130) from None
         import tempfile
         import traceback
 

@@ -17,11 +17,24 @@ def _out_argument(argv: list[str]) -> str | None:
     return None
 
 
+_INTERRUPTED = False
+
+
+def interrupted() -> bool:
+    """Whether SIGINT or SIGTERM arrived. A C extension (matplotlib's Agg) can swallow the
+    KeyboardInterrupt raised inside it and report an unrelated error instead; the CLI
+    asks this before calling such an error a bug."""
+    return _INTERRUPTED
+
+
 def main() -> None:
-    def terminate(signum, frame):
+    def interrupt(signum, frame):
+        global _INTERRUPTED
+        _INTERRUPTED = True
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, terminate)
+    signal.signal(signal.SIGINT, interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
     code = 0
     try:
         from calib.cli import main as run
