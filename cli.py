@@ -17,14 +17,44 @@ import typer
 
 from calib.errors import CalibError
 
-app = typer.Typer(
-    help="Calibrate and validate the strain-gauge sensors of torque-controlled robots (iCub arm).",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-)
-simulate_app = typer.Typer(help="Write synthetic datasets with known ground truth.", no_args_is_help=True)
-firmware_app = typer.Typer(help="Read and compare iCub strain-board calibration files.", no_args_is_help=True)
+class _Command(typer.core.TyperCommand):
+    """A command whose usage line reads `calib truss-loads [OPTIONS] TRUSS`: required
+    arguments bare, optional ones in [brackets] (typer 0.29 writes `{TRUSS}`)."""
+
+    def collect_usage_pieces(self, ctx) -> list[str]:
+        pieces = [self.options_metavar] if self.options_metavar else []
+        for param in self.get_params(ctx):
+            if isinstance(param, typer.core.TyperArgument):
+                name = param.display_name_raw if param.required else f"[{param.display_name_raw}]"
+                pieces.append(name + ("..." if param.nargs != 1 else ""))
+            else:
+                pieces.extend(param.get_usage_pieces(ctx))
+        return pieces
+
+
+class _Group(typer.core.TyperGroup):
+    """A group whose command list gives each command's whole first sentence, wrapped
+    (click cuts it at 45 characters with "...")."""
+
+    def format_commands(self, ctx, formatter) -> None:
+        rows = [(name, command.get_short_help_str(limit=500)) for name in self.list_commands(ctx)
+                if (command := self.get_command(ctx, name)) is not None and not command.hidden]
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+
+def _typer(help_text: str) -> typer.Typer:
+    """One app or sub-app. Help is rendered by the plain (click) formatter, not rich:
+    it keeps [brackets] and units, shows a flag as `--json` (not `--json <bool>`), and
+    `calib --help` does not import rich (0.08 s against 0.05 s for `import typer`)."""
+    return typer.Typer(help=help_text, cls=_Group, no_args_is_help=True, add_completion=False,
+                       pretty_exceptions_enable=False, rich_markup_mode=None)
+
+
+app = _typer("Calibrate and validate the strain-gauge sensors of torque-controlled robots (iCub arm).")
+simulate_app = _typer("Write synthetic datasets with known ground truth.")
+firmware_app = _typer("Read and compare iCub strain-board calibration files.")
 app.add_typer(simulate_app, name="simulate")
 app.add_typer(firmware_app, name="firmware")
 
@@ -107,7 +137,7 @@ def _root(
         raise typer.Exit(0)
 
 
-@app.command()
+@app.command(cls=_Command)
 def demo(out: Path = typer.Option(Path("reports"), "--out", help="Folder for the reports and index.html.")) -> None:
     """Run every procedure on the shipped datasets and write OUT/index.html."""
     from calib.procedures.demo import run_demo
@@ -115,7 +145,7 @@ def demo(out: Path = typer.Option(Path("reports"), "--out", help="Folder for the
     _run(lambda: run_demo(out, progress=_say))
 
 
-@app.command("ft-matrix")
+@app.command("ft-matrix", cls=_Command)
 def ft_matrix(
     loads: Optional[Path] = typer.Option(None, "--loads", help="Loads CSV/Parquet: case, fx, fy, fz, tx, ty, tz (N, N m), optional weight."),
     raw: Optional[Path] = typer.Option(None, "--raw", help="Raw CSV/Parquet: case, ch0..ch5 (signed ADC counts) (optional: group), one row per sample; case 'tare' = unloaded."),
@@ -147,7 +177,7 @@ def ft_matrix(
                                write_report=not no_report, write_firmware_on_fail=write_firmware_on_fail))
 
 
-@app.command("fit-temperature")
+@app.command("fit-temperature", cls=_Command)
 def fit_temperature(
     sweep: Path = typer.Argument(..., metavar="SWEEP", help="Sweep CSV/Parquet: sensor, channel, gauge, temperature_c, resistance_ohm (optional: leg, time_s)."),
     out: Path = typer.Option(Path("reports/fit-temperature"), "--out", help="Output folder."),
@@ -186,7 +216,7 @@ MODEL_HELP = "icub-models robot name (default iCubGenova04)."
 URDF_HELP = "Any URDF file instead of --model."
 
 
-@app.command("check-joints")
+@app.command("check-joints", cls=_Command)
 def check_joints(
     sweeps: Optional[Path] = typer.Argument(None, metavar="SWEEPS", help="Sweeps CSV/Parquet: joint, q_shoulder_pitch, q_shoulder_roll, q_shoulder_yaw, q_elbow (deg), tau_measured_nm (optional: direction)."),
     dumper: Optional[Path] = typer.Option(None, "--dumper", help="yarpdatadumper folder instead of SWEEPS: static postures of <side>_arm/stateExt:o, its torque group as the measurement."),
@@ -212,7 +242,7 @@ def check_joints(
                                   allow_out_of_range=allow_out_of_range, out_dir=out, write_report=not no_report))
 
 
-@app.command("gravity")
+@app.command("gravity", cls=_Command)
 def gravity_command(
     q: Optional[str] = typer.Option(None, "--q", help="Posture, e.g. shoulder_pitch=-30,shoulder_roll=20,shoulder_yaw=0,elbow=45 (deg); others 0."),
     postures: Optional[Path] = typer.Option(None, "--postures", help="CSV/Parquet of postures: q_<joint> columns (deg)."),
@@ -231,7 +261,7 @@ def gravity_command(
                              as_json=json_output, allow_out_of_range=allow_out_of_range))
 
 
-@app.command("shoulder-coupling")
+@app.command("shoulder-coupling", cls=_Command)
 def shoulder_coupling(
     r: Optional[float] = typer.Option(None, "--r", help="Pulley ratio (default 40/65)."),
     json_output: bool = typer.Option(False, "--json", help="Print JSON."),
@@ -242,7 +272,7 @@ def shoulder_coupling(
     _run(lambda: run_shoulder_coupling(r, as_json=json_output))
 
 
-@app.command("ft-insitu")
+@app.command("ft-insitu", cls=_Command)
 def ft_insitu(
     log: Optional[Path] = typer.Argument(None, metavar="LOG", help="Log CSV/Parquet: q_<joint> (deg), ch0..ch5 (counts) or fx..tz (N, N m) (optional: temperature_c, payload, time_s)."),
     dumper: Optional[Path] = typer.Option(None, "--dumper", help="yarpdatadumper folder: <DIR>/icub/<part>/<port>/data.log (instead of LOG)."),
@@ -291,7 +321,7 @@ def ft_insitu(
     _run(action)
 
 
-@app.command("truss-loads")
+@app.command("truss-loads", cls=_Command)
 def truss_loads(
     truss: Path = typer.Argument(..., metavar="TRUSS", help="Truss YAML: cases with name, mass_kg, direction, point_m (optional: weight)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Loads CSV to write (default: print to stdout)."),
@@ -302,7 +332,7 @@ def truss_loads(
     _run(lambda: run_truss_loads(truss, out))
 
 
-@simulate_app.command("ft")
+@simulate_app.command("ft", cls=_Command)
 def simulate_ft(
     out: Path = typer.Option(..., "--out", help="Output folder for loads.csv, raw.csv, truth.json."),
     force: bool = typer.Option(False, "--force", help="Write into a non-empty --out (same-name files replaced, others kept)."),
@@ -319,7 +349,7 @@ def simulate_ft(
                                  workbench=workbench))
 
 
-@simulate_app.command("thermal")
+@simulate_app.command("thermal", cls=_Command)
 def simulate_thermal(
     out: Path = typer.Option(..., "--out", help="Output folder for sweep.csv and truth.json."),
     force: bool = typer.Option(False, "--force", help="Write into a non-empty --out (same-name files replaced, others kept)."),
@@ -332,7 +362,7 @@ def simulate_thermal(
     _run(lambda: run_simulate_thermal(out, force=force, seed=seed, time_series=time_series))
 
 
-@simulate_app.command("joints")
+@simulate_app.command("joints", cls=_Command)
 def simulate_joints(
     out: Path = typer.Option(..., "--out", help="Output folder for sweeps.csv and truth.json."),
     force: bool = typer.Option(False, "--force", help="Write into a non-empty --out (same-name files replaced, others kept)."),
@@ -346,7 +376,7 @@ def simulate_joints(
     _run(lambda: run_simulate_joints(out, force=force, seed=seed, model=model, side=side))
 
 
-@simulate_app.command("insitu")
+@simulate_app.command("insitu", cls=_Command)
 def simulate_insitu(
     out: Path = typer.Option(..., "--out", help="Output folder for log.csv, payloads.yaml, matrix_PRIOR.txt, truth.json (or a dumper folder)."),
     force: bool = typer.Option(False, "--force", help="Write into a non-empty --out (same-name files replaced, others kept)."),
@@ -366,7 +396,7 @@ def simulate_insitu(
                                      fixed_frame=fixed_frame, seconds=seconds))
 
 
-@firmware_app.command("show")
+@firmware_app.command("show", cls=_Command)
 def firmware_show(
     file: Path = typer.Argument(..., metavar="FILE", help="matrix_<SERIAL>.txt or calibrationData<SERIAL>.dat"),
     json_output: bool = typer.Option(False, "--json", help="Print JSON instead of text."),
@@ -377,7 +407,7 @@ def firmware_show(
     _run(lambda: show_firmware(file, as_json=json_output))
 
 
-@firmware_app.command("compare")
+@firmware_app.command("compare", cls=_Command)
 def firmware_compare(
     a: Path = typer.Argument(..., metavar="A", help="First firmware file (.txt or .dat), e.g. the file you flashed."),
     b: Path = typer.Argument(..., metavar="B", help="Second firmware file, e.g. what was read back from the board."),

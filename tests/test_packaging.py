@@ -15,6 +15,29 @@ def test_help_imports_no_heavy_library(tmp_path):
     assert done.stdout.strip() == ""
 
 
+def test_help_renders_without_rich_or_pydantic(tmp_path):
+    """`calib --help` is the plain click formatter: importing rich (or typer's pydantic
+    coercion) would double its time (benchmarks/bench_help.py)."""
+    code = ("import sys; sys.argv = ['calib', '--help']\n"
+            "from calib.cli import main\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\n"
+            "print('LOADED', ','.join(m for m in ('rich', 'pydantic', 'numpy') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert done.stdout.strip().splitlines()[-1] == "LOADED"
+
+
+def test_usage_line_and_flags_read_as_typed(tmp_path):
+    """`calib truss-loads [OPTIONS] TRUSS` (no braces), optional arguments in brackets,
+    and a flag is `--json`, never `--json <bool>`."""
+    usage = run_console_script("truss-loads", "--help", cwd=tmp_path).stdout
+    assert "Usage: calib truss-loads [OPTIONS] TRUSS\n" in usage
+    shown = run_console_script("firmware", "show", "--help", cwd=tmp_path).stdout
+    assert "Usage: calib firmware show [OPTIONS] FILE\n" in shown
+    assert "--json " in shown and "<bool>" not in shown and "{" not in shown
+    root = run_console_script("--help", cwd=tmp_path).stdout
+    assert "<bool>" not in root and "..." not in root.split("Commands:")[1]  # whole first sentences
+
+
 def test_no_bare_cli_module_is_installed(tmp_path):
     code = "import importlib.util; print(importlib.util.find_spec('cli'))"
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True)
@@ -46,8 +69,9 @@ def _commands(command, path=()):
 
 
 def test_every_unit_in_the_options_help_shows_in_the_rendered_help(tmp_path):
-    """The help renderer eats [bracketed] text: units are written in parentheses, and every
-    one of them must appear in `--help` as the user sees it."""
+    """Units are written in parentheses (typer's rich renderer ate [bracketed] text, and
+    the project keeps one convention), and every one of them must appear in `--help` as
+    the user sees it."""
     import re
 
     import typer
