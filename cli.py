@@ -73,17 +73,51 @@ def _terminal(text: str) -> str:
 
 
 def _working():
-    """A spinner with the elapsed time on a terminal while a command works (steps take
-    seconds: model loading, fits, figures); nothing when stderr is not a terminal or
-    with --quiet."""
+    """On a terminal, a progress display while a command works: a spinner with the
+    elapsed time for the whole command, and a bar for each step the library announces
+    (:mod:`calib.progress`: reading, fitting, drawing N figures). Nothing when stdout or
+    stderr is not a terminal, or with --quiet. Lines printed meanwhile show above it."""
     import contextlib
 
-    if _QUIET or not sys.stderr.isatty():
+    if _QUIET or not (sys.stdout.isatty() and sys.stderr.isatty()):
         return contextlib.nullcontext()
-    from rich.console import Console
+    return _ProgressBars(" ".join(sys.argv[1:3]) if len(sys.argv) > 1 else "")
 
-    command = " ".join(sys.argv[1:3]) if len(sys.argv) > 1 else ""
-    return Console(stderr=True).status(f"calib {command}: working ...", spinner="dots")
+
+class _ProgressBars:
+    """A :class:`calib.progress.Listener` drawing rich progress bars; transient (the bars
+    go away when the command ends, the printed lines stay)."""
+
+    def __init__(self, command: str) -> None:
+        self.command = command
+
+    def __enter__(self):
+        import contextlib
+
+        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn,
+                                   TimeElapsedColumn)
+
+        from calib import progress
+
+        self.bars = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                             TimeElapsedColumn(), transient=True)
+        self.stack = contextlib.ExitStack()
+        self.stack.enter_context(self.bars)
+        self.stack.enter_context(progress.listening(self))
+        self.bars.add_task(f"calib {_terminal(self.command)}", total=None)
+        return self
+
+    def __exit__(self, *exc_info):
+        return self.stack.__exit__(*exc_info)
+
+    def start(self, description: str, total: int | None) -> object:
+        return self.bars.add_task("  " + _terminal(description), total=total)
+
+    def advance(self, handle, amount: float) -> None:
+        self.bars.advance(handle, amount)
+
+    def finish(self, handle) -> None:
+        self.bars.remove_task(handle)
 
 
 def _run(action: Callable[[], object]) -> None:
@@ -142,7 +176,7 @@ def demo(out: Path = typer.Option(Path("reports"), "--out", help="Folder for the
     """Run every procedure on the shipped datasets and write OUT/index.html."""
     from calib.procedures.demo import run_demo
 
-    _run(lambda: run_demo(out, progress=_say))
+    _run(lambda: run_demo(out, on_line=_say))
 
 
 @app.command("ft-matrix", cls=_Command)
@@ -296,6 +330,7 @@ def ft_insitu(
     max_gap_s: float = typer.Option(0.1, "--max-gap-s", help="Dumper: a longer gap in a stream drops the FT samples inside it (s)."),
     window: Optional[str] = typer.Option(None, "--window", help="Dumper: START:END seconds from the earliest first sample."),
     allow_saturated: bool = typer.Option(False, "--allow-saturated", help="Use samples at the ADC rails."),
+    allow_out_of_range: bool = typer.Option(False, "--allow-out-of-range", help="Use postures outside the URDF joint limits (by more than 2 deg)."),
     noise_correction: bool = typer.Option(True, "--noise-correction/--no-noise-correction",
                                           help="Correct the fit for the noise of the readings (errors in variables)."),
     serial: Optional[str] = typer.Option(None, "--serial", help="Sensor serial, used in the firmware file names."),
@@ -311,7 +346,8 @@ def ft_insitu(
     def action():
         options = InsituOptions(temperature=temperature, lam=lam, lambda_sweep=lambda_sweep, holdout=holdout,
                                 evaluate_only=evaluate_only, tolerance_n=tolerance_n, tolerance_nm=tolerance_nm,
-                                t0_c=t0, allow_saturated=allow_saturated, noise_correction=noise_correction,
+                                t0_c=t0, allow_saturated=allow_saturated, allow_out_of_range=allow_out_of_range,
+                                noise_correction=noise_correction,
                                 max_gap_s=max_gap_s, window=parse_window(window))
         return run_ft_insitu(log, prior, dumper=dumper, ports_path=ports, sensor=sensor, fixed_frame=fixed_frame,
                              model=model, urdf=urdf, side=side, gravity=gravity, payloads_path=payloads,

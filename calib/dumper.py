@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .dynamics import ICUB_PARTS, ICUB_SENSORS
+from . import progress
 from .errors import DataError, InputFileError, OptionError
 from .io import line_of_row, read_yaml, shown
 
@@ -402,7 +403,7 @@ def read_dumper(root: Path, sensor: str, joints: tuple[str, ...], port_map: Port
     if folder is None:
         raise InputFileError(f"dumper folder {root}: port folder {port_map.prefix}/{part}/{port} (with data.log) is "
                              f"missing; it holds the readings of {sensor} (part {part})")
-    ft = read_analog(folder / "data.log")
+    ft_path = folder / "data.log"
     columns: dict[str, tuple[str, int]] = {}
     by_part: dict[str, list[str]] = {}
     for joint in joints:
@@ -412,16 +413,23 @@ def read_dumper(root: Path, sensor: str, joints: tuple[str, ...], port_map: Port
                             "add its part under 'parts' in --ports")
         columns[joint] = (owner, port_map.parts[owner].index(joint))
         by_part.setdefault(owner, []).append(joint)
-    states = {}
+    state_paths = {}
     for owner, needed in by_part.items():
         folder = port_folder(root, port_map.prefix, owner, port_map.state_port)
         if folder is None:
             raise InputFileError(
                 f"dumper folder {root}: port folder {port_map.prefix}/{owner}/{port_map.state_port} (with data.log) is "
                 f"missing; it was looked for the joints {', '.join(needed)} of part {owner}")
-        width = max(columns[j][1] for j in needed) + 1
-        states[owner] = read_state(folder / "data.log", width)
-    return align(ft, states, columns, max_gap_s=max_gap_s, window=window)
+        state_paths[owner] = folder / "data.log"
+    with progress.step("Reading the dumper log (port files)", total=1 + len(state_paths)):
+        ft = read_analog(ft_path)
+        progress.advance()
+        states = {}
+        for owner, path in state_paths.items():
+            states[owner] = read_state(path, max(columns[j][1] for j in by_part[owner]) + 1)
+            progress.advance()
+    with progress.step("Aligning the streams"):
+        return align(ft, states, columns, max_gap_s=max_gap_s, window=window)
 
 
 @dataclass(frozen=True)
@@ -471,4 +479,5 @@ def read_arm_state(root: Path, side: str, port_map: PortMap, n_joints: int) -> S
     if folder is None:
         raise InputFileError(f"dumper folder {root}: port folder {port_map.prefix}/{part}/{port_map.state_port} (with "
                              f"data.log) is missing; it was looked for the joints of part {part}")
-    return read_state(folder / "data.log", n_joints, groups=("q", "dq", "torque"))
+    with progress.step("Reading the dumper log (joint states)"):
+        return read_state(folder / "data.log", n_joints, groups=("q", "dq", "torque"))

@@ -282,7 +282,10 @@ def load_arm_from_options(model: str | None, urdf: Path | None, side: str, gravi
     """The arm model of the command-line options --model/--urdf, --side, --gravity."""
     if model is not None and urdf is not None:
         raise OptionError("give either --model or --urdf, not both")
-    return load_arm(model_name=model, urdf=urdf, side=side, gravity=parse_gravity(gravity))
+    from . import progress
+
+    with progress.step("Loading the arm model (pinocchio)"):
+        return load_arm(model_name=model, urdf=urdf, side=side, gravity=parse_gravity(gravity))
 
 
 def arm_postures_rad(frame, path: Path, what: str, arm: ArmModel) -> tuple[np.ndarray, np.ndarray]:
@@ -617,19 +620,30 @@ def load_ft_sensor(
     )
 
 
-def check_joint_angles(joints: Sequence[str], lower_rad: np.ndarray, upper_rad: np.ndarray, q_rad: np.ndarray,
-                       where: str, row_name=lambda row: f"row {row + 1}", allow_out_of_range: bool = False) -> list[str]:
-    """Refuse angles outside the URDF limits (unless `allow_out_of_range`) and return notes:
-    when every angle is small enough to be radians, say so (angles are in degrees).
+# Angles measured on a robot (encoders) may pass the URDF limits a little: the software
+# limits are set inside the hardware stops, and an encoder's zero can be off by a fraction
+# of a degree after a recalibration. Beyond this margin a log has wrong units, a wrong
+# joint order or a model of another robot.
+MEASURED_LIMIT_MARGIN_DEG = 2.0
 
-    `where` names the input ("sweeps file X", "--q"); `row_name(row)` labels a row.
+
+def check_joint_angles(joints: Sequence[str], lower_rad: np.ndarray, upper_rad: np.ndarray, q_rad: np.ndarray,
+                       where: str, row_name=lambda row: f"row {row + 1}", allow_out_of_range: bool = False,
+                       margin_deg: float = 0.0) -> list[str]:
+    """Refuse angles outside the URDF limits widened by `margin_deg` (unless
+    `allow_out_of_range`) and return notes: when every angle is small enough to be
+    radians, say so (angles are in degrees).
+
+    `where` names the input ("sweeps file X", "--q"); `row_name(row)` labels a row. Typed
+    postures use margin 0; measured logs :data:`MEASURED_LIMIT_MARGIN_DEG`.
     """
     q_rad = np.atleast_2d(np.asarray(q_rad, dtype=float))
     notes = []
     degrees = np.rad2deg(q_rad)
     if q_rad.size and np.abs(degrees).max() <= np.pi + 1e-9 and np.abs(degrees).max() > 0:
         notes.append(f"{where}: every angle is within +-3.15, so these look like radians; angles are in degrees")
-    outside = (q_rad < lower_rad - 1e-6) | (q_rad > upper_rad + 1e-6)
+    margin_rad = np.deg2rad(margin_deg) + 1e-6
+    outside = (q_rad < lower_rad - margin_rad) | (q_rad > upper_rad + margin_rad)
     if outside.any() and not allow_out_of_range:
         rows, cols = np.nonzero(outside)
         listed = ", ".join(f"{row_name(int(r))} {joints[c]} = {degrees[r, c]:.2f} deg" for r, c in zip(rows[:4], cols[:4]))
@@ -637,6 +651,8 @@ def check_joint_angles(joints: Sequence[str], lower_rad: np.ndarray, upper_rad: 
         limits = "; ".join(f"{joints[c]} {np.rad2deg(lower_rad[c]):.1f}..{np.rad2deg(upper_rad[c]):.1f}"
                            for c in sorted(set(cols.tolist())))
         hint = " (they look like radians: angles are in degrees)" if notes else ""
-        raise DataError(f"{where}: posture(s) outside the URDF joint limits: {listed}{more} (limits in deg: "
-                        f"{limits}){hint}; pass --allow-out-of-range to use them")
+        beyond = f" by more than {margin_deg:g} deg" if margin_deg else ""
+        raise DataError(f"{where}: posture(s) outside the URDF joint limits{beyond}: {listed}{more} (limits in deg: "
+                        f"{limits}){hint}; check the units and the joint order, or pass --allow-out-of-range to "
+                        "use them")
     return notes

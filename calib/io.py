@@ -23,6 +23,7 @@ from typing import Any, BinaryIO, Iterable, Iterator, Sequence
 import numpy as np
 import pandas as pd
 
+from . import progress
 from .errors import CalibError, InputFileError, OptionError, OutputError
 
 TABLE_SUFFIXES = (".csv", ".parquet", ".pq")
@@ -99,6 +100,28 @@ def read_table(
         raise InputFileError(
             f"{what} file {path}: unknown extension '{path.suffix}'; use .csv or .parquet"
         )
+    with progress.step(f"Reading {shown(path.name)}"):
+        frame = _read_frame(path, what, suffix, text_columns)
+    frame.columns = [str(name).strip() for name in frame.columns]
+    duplicated = sorted({name for name in frame.columns if list(frame.columns).count(name) > 1})
+    if duplicated:
+        raise InputFileError(f"{what} file {path}: column(s) {', '.join(duplicated)} appear more than once")
+    missing = [name for name in required if name not in frame.columns]
+    if missing:
+        raise InputFileError(
+            f"{what} file {path}: missing column(s) {', '.join(missing)}; "
+            f"found {', '.join(frame.columns) or 'none'}; expected at least {', '.join(required)}"
+        )
+    if len(frame) == 0:
+        raise InputFileError(f"{what} file {path} has a header but no data rows")
+    for name in text_columns:
+        if name in frame.columns:
+            frame[name] = _text_column(frame[name], path, what, name)
+    return frame
+
+
+def _read_frame(path: Path, what: str, suffix: str, text_columns: Sequence[str]) -> pd.DataFrame:
+    """The table as pandas reads it; every reader's error becomes an InputFileError."""
     try:
         if suffix == ".csv":
             if path.stat().st_size == 0:
@@ -124,21 +147,6 @@ def read_table(
             detail = str(exc).strip().splitlines()[0]
             raise InputFileError(f"{what} file {path} could not be read as {suffix[1:]}: {detail}") from None
         raise
-    frame.columns = [str(name).strip() for name in frame.columns]
-    duplicated = sorted({name for name in frame.columns if list(frame.columns).count(name) > 1})
-    if duplicated:
-        raise InputFileError(f"{what} file {path}: column(s) {', '.join(duplicated)} appear more than once")
-    missing = [name for name in required if name not in frame.columns]
-    if missing:
-        raise InputFileError(
-            f"{what} file {path}: missing column(s) {', '.join(missing)}; "
-            f"found {', '.join(frame.columns) or 'none'}; expected at least {', '.join(required)}"
-        )
-    if len(frame) == 0:
-        raise InputFileError(f"{what} file {path} has a header but no data rows")
-    for name in text_columns:
-        if name in frame.columns:
-            frame[name] = _text_column(frame[name], path, what, name)
     return frame
 
 

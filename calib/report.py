@@ -17,7 +17,7 @@ from typing import Any, Sequence
 import numpy as np
 from matplotlib.figure import Figure as MplFigure
 
-from . import AXES, AXIS_UNITS, CHANNELS, __version__
+from . import AXES, AXIS_UNITS, CHANNELS, __version__, progress
 from .checks import Check
 from .io import InputFile, write_bytes_atomic, write_text_atomic
 
@@ -77,7 +77,29 @@ def save_figure(figure: MplFigure, out_dir: Path, filename: str, title: str, cap
     buffer = _io.BytesIO()
     figure.savefig(buffer, format="png", dpi=DPI, metadata=PNG_METADATA)
     write_bytes_atomic(Path(out_dir) / filename, buffer.getvalue())
+    progress.advance()
     return FigureRef(filename=filename, title=title, caption=caption)
+
+
+def _draws(count):
+    """Decorator of a function drawing `count(arguments)` figures: one progress step,
+    advanced by :func:`save_figure`."""
+    import functools
+    import inspect
+
+    def decorate(draw):
+        signature = inspect.signature(draw)
+
+        @functools.wraps(draw)
+        def wrapper(*args, **kwargs):
+            bound = signature.bind(*args, **kwargs)
+            bound.apply_defaults()
+            with progress.step("Drawing the figures", total=count(bound.arguments)):
+                return draw(*args, **kwargs)
+
+        return wrapper
+
+    return decorate
 
 
 def _new_figure(width: float, height: float, **adjust: float) -> MplFigure:
@@ -109,6 +131,11 @@ INDEX_LINK: contextvars.ContextVar[str | None] = contextvars.ContextVar("calib_i
 
 def render_report(doc: ReportDoc, out_dir: Path, filename: str = "report.html") -> Path:
     """Render `doc` as one self-contained HTML file in `out_dir`."""
+    with progress.step(f"Writing {filename}"):
+        return _render_report(doc, out_dir, filename)
+
+
+def _render_report(doc: ReportDoc, out_dir: Path, filename: str) -> Path:
     from jinja2 import Environment, PackageLoader
 
     environment = Environment(loader=PackageLoader("calib", "templates"), autoescape=True)
@@ -162,6 +189,7 @@ def _matrix_figure(values: np.ndarray, text: list[list[str]], bound: float, row_
     return figure
 
 
+@_draws(lambda a: 4 + (a["prior_matrix"] is not None))
 def ft_figures(
     cases: Sequence[str],
     loads: np.ndarray,
@@ -371,6 +399,7 @@ def thermal_overview_figure(results, limit_uv_per_v: float | None, out_dir: Path
     )
 
 
+@_draws(lambda a: 1 + len(a["results"]))
 def thermal_report(results, checks, inputs, parameters, out_dir: Path, passed: bool) -> Path:
     figures = [thermal_overview_figure(results, parameters.get("max_residual_drift_uv_per_v"), out_dir)]
     figures += [thermal_channel_figure(result, out_dir) for result in results]
@@ -471,6 +500,7 @@ def joint_figure(result, out_dir: Path) -> FigureRef:
     )
 
 
+@_draws(lambda a: len(a["results"]))
 def joints_report(results, checks, inputs, parameters, out_dir: Path, passed: bool,
                   held_postures: dict[str, dict[str, tuple[float, float]]] | None = None) -> Path:
     figures = [joint_figure(result, out_dir) for result in results]
@@ -510,6 +540,7 @@ def _decimation(n: int) -> np.ndarray:
     return np.arange(0, n, max(1, n // MAX_PLOTTED_POINTS))
 
 
+@_draws(lambda a: 3 + bool(a["lambda_curve"]))
 def insitu_report(expected, predictions, held, payload, time_s, lambda_curve, lam, checks, inputs, parameters,
                   identifiability, rms, out_dir: Path, passed: bool, *, title: str, extra_tables: Sequence[Table] = (),
                   notes: Sequence[str] = (), outputs: Sequence[str] = (), lambda_unit: str = "counts²") -> Path:

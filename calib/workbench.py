@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import CHANNELS
+from . import CHANNELS, progress
 from .errors import DataError, InputFileError
 from .firmware import ADC_MID, UNSATURATED_MAX, UNSATURATED_MIN
 from .io import line_of_row, shown
@@ -112,7 +112,7 @@ def read_archive(directory: Path, truss: TrussLoads, block_samples: int) -> Arch
         raise InputFileError(f"workbench folder {directory}: file {extra[0]} is not in the truss layout; "
                              "move it away or add its cases to the truss file")
     counts, cases, files, paths = [], [], [], []
-    for name, names in file_cases.items():
+    for name, names in progress.track(list(file_cases.items()), "Reading the workbench archive (files)"):
         path = present[lower[name.lower()]]
         values = read_archive_file(path)
         expected = (1 + len(names)) * block_samples

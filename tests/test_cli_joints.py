@@ -157,6 +157,16 @@ def test_out_of_range_postures_are_refused_unless_allowed(run_cli, sweeps, tmp_p
     assert_refused(_check(run_cli, tmp_path, frame), "row 1 (line 2) elbow = 170.00 deg", "--allow-out-of-range")
     allowed = _check(run_cli, tmp_path, frame, "--allow-out-of-range", "--no-report")
     assert allowed.exit_code in (0, 1), allowed.output
+    # measured angles may pass a limit by up to MEASURED_LIMIT_MARGIN_DEG (encoder zero, overshoot)
+    from calib.dynamics import MEASURED_LIMIT_MARGIN_DEG, load_arm
+
+    arm = load_arm()
+    upper_deg = float(np.rad2deg(arm.upper_rad[list(arm.joints).index("elbow")]))
+    frame["q_elbow"] = frame["q_elbow"].astype(float)
+    frame.loc[0, "q_elbow"] = upper_deg + 0.9 * MEASURED_LIMIT_MARGIN_DEG
+    assert _check(run_cli, tmp_path, frame, "--no-report").exit_code in (0, 1)
+    frame.loc[0, "q_elbow"] = upper_deg + 1.1 * MEASURED_LIMIT_MARGIN_DEG
+    assert_refused(_check(run_cli, tmp_path, frame), "row 1 (line 2) elbow", f"by more than {MEASURED_LIMIT_MARGIN_DEG:g} deg")
 
 
 def test_bad_direction_side_gravity_and_q(run_cli, sweeps, tmp_path):

@@ -280,3 +280,32 @@ def test_bad_options(run_cli, sim, tmp_path, log):
     assert_refused(_insitu(run_cli, sim, tmp_path, log, "--holdout", "1.5"), "--holdout")
     assert_refused(_insitu(run_cli, sim, tmp_path, log, "--lambda", "-1"), "--lambda")
     assert_refused(_insitu(run_cli, sim, tmp_path, log, "--lambda-sweep", "--holdout", "0"), "--holdout")
+
+
+def test_joint_angles_checked_against_the_urdf_limits(run_cli, sim, tmp_path, log, load):
+    """Measured angles may pass a URDF limit by up to MEASURED_LIMIT_MARGIN_DEG (encoder
+    zeros, overshoot); beyond it the log is refused naming row and joint, unless
+    --allow-out-of-range."""
+    from calib.dynamics import MEASURED_LIMIT_MARGIN_DEG
+
+    k = list(load.joints).index("r_shoulder_pitch")
+    lower_deg = float(np.rad2deg(load.lower_rad[k]))
+    frame = log.copy()
+    frame.loc[40, "q_shoulder_pitch"] = -300.0
+    result = _insitu(run_cli, sim, tmp_path, frame)
+    assert_refused(result, "row 41 (line 42) r_shoulder_pitch = -300.00 deg", "outside the URDF joint limits",
+                   f"by more than {MEASURED_LIMIT_MARGIN_DEG:g} deg", "--allow-out-of-range")
+    assert _insitu(run_cli, sim, tmp_path, frame, "--allow-out-of-range").exit_code in (0, 1)
+    frame.loc[40, "q_shoulder_pitch"] = lower_deg - 0.9 * MEASURED_LIMIT_MARGIN_DEG  # inside the margin
+    assert _insitu(run_cli, sim, tmp_path, frame).exit_code in (0, 1)
+    frame.loc[40, "q_shoulder_pitch"] = lower_deg - 1.1 * MEASURED_LIMIT_MARGIN_DEG
+    assert_refused(_insitu(run_cli, sim, tmp_path, frame), "row 41", "r_shoulder_pitch")
+
+
+def test_a_log_in_radians_is_named(run_cli, sim, tmp_path, log):
+    frame = log.copy()
+    angles = [c for c in frame.columns if c.startswith("q_")]
+    frame[angles] = np.deg2rad(frame[angles])
+    result = _insitu(run_cli, sim, tmp_path, frame, "--allow-out-of-range")
+    assert result.exit_code in (0, 1), result.output
+    assert "these look like radians; angles are in degrees" in result.stdout

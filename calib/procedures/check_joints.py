@@ -8,7 +8,8 @@ import numpy as np
 
 from .. import __version__
 from ..checks import Check, exit_code, verdict_line
-from ..dynamics import ARM_JOINTS, MAIN_JOINTS, ArmModel, arm_postures_rad, check_joint_angles, load_arm_from_options
+from ..dynamics import (ARM_JOINTS, MAIN_JOINTS, MEASURED_LIMIT_MARGIN_DEG, ArmModel, arm_postures_rad, check_joint_angles,
+                        load_arm_from_options)
 from ..errors import DataError, InputFileError, OptionError
 from ..io import (
     shown,
@@ -196,7 +197,7 @@ def run_check_joints(
         n_samples = len(frame)
     angle_notes = check_joint_angles(arm.joints, arm.lower_rad, arm.upper_rad, q_rad,
                                      f"sweeps file {sweeps_path}", lambda row: row_label(sweeps_path, row),
-                                     allow_out_of_range)
+                                     allow_out_of_range, margin_deg=MEASURED_LIMIT_MARGIN_DEG)
     expected_all = arm.gravity_torques(q_rad)
     results: list[JointCheck] = []
     for k, joint in enumerate(arm.joints):

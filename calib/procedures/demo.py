@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
+from .. import progress
 from ..resources import datasets_dir
 from . import Outcome
 
@@ -19,11 +20,11 @@ EXPECTED_FAILURES = {
 }
 
 
-def run_demo(out_dir: Path = Path("reports"), progress: Callable[[str], None] | None = None) -> Outcome:
+def run_demo(out_dir: Path = Path("reports"), on_line: Callable[[str], None] | None = None) -> Outcome:
     """Run each procedure on the shipped data into `out_dir`, then write index.html.
 
     Each procedure's folder is replaced as one complete run (OUT itself may hold other
-    files, such as the repository's reports/README.md). `progress`, when given, receives
+    files, such as the repository's reports/README.md). `on_line`, when given, receives
     each procedure's verdict line as soon as it finishes. The demo exits 0 once every
     report is written: the failures of the shipped data are on purpose (EXPECTED_FAILURES).
     """
@@ -36,7 +37,7 @@ def run_demo(out_dir: Path = Path("reports"), progress: Callable[[str], None] | 
     out_dir = Path(out_dir)
     data = datasets_dir()
     lines: list[str] = []
-    say = progress or lines.append
+    say = on_line or lines.append
     archive = data / "ft" / "workbench"
     insitu_data = data / "insitu"
     steps = [
@@ -58,7 +59,7 @@ def run_demo(out_dir: Path = Path("reports"), progress: Callable[[str], None] | 
     entries = []
     token = INDEX_LINK.set("../index.html")  # every report of the demo links back to index.html
     try:
-        for name, step in steps:
+        for name, step in progress.track(steps, "Demo (procedures)"):
             outcome = step()
             expected = "" if outcome.passed else EXPECTED_FAILURES.get(name, "")
             say(f"{name}: {'PASS' if outcome.passed else 'FAIL'}: {outcome.summary}"

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .. import __version__
+from .. import __version__, progress
 from ..checks import Check, exit_code, verdict_line
 from ..errors import DataError, InputFileError, OptionError
 from ..io import (
@@ -267,7 +267,7 @@ def run_fit_temperature(
         raise OptionError(f"--sensitivity-uv-per-v-per-unit names {unknown[0][0]}"
                           f"{'/' + unknown[0][1] if unknown[0][1] else ''}, which is not in {sweep_path}")
     results = []
-    for (sensor, channel), (upper, lower) in channels.items():
+    for (sensor, channel), (upper, lower) in progress.track(list(channels.items()), "Fitting the compensation (channels)"):
         sensitivity = sensitivity_map.get((sensor, channel), sensitivity_map.get((sensor, None)))
         results.append(compensate_channel(sensor, channel, upper, lower, spec, sensitivity))
     checks = _checks(results, max_residual_drift_uv_per_v)

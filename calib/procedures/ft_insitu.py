@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import AXES, AXIS_UNITS, CHANNELS, __version__
+from .. import AXES, AXIS_UNITS, CHANNELS, __version__, progress
 from ..checks import Check, exit_code, verdict_line
 from ..errors import DataError, InputFileError, OptionError
 from ..dynamics import ARM_JOINTS, SIDES
@@ -53,6 +53,7 @@ class InsituOptions:
     tolerance_nm: float = 0.1
     t0_c: float = 20.0
     allow_saturated: bool = False
+    allow_out_of_range: bool = False
     noise_correction: bool = True
     max_gap_s: float = 0.1
     window: tuple[float, float] | None = None
@@ -277,7 +278,7 @@ def run_ft_insitu(
 ) -> Outcome:
     """Calibrate (or, with evaluate_only, validate) a mounted FT sensor from a log."""
     from .. import insitu
-    from ..dynamics import load_ft_sensor, parse_gravity
+    from ..dynamics import MEASURED_LIMIT_MARGIN_DEG, check_joint_angles, load_ft_sensor, parse_gravity
 
     out_dir = Path(out_dir)
     options.validate()
@@ -297,6 +298,12 @@ def run_ft_insitu(
         log = read_dumper_log(Path(dumper), sensor_model, ports_path, options)
     else:
         log = read_log(Path(log_path), sensor_model, side, payloads, options)
+    if dumper is not None:
+        where, row_name = f"dumper log {dumper}", lambda row: f"FT sample at t = {log.time_s[row]:.3f} s"
+    else:
+        where, row_name = f"log file {log_path}", lambda row: row_label(Path(log_path), row)
+    angle_notes = check_joint_angles(sensor_model.joints, sensor_model.lower_rad, sensor_model.upper_rad, log.q_rad,
+                                     where, row_name, options.allow_out_of_range, margin_deg=MEASURED_LIMIT_MARGIN_DEG)
     prior = _prior(log, prior_path, sensor)
     board = board_source(prior.firmware, registers_path) if log.kind == "counts" else None
     file_serial = resolve_serial(serial, board) if log.kind == "counts" else None
@@ -307,7 +314,8 @@ def run_ft_insitu(
     n = len(log.readings)
 
     row_masses = [payloads[label] for label in log.payload]
-    expected = sensor_model.expected_wrench(log.q_rad, row_masses)
+    with progress.step("Computing the expected wrench from the model"):
+        expected = sensor_model.expected_wrench(log.q_rad, row_masses)
     held, recording = insitu.holdout_mask(log.payload, log.time_s, options.holdout)
     if log.recording is not None:  # dumper: FT gaps split recordings too
         held, recording = insitu.holdout_mask(np.char.add(log.payload.astype(str), log.recording.astype(str)),
@@ -336,7 +344,7 @@ def run_ft_insitu(
         elif held.any():  # choose lambda on the held-out part (also without --lambda-sweep)
             reference = eq_train.n * float(np.mean(scale[:6] ** 2))
             grid = [0.0] + list(reference * np.logspace(-8, 2, 21))
-            for candidate in grid:
+            for candidate in progress.track(grid, "Choosing lambda on the held-out rows"):
                 try:
                     beta = insitu.solve(eq_train, prior.matrix, candidate, noise_var_counts=noise_var)
                 except np.linalg.LinAlgError:
@@ -398,6 +406,7 @@ def run_ft_insitu(
             "given" if options.lam is not None else ("held-out sweep" if lambda_curve else "none (no held-out rows)")),
         "tolerance_n": options.tolerance_n, "tolerance_nm": options.tolerance_nm, "serial": file_serial,
         "noise_correction": options.noise_correction, "prior": prior.description,
+        "allow_out_of_range": options.allow_out_of_range, "joint_limit_margin_deg": MEASURED_LIMIT_MARGIN_DEG,
         "max_gap_s": options.max_gap_s if dumper is not None else None,
         "window_s": list(options.window) if options.window else None,
         "sign_convention": "reading = the URDF sensor's measurement (child_to_parent) with one full-wrench contact at "
@@ -466,7 +475,7 @@ def run_ft_insitu(
         notes = [f"Model f = C v + b + k (T - T0) ({reading_kind}), least squares regularised towards the prior "
                  f"({prior.description}). Expected wrench: {sensor} of {sensor_model.label} held at {fixed_frame}, "
                  f"free side {sensor_model.free_side} ({sensor_model.total_mass_kg:.4g} kg)."]
-        notes += [f"Calibration files: {text}" for text in withheld]
+        notes += [f"Calibration files: {text}" for text in withheld] + list(angle_notes)
         report = insitu_report(expected, predictions, held, log.payload, log.time_s, lambda_curve, lam, checks,
                                inputs, parameters, identifiability, rms, out_dir, code == 0,
                                title=f"FT sensor {sensor} in situ" + (" (evaluation)" if options.evaluate_only else ""),
@@ -483,6 +492,7 @@ def run_ft_insitu(
     for name in betas:
         lines.append(f"  {MODEL_TITLES[name]:<27}" + " ".join(f"{v:>9.4g}" for v in rms[name]))
     lines.append(identifiability)
+    lines.extend(f"note: {note}" for note in angle_notes)
     lines.append(verdict_line(checks))
     lines.extend(f"note: {text}" for text in withheld)
     lines.append(f"wrote {out_dir / 'result.json'}" + "".join(f", {out_dir / name}" for name in files)

@@ -1,0 +1,114 @@
+"""Progress: the library announces its steps; the command line draws bars on a terminal
+only (issue 11), and nothing when the output is a pipe or with --quiet."""
+
+from __future__ import annotations
+
+import os
+import pty
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+from calib import progress
+from calib.resources import datasets_dir
+
+
+class Recorder:
+    """A progress listener keeping every call."""
+
+    def __init__(self):
+        self.events: list[tuple] = []
+        self.totals: dict[int, tuple[str, int | None]] = {}
+        self.done: dict[int, float] = {}
+
+    def start(self, description, total):
+        handle = len(self.totals)
+        self.totals[handle] = (description, total)
+        self.done[handle] = 0
+        self.events.append(("start", description))
+        return handle
+
+    def advance(self, handle, amount):
+        self.done[handle] += amount
+
+    def finish(self, handle):
+        self.events.append(("finish", self.totals[handle][0]))
+
+    def step_named(self, prefix):
+        found = [h for h, (d, _) in self.totals.items() if d.startswith(prefix)]
+        assert found, (prefix, self.totals)
+        return found[0]
+
+
+def test_nothing_listens_by_default():
+    with progress.step("anything", total=3):
+        progress.advance()  # no listener: nothing happens, nothing fails
+    assert list(progress.track([1, 2], "items")) == [1, 2]
+
+
+def test_steps_nest_and_advance_the_innermost():
+    recorder = Recorder()
+    with progress.listening(recorder):
+        with progress.step("outer", total=2):
+            for _ in progress.track(range(3), "inner"):
+                pass
+            progress.advance()
+    outer, inner = recorder.step_named("outer"), recorder.step_named("inner")
+    assert recorder.totals[inner] == ("inner", 3) and recorder.done[inner] == 3
+    assert recorder.done[outer] == 1
+    assert recorder.events == [("start", "outer"), ("start", "inner"), ("finish", "inner"), ("finish", "outer")]
+
+
+def test_ft_matrix_announces_reading_and_each_figure(tmp_path):
+    from calib.procedures.ft_matrix import run_ft_matrix
+
+    archive = datasets_dir() / "ft" / "workbench"
+    recorder = Recorder()
+    with progress.listening(recorder):
+        run_ft_matrix(workbench_dir=archive, prior_path=archive / "calibrationDataSIM.dat", out_dir=tmp_path / "out")
+    reading = recorder.step_named("Reading the workbench archive")
+    assert recorder.totals[reading][1] == 13 and recorder.done[reading] == 13
+    drawing = recorder.step_named("Drawing the figures")
+    figures = sorted(p.name for p in (tmp_path / "out").glob("*.png"))
+    assert recorder.totals[drawing][1] == len(figures) == 5 and recorder.done[drawing] == 5
+    assert ("finish", "Writing report.html") in recorder.events
+
+
+def _run_on_terminal(args: list[str], cwd: Path) -> tuple[int, str]:
+    """Run the installed calib with stdout and stderr on a pseudo-terminal."""
+    executable = str(Path(sys.executable).with_name("calib"))
+    master, slave = pty.openpty()
+    process = subprocess.Popen([executable, *args], cwd=cwd, stdin=slave, stdout=slave, stderr=slave, close_fds=True,
+                               env={**os.environ, "COLUMNS": "100", "PYTHONWARNINGS": "ignore"})
+    os.close(slave)
+    received = b""
+    while True:
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:  # the child closed the terminal
+            break
+        if not chunk:
+            break
+        received += chunk
+    os.close(master)
+    return process.wait(), received.decode("utf-8", "replace")
+
+
+def test_a_terminal_shows_bars_a_pipe_and_quiet_show_nothing(tmp_path):
+    archive = datasets_dir() / "ft" / "workbench"
+    args = ["ft-matrix", "--workbench", str(archive), "--out", str(tmp_path / "out")]
+    code, seen = _run_on_terminal(args, tmp_path)
+    assert code == 0, seen
+    plain = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", seen)
+    assert re.search(r"Reading the workbench archive \(files\)\s+━+.*\d+/13", plain), plain[-2000:]
+    assert re.search(r"Drawing the figures\s+━+.*\d/4", plain)
+    assert "PASS" in plain  # the verdict line still prints, below the (transient) bars
+
+    piped = subprocess.run([str(Path(sys.executable).with_name("calib")), *args], cwd=tmp_path,
+                           capture_output=True, text=True)
+    assert piped.returncode == 0
+    assert "Drawing" not in piped.stdout + piped.stderr and "\x1b" not in piped.stdout + piped.stderr
+
+    code, seen = _run_on_terminal(["--quiet", *args], tmp_path)
+    assert code == 0 and seen.strip() == "", seen
