@@ -1,9 +1,13 @@
-"""Benchmark of `calib ft-matrix` against the bare pandas read of the same raw CSV.
+"""Benchmark of `calib ft-matrix` against the bare pandas read of the same raw CSV, and
+the cost of the report on the shipped workbench archive.
 
 Not a test: prints wall time and peak resident memory of each, and their ratios.
-Goals (issue 2): the whole command under 2x the bare read's time and under 3x its peak
-memory. Each measurement is a fresh process (interpreter start-up and imports included
-on both sides); the best of `--repeat` runs is kept.
+Goals: the whole command, report included, under 2x the bare read's time on 1,000,000
+rows and under 3x its peak memory (issues 2 and 11); the report adds at most 1 s on the
+demo data (issue 11). Each measurement is a fresh process (interpreter start-up and
+imports included on both sides); the best of `--repeat` runs is kept. Memory is the
+command's own process: the figure server (calib.drawing) is a separate process of about
+150 MiB whose peak is not in that figure.
 
     python benchmarks/bench_ft.py [--repeat 3]
 """
@@ -57,7 +61,17 @@ def main() -> None:
                 name = f"{label}{variant}"
                 print(f"{name:<40} {read_t:>7.2f} {calib_t:>8.2f} {calib_t / read_t:>6.2f} "
                       f"{read_m:>9.0f} {calib_m:>10.0f} {calib_m / read_m:>6.2f}")
-        print("goals: time ratio < 2, memory ratio < 3 (figures and report.html cost a fixed ~2 s here)")
+                if per_case == 40_000 and not extra:
+                    ratio_1m = calib_t / read_t
+        archive = Path(default_truss_path()).parent / "workbench"
+        demo_cmd = [calib_exe, "ft-matrix", "--workbench", str(archive), "--prior",
+                    str(archive / "calibrationDataSIM.dat"), "--out", str(workdir / "demo")]
+        with_report, _ = best(demo_cmd, args.repeat)
+        without, _ = best(demo_cmd + ["--no-report"], args.repeat)
+        print(f"demo archive (13 files): {with_report:.2f} s with the report, {without:.2f} s without: "
+              f"the report adds {with_report - without:.2f} s (goal <= 1 s)")
+        print(f"RATIO ft-matrix with report / bare pandas read, 1,000,000 rows: {ratio_1m:.2f} (goal <= 2)")
+        print("goals: time ratio < 2, memory ratio < 3")
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
 

@@ -34,7 +34,9 @@ def main() -> None:
     print(f"{'command':<28} {'best s':>7} {'ratio to import typer':>22}")
     for label, seconds in times.items():
         print(f"{label:<28} {seconds:>7.3f} {seconds / baseline:>22.2f}")
-    print("goal: calib --help at most 1.5x import typer")
+    print(f"RATIO calib --help / import typer: {times['calib --help'] / baseline:.2f} (goal <= 1.5)")
+    print("a command's own --help also pays typer's pydantic-based parameter types (about 0.07 s), "
+          "which a bare import typer does not")
 
 
 if __name__ == "__main__":

@@ -120,6 +120,19 @@ def find_saturated(case_labels: np.ndarray, counts: np.ndarray, low: float = ADC
     return found
 
 
+def _label_codes(labels: Sequence[str] | np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Integer code per row and the label of each code (labels compared as strings): a
+    categorical column is used as it is, so a million rows cost one pass over integers."""
+    series = labels if isinstance(labels, pd.Series) else pd.Series(np.asarray(labels, dtype=object))
+    if not isinstance(series.dtype, pd.CategoricalDtype):
+        series = series.astype(str).astype("category")
+    categories = [str(c) for c in series.cat.categories]
+    if len(set(categories)) != len(categories):  # two categories with one text (1 and "1")
+        series = series.astype(str).astype("category")
+        categories = [str(c) for c in series.cat.categories]
+    return series.cat.codes.to_numpy().astype(np.int64), categories
+
+
 def reduce_samples(case_labels: Sequence[str] | np.ndarray, counts: np.ndarray,
                    groups: Sequence[str] | np.ndarray | None = None) -> CaseMeans:
     """Average the samples of each case (in order of first appearance).
@@ -129,49 +142,57 @@ def reduce_samples(case_labels: Sequence[str] | np.ndarray, counts: np.ndarray,
     that group's cases. Means and standard deviations are computed in two passes
     (deviations from the case mean) so that large offsets do not cost precision.
     """
-    labels_series = pd.Series(case_labels).astype(str)
-    is_tare_row = (labels_series.str.lower() == TARE_CASE).to_numpy()
+    label_codes, label_names = _label_codes(case_labels)
+    tare_label = np.array([name.lower() == TARE_CASE for name in label_names], dtype=bool)
+    is_tare_row = tare_label[label_codes] if len(label_names) else np.zeros(len(label_codes), bool)
+    # one integer key per row: the case's label code, or for a tare row its group's
+    # (all tare rows one key without groups); keys numbered in order of first appearance
     if groups is not None:
-        group_series = pd.Series(groups).astype(str)
-        # tare rows are keyed by their group, case rows by their case
-        keys = labels_series.where(~is_tare_row, TARE_CASE + "\x00" + group_series)
+        group_codes, group_names = _label_codes(groups)
+        tare_key = len(label_names) + group_codes
     else:
-        keys = labels_series.where(~is_tare_row, TARE_CASE)
-    codes, uniques = pd.factorize(keys, sort=False)
-    n_groups = len(uniques)
-    n = np.bincount(codes, minlength=n_groups).astype(float)
-    means = np.empty((n_groups, counts.shape[1]))
-    sq = np.empty_like(means)
-    for k in range(counts.shape[1]):
-        column = counts[:, k]
-        means[:, k] = np.bincount(codes, weights=column, minlength=n_groups) / n
-        deviation = column - means[codes, k]
-        sq[:, k] = np.bincount(codes, weights=deviation * deviation, minlength=n_groups)
+        group_codes, group_names = None, []
+        tare_key = np.full(len(label_codes), len(label_names))
+    raw_keys = np.where(is_tare_row, tare_key, label_codes)
+    codes, unique_keys = pd.factorize(raw_keys, sort=False)
+    names = [label_names[key] if key < len(label_names) else
+             (TARE_CASE if groups is None else TARE_CASE + "\x00" + group_names[key - len(label_names)])
+             for key in unique_keys.tolist()]
+    n_groups = len(unique_keys)
+    n_int = np.bincount(codes, minlength=n_groups)
+    n = n_int.astype(float)
+    # rows grouped by key (already so when each case's samples are contiguous, the usual
+    # file layout), then one reduceat per pass over all six channels
+    ordered = counts if bool(np.all(codes[1:] >= codes[:-1])) else counts[np.argsort(codes, kind="stable")]
+    starts = np.concatenate([[0], np.cumsum(n_int)[:-1]])
+    means = np.add.reduceat(ordered, starts, axis=0) / n[:, None] if n_groups else np.empty((0, counts.shape[1]))
+    deviation = np.repeat(means, n_int, axis=0)  # one temporary, reused in place (fresh memory is slow)
+    np.subtract(ordered, deviation, out=deviation)
+    np.square(deviation, out=deviation)
+    sq = np.add.reduceat(deviation, starts, axis=0) if n_groups else np.empty_like(means)
+    del deviation
     with np.errstate(invalid="ignore", divide="ignore"):
         std = np.sqrt(sq / (n - 1)[:, None])
     std[n < 2] = np.nan
     dof = np.maximum(n - 1, 0).sum()
     pooled = np.sqrt(sq.sum(axis=0) / dof) if dof > 0 else np.full(counts.shape[1], np.nan)
-    keys_list = [str(u) for u in uniques]
-    is_tare = np.array([key == TARE_CASE or key.startswith(TARE_CASE + "\x00") for key in keys_list])
+    is_tare = np.asarray(unique_keys) >= len(label_names)
     tares = []
     for t in np.flatnonzero(is_tare):
-        group = keys_list[t].split("\x00", 1)[1] if "\x00" in keys_list[t] else None
+        group = names[t].split("\x00", 1)[1] if "\x00" in names[t] else None
         tares.append(Tare(group=group, mean_counts=means[t], std_counts=std[t], n_samples=int(n[t])))
     keep = ~is_tare
-    cases = tuple(key for key, k in zip(keys_list, keep) if k)
+    cases = tuple(name for name, k in zip(names, keep) if k)
     if groups is not None:
-        case_codes = codes[~is_tare_row]
-        case_group_values = group_series.to_numpy()[~is_tare_row]
         # a case must lie in one group only
-        pairs = pd.DataFrame({"code": case_codes, "group": case_group_values}).drop_duplicates()
+        pairs = pd.DataFrame({"code": codes[~is_tare_row], "group": group_codes[~is_tare_row]}).drop_duplicates()
         doubled = pairs["code"].duplicated(keep=False)
         if doubled.any():
             code = int(pairs["code"][doubled].iloc[0])
-            found = sorted(pairs["group"][pairs["code"] == code].astype(str))
-            raise DataError(f"case '{keys_list[code]}' appears in groups {', '.join(found[:4])}; "
+            found = sorted(group_names[g] for g in pairs["group"][pairs["code"] == code])
+            raise DataError(f"case '{names[code]}' appears in groups {', '.join(found[:4])}; "
                             "each case belongs to one group (one tare)")
-        group_of = dict(zip(pairs["code"].astype(int), pairs["group"].astype(str)))
+        group_of = {int(c): group_names[int(g)] for c, g in zip(pairs["code"], pairs["group"])}
         case_groups = tuple(group_of[int(k)] for k in np.flatnonzero(keep))
         tared = {tare.group for tare in tares}
         untared = sorted({g for g in case_groups if g not in tared})

@@ -9,22 +9,22 @@ folder, then renamed over the target, so a crash never leaves half a file behind
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import math
 import os
 import signal
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, BinaryIO, Iterable, Iterator, Sequence
+from typing import Any, BinaryIO, Iterable, Sequence
 
 import numpy as np
 import pandas as pd
 
 from . import progress
 from .errors import CalibError, InputFileError, OptionError, OutputError
+from .files import _atomic_write, atomic_output, write_bytes_atomic, write_text_atomic  # noqa: F401 (re-exported)
+from .files import make_dir as _make_dir
 
 TABLE_SUFFIXES = (".csv", ".parquet", ".pq")
 
@@ -179,6 +179,9 @@ def numeric_columns(frame: pd.DataFrame, path: Path, what: str, columns: Iterabl
         series = frame[name]
         if pd.api.types.is_bool_dtype(series):
             raise InputFileError(f"{what} file {path}, column {name}: expected numbers, found true/false values")
+        if pd.api.types.is_integer_dtype(series) and not series.hasnans:  # no NaN or inf possible
+            out[:, k] = series.to_numpy()
+            continue
         if pd.api.types.is_numeric_dtype(series):
             values = series.to_numpy(dtype=np.float64, na_value=np.nan)
         else:
@@ -214,16 +217,6 @@ def check_outputs_do_not_overwrite_inputs(inputs: Iterable[Path], outputs: Itera
             raise OptionError(f"output {output} would overwrite an input file; choose another --out")
 
 
-def _make_dir(folder: Path) -> None:
-    for parent in (folder, *folder.parents):
-        if parent.exists() and not parent.is_dir():
-            raise OutputError(f"cannot create output folder {folder}: {parent} is a file; choose another --out")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"cannot create output folder {folder}: {exc.strerror or exc}") from None
-
-
 def prepare_output_dir(out_dir: Path, inputs: Iterable[Path], names: Iterable[str]) -> Path:
     """Check, before any work, that `out_dir` can hold the outputs `names` without
     replacing an input, and create it."""
@@ -241,52 +234,6 @@ def prepare_output_file(path: Path, inputs: Iterable[Path]) -> Path:
         raise OutputError(f"output {path} is a folder; give a file name")
     _make_dir(path.parent)
     return path
-
-
-def _default_file_mode() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-@contextlib.contextmanager
-def atomic_output(path: Path) -> Iterator[BinaryIO]:
-    """A binary file handle whose content replaces `path` only when the block succeeds."""
-    path = Path(path)
-    _make_dir(path.parent)
-    try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            yield handle
-        os.chmod(tmp_name, _default_file_mode())  # mkstemp creates 0600
-        os.replace(tmp_name, path)
-    except BaseException as exc:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp_name)
-        if isinstance(exc, OSError):
-            raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
-        raise
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    with atomic_output(path) as handle:
-        handle.write(data)
-
-
-def write_bytes_atomic(path: Path, data: bytes) -> Path:
-    _atomic_write(path, data)
-    return Path(path)
-
-
-def write_text_atomic(path: Path, text: str, newline: str = "\n") -> Path:
-    """Write text with the given line ending (the text itself uses '\\n')."""
-    if newline != "\n":
-        text = text.replace("\n", newline)
-    _atomic_write(path, text.encode("utf-8"))
-    return Path(path)
 
 
 CSV_CHUNK_ROWS = 65536

@@ -12,14 +12,19 @@ import base64
 import contextvars
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
-from matplotlib.figure import Figure as MplFigure
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure as MplFigure
+
+    from .io import InputFile
 
 from . import AXES, AXIS_UNITS, CHANNELS, __version__, progress
 from .checks import Check
-from .io import InputFile, write_bytes_atomic, write_text_atomic
+from .drawing import draw_figures, job
+from .files import write_bytes_atomic, write_text_atomic
 
 
 
@@ -77,33 +82,22 @@ def save_figure(figure: MplFigure, out_dir: Path, filename: str, title: str, cap
     buffer = _io.BytesIO()
     figure.savefig(buffer, format="png", dpi=DPI, metadata=PNG_METADATA)
     write_bytes_atomic(Path(out_dir) / filename, buffer.getvalue())
-    progress.advance()
     return FigureRef(filename=filename, title=title, caption=caption)
 
 
-def _draws(count):
-    """Decorator of a function drawing `count(arguments)` figures: one progress step,
-    advanced by :func:`save_figure`."""
-    import functools
-    import inspect
+def warm_up() -> None:
+    """Import matplotlib and load the fonts (a figure worker does it while it waits)."""
+    import io as _io
 
-    def decorate(draw):
-        signature = inspect.signature(draw)
-
-        @functools.wraps(draw)
-        def wrapper(*args, **kwargs):
-            bound = signature.bind(*args, **kwargs)
-            bound.apply_defaults()
-            with progress.step("Drawing the figures", total=count(bound.arguments)):
-                return draw(*args, **kwargs)
-
-        return wrapper
-
-    return decorate
+    figure = _new_figure(1, 1)
+    figure.subplots().set_title("warm-up")
+    figure.savefig(_io.BytesIO(), format="png", dpi=DPI)
 
 
 def _new_figure(width: float, height: float, **adjust: float) -> MplFigure:
     """A figure with fixed margins (automatic layout engines cost about 2x the drawing)."""
+    from matplotlib.figure import Figure as MplFigure
+
     figure = MplFigure(figsize=(width, height))
     margins = {"left": 0.09, "right": 0.98, "bottom": 0.12, "top": 0.9, "hspace": 0.35, "wspace": 0.25}
     margins.update(adjust)
@@ -189,7 +183,166 @@ def _matrix_figure(values: np.ndarray, text: list[list[str]], bound: float, row_
     return figure
 
 
-@_draws(lambda a: 4 + (a["prior_matrix"] is not None))
+def _bars(ax, x: np.ndarray, height: np.ndarray, *, bottom: np.ndarray | float = 0.0, width: float = 0.8,
+          color: str, label: str | None = None):
+    """Bars as one PolyCollection: what `ax.bar` draws, without one Rectangle artist per bar
+    (a 6-panel figure of 24 cases x 2 series costs 0.15 s less to build and draw). The
+    caller sets the axis limits."""
+    from matplotlib.collections import PolyCollection
+
+    x = np.asarray(x, dtype=float)
+    base = np.broadcast_to(np.asarray(bottom, dtype=float), x.shape)
+    top = base + np.asarray(height, dtype=float)
+    left, right = x - width / 2, x + width / 2
+    corners = np.stack([np.c_[left, base], np.c_[left, top], np.c_[right, top], np.c_[right, base]], axis=1)
+    bars = PolyCollection(corners, facecolors=color, edgecolors="none", linewidths=0, label=label)
+    ax.add_collection(bars)
+    ax.set_xlim(x.min() - 0.6 if x.size else -0.6, x.max() + 0.6 if x.size else 0.6)
+    return bars
+
+
+def _case_ticks(axes: np.ndarray, cases: Sequence[str]) -> None:
+    """Label the cases on the bottom row of a grid of panels sharing the case axis; the
+    rows above draw no case axis (24 ticks per panel are most of such a figure's cost)."""
+    for ax in axes[:-1].ravel():
+        ax.xaxis.set_visible(False)
+    for ax in axes[-1]:
+        _label_cases(ax, cases)
+
+
+def _label_cases(ax, cases: Sequence[str]) -> None:
+    x = np.arange(len(cases))
+    step = max(1, len(cases) // 24)
+    ax.set_xticks(x[::step], [_literal(cases[i]) for i in x[::step]], rotation=90, fontsize=7)
+    ax.set_xlabel("load case")
+
+
+def ft_loads_residuals_figure(out_dir: Path, cases: Sequence[str], loads: np.ndarray,
+                              residual: np.ndarray) -> FigureRef:
+    """Applied load per case with the residual stacked on it (thesis figure 5.6)."""
+    x = np.arange(len(cases))
+    figure = _new_figure(11, 8, right=0.93, wspace=0.42, bottom=0.14, top=0.91)
+    axes = figure.subplots(3, 2, sharex=True)
+    for k, ax in enumerate(axes.T.ravel()):
+        largest_load = float(np.abs(loads[:, k]).max()) or 1.0
+        largest_residual = float(np.abs(residual[:, k]).max())
+        # the residual is stacked magnified by a power of ten (its largest at about 10 % of the
+        # largest load) so that the segment is visible; the factor is in the title
+        factor = 10.0 ** max(0, np.floor(np.log10(0.1 * largest_load / largest_residual))) if largest_residual else 1.0
+        _bars(ax, x, loads[:, k], color=LOAD_COLOR, label="applied load")
+        _bars(ax, x, residual[:, k] * factor, bottom=loads[:, k], color=RESIDUAL_COLOR,
+              label="residual, magnified (stacked)")
+        ax.set_ylabel(f"{AXES[k]} [{AXIS_UNITS[k]}]")
+        # a fixed title position: matplotlib's automatic one measures every tick of the
+        # twinned axes (a third of this figure's cost)
+        ax.set_title(f"{AXES[k]}: max |residual| {largest_residual:.3g} {AXIS_UNITS[k]} (stacked x{factor:.0e})",
+                     fontsize=9, y=1.0, pad=6)
+        ax.axhline(0, color="black", linewidth=0.5)
+        ax.set_ylim(-1.25 * largest_load, 1.25 * largest_load)
+        zoom = ax.twinx()
+        zoom.xaxis.set_visible(False)  # the case axis is drawn once, by `ax`
+        zoom.plot(x, residual[:, k], "_", color="black", markersize=9, markeredgewidth=1.5,
+                  label="residual, true scale (right axis)")
+        zoom.set_ylabel(f"residual [{AXIS_UNITS[k]}]", fontsize=8)
+        zoom.tick_params(axis="y", labelsize=7)
+        limit = largest_residual * 1.15 or 1.0
+        zoom.set_ylim(-limit, limit)
+    _case_ticks(axes, cases)
+    handles = axes[0, 0].get_legend_handles_labels()
+    twin_handles = zoom.get_legend_handles_labels()
+    figure.legend(handles[0] + twin_handles[0], handles[1] + twin_handles[1], loc="lower center", ncol=3, fontsize=8,
+                  frameon=False)
+    figure.suptitle("Applied load per case and component, with the fit residual stacked on it")
+    return save_figure(
+        figure, out_dir, "loads_residuals.png", "Applied loads and residuals",
+        "Grey bars are the applied loads, red segments the residual C v - F stacked on top (as in the "
+        "thesis's figure 5.6), magnified by the power of ten in each title so that they show; the black dashes "
+        "are the residual at its true scale (right axis). One case whose segment or dash stands far from the "
+        "others points at a wrong weight or lever arm, or a slipped hook.",
+    )
+
+
+def ft_residual_squared_figure(out_dir: Path, cases: Sequence[str], residual: np.ndarray,
+                               loo_residual: np.ndarray) -> FigureRef:
+    """In-sample and left-out squared residual per case (thesis figure 5.7)."""
+    x = np.arange(len(cases))
+    figure = _new_figure(11, 7.5)
+    axes = figure.subplots(3, 2, sharex=True)
+    width = 0.4
+    for k, ax in enumerate(axes.T.ravel()):
+        in_sample = residual[:, k] ** 2
+        left_out = np.nan_to_num(loo_residual[:, k] ** 2)
+        _bars(ax, x - width / 2, in_sample, width=width, color=RESIDUAL_COLOR, label="in-sample")
+        _bars(ax, x + width / 2, left_out, width=width, color=LOO_COLOR, label="left out")
+        ax.set_xlim(-0.6, len(cases) - 0.4)
+        ax.set_ylim(0, 1.05 * max(float(in_sample.max(initial=0)), float(left_out.max(initial=0))) or 1.0)
+        unit = AXIS_UNITS[k]
+        ax.set_ylabel(f"{AXES[k]} residual² [{unit}²]" if unit == "N" else f"{AXES[k]} residual² [(N m)²]")
+    _case_ticks(axes, cases)
+    axes[0, 0].legend(fontsize=8)
+    figure.suptitle("Residual quadratic error per case and component")
+    return save_figure(
+        figure, out_dir, "residual_squared.png", "Residual quadratic error",
+        "Squared residual of each case (red; the thesis's figure 5.7) beside the squared error when that case "
+        "is left out of the fit (blue). A case whose blue bar towers over the others is one the matrix "
+        "cannot predict from the rest: the calibration leans on it, so re-check or repeat it.",
+    )
+
+
+def ft_matrix_figure(out_dir: Path, matrix: np.ndarray) -> FigureRef:
+    row_scale = np.abs(matrix).max(axis=1, keepdims=True)
+    normalised = matrix / np.where(row_scale > 0, row_scale, 1.0)
+    figure = _matrix_figure(normalised, [[f"{matrix[i, j] * 1e3:.3g}" for j in range(6)] for i in range(6)], 1.0,
+                            [f"{a} [m{u}/count]" for a, u in zip(AXES, AXIS_UNITS)],
+                            "C_ij / max_j |C_ij| (row-normalised, 1)",
+                            "Calibration matrix C (values in mN or mN m per count)", top=0.92)
+    return save_figure(
+        figure, out_dir, "matrix_heatmap.png", "Calibration matrix",
+        "Each cell is C_ij, coloured relative to its row's largest entry. A three-spoke sensor shows two "
+        "groups of three channels (in-plane bending: fx, fy, tz; out-of-plane: fz, tx, ty); large entries "
+        "outside that pattern mean cross-coupling or swapped channels.",
+    )
+
+
+def ft_noise_figure(out_dir: Path, noise_counts: np.ndarray) -> FigureRef:
+    figure = _new_figure(7, 4, left=0.12, top=0.9, bottom=0.14)
+    ax = figure.subplots()
+    finite = np.nan_to_num(np.asarray(noise_counts, dtype=float))
+    _bars(ax, np.arange(6), finite, color=LOO_COLOR)
+    ax.set_ylim(0, 1.15 * float(finite.max()) or 1.0)
+    for k, sigma in enumerate(noise_counts):
+        if np.isfinite(sigma):
+            bits = 16 - max(0.0, float(np.log2(sigma))) if sigma > 0 else 16.0
+            ax.text(k, sigma, f"{bits:.1f} bits", ha="center", va="bottom", fontsize=8)
+    ax.set_xticks(range(6), CHANNELS)
+    ax.set_xlabel("raw ADC channel")
+    ax.set_ylabel("noise RMS [counts]")
+    ax.set_title("Sample noise per channel (pooled within cases)")
+    return save_figure(
+        figure, out_dir, "noise.png", "Channel noise",
+        "RMS noise of the samples about their case mean, with the effective resolution it leaves of the "
+        "16-bit ADC (16 - log2 of the noise). The thesis saw 2-3 noise bits (about 13 effective bits); one "
+        "channel far noisier than the rest points at a loose connector or a damaged gauge.",
+    )
+
+
+def ft_prior_figure(out_dir: Path, matrix: np.ndarray, prior_matrix: np.ndarray) -> FigureRef:
+    scale = np.abs(prior_matrix).max(axis=1, keepdims=True)
+    scale = np.where(scale > 0, scale, 1.0)
+    change = (matrix - prior_matrix) / scale * 100
+    figure = _matrix_figure(change, [[f"{change[i, j]:.2g}" for j in range(6)] for i in range(6)],
+                            float(np.abs(change).max()) or 1.0,
+                            [f"{a} [{u}/count]" for a, u in zip(AXES, AXIS_UNITS)],
+                            "(new - prior) / max_j |prior_ij| [%]",
+                            "Change of the matrix from the prior, % of each row's largest prior entry", top=0.9)
+    return save_figure(
+        figure, out_dir, "matrix_vs_prior.png", "New matrix against the prior",
+        "Each cell is the change of C_ij from the prior file, in % of that row's largest prior entry. A sensor "
+        "recalibrated on the bench typically moves by a few %; one cell or one row far from the rest points at "
+        "a damaged gauge, swapped channels, or a prior of another sensor.",
+    )
+
+
 def ft_figures(
     cases: Sequence[str],
     loads: np.ndarray,
@@ -202,114 +355,14 @@ def ft_figures(
 ) -> list[FigureRef]:
     """The figures of an FT calibration report (thesis figures 5.6 and 5.7, C, noise,
     and the change from the prior matrix when there is one)."""
-    x = np.arange(len(cases))
-    tick_step = max(1, len(cases) // 24)
-    refs = []
-
-    figure = _new_figure(11, 8, right=0.93, wspace=0.35, bottom=0.14, top=0.91)
-    axes = figure.subplots(3, 2, sharex=True)
-    for k, ax in enumerate(axes.T.ravel()):
-        largest_load = float(np.abs(loads[:, k]).max()) or 1.0
-        largest_residual = float(np.abs(residual[:, k]).max())
-        # the residual is stacked magnified by a power of ten (its largest at about 10 % of the
-        # largest load) so that the segment is visible; the factor is in the title
-        factor = 10.0 ** max(0, np.floor(np.log10(0.1 * largest_load / largest_residual))) if largest_residual else 1.0
-        ax.bar(x, loads[:, k], color=LOAD_COLOR, label="applied load")
-        ax.bar(x, residual[:, k] * factor, bottom=loads[:, k], color=RESIDUAL_COLOR,
-               label="residual, magnified (stacked)")
-        ax.set_ylabel(f"{AXES[k]} [{AXIS_UNITS[k]}]")
-        ax.set_title(f"{AXES[k]}: max |residual| {largest_residual:.3g} {AXIS_UNITS[k]} (stacked x{factor:.0e})",
-                     fontsize=9)
-        ax.axhline(0, color="black", linewidth=0.5)
-        ax.set_ylim(-1.25 * largest_load, 1.25 * largest_load)
-        zoom = ax.twinx()
-        zoom.plot(x, residual[:, k], "_", color="black", markersize=9, markeredgewidth=1.5,
-                  label="residual, true scale (right axis)")
-        zoom.set_ylabel(f"residual [{AXIS_UNITS[k]}]", fontsize=8)
-        zoom.tick_params(axis="y", labelsize=7)
-        limit = largest_residual * 1.15 or 1.0
-        zoom.set_ylim(-limit, limit)
-    for ax in axes[-1]:
-        ax.set_xticks(x[::tick_step], [_literal(cases[i]) for i in x[::tick_step]], rotation=90, fontsize=7)
-        ax.set_xlabel("load case")
-    handles = axes[0, 0].get_legend_handles_labels()
-    twin_handles = zoom.get_legend_handles_labels()
-    figure.legend(handles[0] + twin_handles[0], handles[1] + twin_handles[1], loc="lower center", ncol=3, fontsize=8,
-                  frameon=False)
-    figure.suptitle("Applied load per case and component, with the fit residual stacked on it")
-    refs.append(save_figure(
-        figure, out_dir, "loads_residuals.png", "Applied loads and residuals",
-        "Grey bars are the applied loads, red segments the residual C v - F stacked on top (as in the "
-        "thesis's figure 5.6), magnified by the power of ten in each title so that they show; the black dashes "
-        "are the residual at its true scale (right axis). One case whose segment or dash stands far from the "
-        "others points at a wrong weight or lever arm, or a slipped hook.",
-    ))
-
-    figure = _new_figure(11, 7.5)
-    axes = figure.subplots(3, 2, sharex=True)
-    width = 0.4
-    for k, ax in enumerate(axes.T.ravel()):
-        ax.bar(x - width / 2, residual[:, k] ** 2, width=width, color=RESIDUAL_COLOR, label="in-sample")
-        ax.bar(x + width / 2, np.nan_to_num(loo_residual[:, k] ** 2), width=width, color=LOO_COLOR, label="left out")
-        unit = AXIS_UNITS[k]
-        ax.set_ylabel(f"{AXES[k]} residual² [{unit}²]" if unit == "N" else f"{AXES[k]} residual² [(N m)²]")
-    for ax in axes[-1]:
-        ax.set_xticks(x[::tick_step], [_literal(cases[i]) for i in x[::tick_step]], rotation=90, fontsize=7)
-        ax.set_xlabel("load case")
-    axes[0, 0].legend(fontsize=8)
-    figure.suptitle("Residual quadratic error per case and component")
-    refs.append(save_figure(
-        figure, out_dir, "residual_squared.png", "Residual quadratic error",
-        "Squared residual of each case (red; the thesis's figure 5.7) beside the squared error when that case "
-        "is left out of the fit (blue). A case whose blue bar towers over the others is one the matrix "
-        "cannot predict from the rest: the calibration leans on it, so re-check or repeat it.",
-    ))
-
-    row_scale = np.abs(matrix).max(axis=1, keepdims=True)
-    normalised = matrix / row_scale
-    figure = _matrix_figure(normalised, [[f"{matrix[i, j] * 1e3:.3g}" for j in range(6)] for i in range(6)], 1.0,
-                            [f"{a} [m{u}/count]" for a, u in zip(AXES, AXIS_UNITS)],
-                            "C_ij / max_j |C_ij| (row-normalised, 1)",
-                            "Calibration matrix C (values in mN or mN m per count)", top=0.92)
-    refs.append(save_figure(
-        figure, out_dir, "matrix_heatmap.png", "Calibration matrix",
-        "Each cell is C_ij, coloured relative to its row's largest entry. A three-spoke sensor shows two "
-        "groups of three channels (in-plane bending: fx, fy, tz; out-of-plane: fz, tx, ty); large entries "
-        "outside that pattern mean cross-coupling or swapped channels.",
-    ))
-
-    figure = _new_figure(7, 4, left=0.12, top=0.9, bottom=0.14)
-    ax = figure.subplots()
-    ax.bar(CHANNELS, noise_counts, color=LOO_COLOR)
-    for k, sigma in enumerate(noise_counts):
-        if np.isfinite(sigma):
-            bits = 16 - max(0.0, float(np.log2(sigma))) if sigma > 0 else 16.0
-            ax.text(k, sigma, f"{bits:.1f} bits", ha="center", va="bottom", fontsize=8)
-    ax.set_xlabel("raw ADC channel")
-    ax.set_ylabel("noise RMS [counts]")
-    ax.set_title("Sample noise per channel (pooled within cases)")
-    refs.append(save_figure(
-        figure, out_dir, "noise.png", "Channel noise",
-        "RMS noise of the samples about their case mean, with the effective resolution it leaves of the "
-        "16-bit ADC (16 - log2 of the noise). The thesis saw 2-3 noise bits (about 13 effective bits); one "
-        "channel far noisier than the rest points at a loose connector or a damaged gauge.",
-    ))
+    cases = [str(case) for case in cases]
+    jobs = [job(ft_loads_residuals_figure, out_dir, cases, loads, residual),
+            job(ft_residual_squared_figure, out_dir, cases, residual, loo_residual),
+            job(ft_matrix_figure, out_dir, matrix),
+            job(ft_noise_figure, out_dir, noise_counts)]
     if prior_matrix is not None:
-        scale = np.abs(prior_matrix).max(axis=1, keepdims=True)
-        scale = np.where(scale > 0, scale, 1.0)
-        change = (matrix - prior_matrix) / scale * 100
-        figure = _matrix_figure(change, [[f"{change[i, j]:.2g}" for j in range(6)] for i in range(6)],
-                                float(np.abs(change).max()) or 1.0,
-                                [f"{a} [{u}/count]" for a, u in zip(AXES, AXIS_UNITS)],
-                                "(new - prior) / max_j |prior_ij| [%]",
-                                "Change of the matrix from the prior, % of each row's largest prior entry", top=0.9)
-        refs.append(save_figure(
-            figure, out_dir, "matrix_vs_prior.png", "New matrix against the prior",
-            "Each cell is the change of C_ij from the prior file, in % of that row's largest prior entry. A sensor "
-            "recalibrated on the bench typically moves by a few %; one cell or one row far from the rest points at "
-            "a damaged gauge, swapped channels, or a prior of another sensor.",
-        ))
-    return refs
+        jobs.append(job(ft_prior_figure, out_dir, matrix, prior_matrix))
+    return draw_figures(jobs)
 
 
 # --------------------------------------------------------------------------------------
@@ -399,10 +452,9 @@ def thermal_overview_figure(results, limit_uv_per_v: float | None, out_dir: Path
     )
 
 
-@_draws(lambda a: 1 + len(a["results"]))
 def thermal_report(results, checks, inputs, parameters, out_dir: Path, passed: bool) -> Path:
-    figures = [thermal_overview_figure(results, parameters.get("max_residual_drift_uv_per_v"), out_dir)]
-    figures += [thermal_channel_figure(result, out_dir) for result in results]
+    figures = draw_figures([job(thermal_overview_figure, results, parameters.get("max_residual_drift_uv_per_v"), out_dir),
+                            *[job(thermal_channel_figure, result, out_dir) for result in results]])
     channel_rows, gauge_rows, step_rows = [], [], []
     for r in results:
         channel_rows.append([f"{r.sensor}/{r.channel}", r.compensated_gauge, r.feasible, r.built, r.rs_ohm, r.rp_ohm,
@@ -500,10 +552,9 @@ def joint_figure(result, out_dir: Path) -> FigureRef:
     )
 
 
-@_draws(lambda a: len(a["results"]))
 def joints_report(results, checks, inputs, parameters, out_dir: Path, passed: bool,
                   held_postures: dict[str, dict[str, tuple[float, float]]] | None = None) -> Path:
-    figures = [joint_figure(result, out_dir) for result in results]
+    figures = draw_figures([job(joint_figure, result, out_dir) for result in results])
     rows = [[r.name, r.n, r.rms_error_nm, r.max_abs_error_nm, r.r2, r.gain, r.gain_std, r.offset_nm, r.offset_std_nm,
              r.rms_after_correction_nm, r.hysteresis_nm, "pass" if r.passed else "FAIL"] for r in results]
     tables = [Table("Joints", ["joint", "samples", "RMS error [N m]", "max |error| [N m]", "R²", "gain", "gain std",
@@ -540,100 +591,135 @@ def _decimation(n: int) -> np.ndarray:
     return np.arange(0, n, max(1, n // MAX_PLOTTED_POINTS))
 
 
-@_draws(lambda a: 3 + bool(a["lambda_curve"]))
-def insitu_report(expected, predictions, held, payload, time_s, lambda_curve, lam, checks, inputs, parameters,
-                  identifiability, rms, out_dir: Path, passed: bool, *, title: str, extra_tables: Sequence[Table] = (),
-                  notes: Sequence[str] = (), outputs: Sequence[str] = (), lambda_unit: str = "counts²") -> Path:
+def insitu_timeseries_figure(out_dir: Path, x: np.ndarray, x_label: str, expected: np.ndarray,
+                             predictions: dict[str, np.ndarray], held: np.ndarray) -> FigureRef:
+    """Expected and calibrated wrench over the (decimated) log."""
     from .insitu import MODEL_TITLES as titles
-    colors = {"prior": LOAD_COLOR, "prior_offset": LOO_COLOR, "new": RESIDUAL_COLOR}
-    n = len(expected)
-    keep = _decimation(n)
-    x = time_s if time_s is not None else np.arange(n)
-    x_label = "time [s]" if time_s is not None else "row"
-    figures = []
 
     figure = _new_figure(11, 8, top=0.9, bottom=0.08, hspace=0.35, wspace=0.25, right=0.98)
     axes = figure.subplots(3, 2, sharex=True)
     for k, ax in enumerate(axes.T.ravel()):
-        ax.plot(x[keep], expected[keep, k], "-", color="black", linewidth=0.8, label="expected (model)")
+        ax.plot(x, expected[:, k], "-", color="black", linewidth=0.8, label="expected (model)")
         for name in ("prior_offset", "new"):
             if name in predictions:
-                ax.plot(x[keep], predictions[name][keep, k], "-", color=colors[name], linewidth=0.6, alpha=0.8,
+                ax.plot(x, predictions[name][:, k], "-", color=INSITU_COLORS[name], linewidth=0.6, alpha=0.8,
                         label=titles[name])
         if held.any():
-            ax.fill_between(x[keep], 0, 1, where=held[keep], transform=ax.get_xaxis_transform(), color="#f2e6b3",
+            ax.fill_between(x, 0, 1, where=held, transform=ax.get_xaxis_transform(), color="#f2e6b3",
                             alpha=0.5, linewidth=0, label="held out")
         ax.set_ylabel(f"{AXES[k]} [{AXIS_UNITS[k]}]")
     for ax in axes[-1]:
         ax.set_xlabel(x_label)
     axes[0, 0].legend(fontsize=7, loc="upper right")
     figure.suptitle("Sensor wrench: expected from the model against the calibrated readings")
-    figures.append(save_figure(
+    return save_figure(
         figure, out_dir, "insitu_timeseries.png", "Expected and measured wrench over the log",
         "Black: the wrench the model says the sensor must feel (the weight of its free side plus payloads). "
         "Blue: the prior matrix with its offset re-estimated; red: the new fit; shaded: held-out rows, not used in "
         "the fit. Curves that leave the black line on the held-out part mean a matrix that does not generalise.",
-    ))
+    )
+
+
+def insitu_errors_figure(out_dir: Path, histograms: dict[str, list[tuple[np.ndarray, np.ndarray]]],
+                         rms: dict[str, Sequence[float]], on_held_out: bool) -> FigureRef:
+    """Histograms (counts, bin edges per component) of calibrated minus expected wrench."""
+    from .insitu import MODEL_TITLES as titles
 
     figure = _new_figure(11, 7, top=0.9, bottom=0.09, hspace=0.45, wspace=0.25)
     axes = figure.subplots(2, 3)
-    rows = held if held.any() else np.ones(n, bool)
     for k, ax in enumerate(axes.ravel()):
-        for name in ("prior_offset", "new"):
-            if name in predictions:
-                error = predictions[name][rows, k] - expected[rows, k]
-                ax.hist(error, bins=50, color=colors[name], alpha=0.6, label=f"{titles[name]} ({rms[name][k]:.3g})")
+        for name, per_axis in histograms.items():
+            counts, edges = per_axis[k]
+            ax.stairs(counts, edges, fill=True, color=INSITU_COLORS[name], alpha=0.6,
+                      label=f"{titles[name]} ({rms[name][k]:.3g})")
         ax.set_xlabel(f"{AXES[k]} error [{AXIS_UNITS[k]}]")
         ax.set_ylabel("rows [count]")
         ax.legend(fontsize=6)
-    figure.suptitle("Error distribution on the " + ("held-out rows" if held.any() else "log") + " (RMS in the legend)")
-    figures.append(save_figure(
+    figure.suptitle("Error distribution on the " + ("held-out rows" if on_held_out else "log") + " (RMS in the legend)")
+    return save_figure(
         figure, out_dir, "insitu_errors.png", "Error histograms",
         "Distribution of calibrated minus expected wrench per component. A narrow peak at zero is a good matrix; "
         "an offset peak is a bias (offset or temperature); a wide or double peak, a matrix or model error.",
-    ))
+    )
 
+
+def insitu_force_space_figure(out_dir: Path, expected: np.ndarray, payload: np.ndarray) -> FigureRef:
+    """Expected forces of the (decimated) log in three planes, by payload."""
     figure = _new_figure(11, 4, top=0.85, bottom=0.15, wspace=0.3)
     axes = figure.subplots(1, 3)
-    labels = list(dict.fromkeys(np.asarray(payload)[keep].tolist()))
+    labels = list(dict.fromkeys(payload.tolist()))
     palette = [LOO_COLOR, RESIDUAL_COLOR, "#2da44e", "#8250df", "#bf8700", LOAD_COLOR]
     for ax, (a, b) in zip(axes, ((0, 1), (0, 2), (1, 2))):
         for index, label in enumerate(labels):
-            rows_label = keep[np.asarray(payload)[keep] == label]
-            ax.plot(expected[rows_label, a], expected[rows_label, b], ".", markersize=2,
+            rows = payload == label
+            ax.plot(expected[rows, a], expected[rows, b], ".", markersize=2,
                     color=palette[index % len(palette)], label=_literal(label))
         ax.set_xlabel(f"{AXES[a]} [N]")
         ax.set_ylabel(f"{AXES[b]} [N]")
         ax.set_aspect("equal", adjustable="datalim")
     axes[0].legend(fontsize=7, markerscale=4)
     figure.suptitle("Force space covered by the log (expected forces, by payload)")
-    figures.append(save_figure(
+    return save_figure(
         figure, out_dir, "insitu_force_space.png", "Force space of the log",
         "Each payload's weight traces a sphere of constant radius in force space; the log identifies the matrix "
         "only along the directions it covers. Arcs instead of spheres, or one radius only, mean directions the "
         "fit must take from the prior.",
-    ))
+    )
 
+
+def insitu_lambda_figure(out_dir: Path, lambda_curve: Sequence[tuple[float, float]], lam: float | None,
+                         lambda_unit: str) -> FigureRef:
+    figure = _new_figure(7, 4, left=0.12, bottom=0.15, top=0.88)
+    ax = figure.subplots()
+    values = np.array(lambda_curve)
+    positive = values[:, 0] > 0
+    ax.semilogx(values[positive, 0], values[positive, 1], "o-", color=LOO_COLOR, markersize=4)
+    if (~positive).any():
+        ax.axhline(values[~positive, 1][0], color=LOAD_COLOR, linestyle="--", label="lambda = 0")
+    if lam:
+        ax.axvline(lam, color=RESIDUAL_COLOR, linestyle=":", label=f"chosen {lam:.3g}")
+    ax.set_xlabel(f"lambda [{lambda_unit}]")
+    ax.set_ylabel("held-out error / prior-with-offset error [1]")
+    ax.legend(fontsize=8)
+    ax.set_title("Choice of the regularisation towards the prior")
+    return save_figure(
+        figure, out_dir, "insitu_lambda.png", "Lambda curve",
+        "Held-out squared error of the fit relative to the prior with its offset re-estimated, against lambda. "
+        "Small lambda trusts the log, large lambda returns the prior; the chosen value is the minimum. A flat "
+        "curve means the log and the prior agree; a minimum far below 1, that the prior was off.",
+    )
+
+
+INSITU_COLORS = {"prior": LOAD_COLOR, "prior_offset": LOO_COLOR, "new": RESIDUAL_COLOR}
+
+
+def insitu_report(expected, predictions, held, payload, time_s, lambda_curve, lam, checks, inputs, parameters,
+                  identifiability, rms, out_dir: Path, passed: bool, *, title: str, extra_tables: Sequence[Table] = (),
+                  notes: Sequence[str] = (), outputs: Sequence[str] = (), lambda_unit: str = "counts²") -> Path:
+    """The in-situ report. The figures get the log decimated to MAX_PLOTTED_POINTS rows and
+    the error histograms as counts, so that a million-row log costs no more to draw than a
+    small one (and little to hand to a figure worker)."""
+    from .insitu import MODEL_TITLES as titles
+    n = len(expected)
+    keep = _decimation(n)
+    x = time_s[keep] if time_s is not None else keep.astype(float)
+    x_label = "time [s]" if time_s is not None else "row"
+    shown_models = [name for name in ("prior_offset", "new") if name in predictions]
+    rows = held if held.any() else np.ones(n, bool)
+    histograms = {}
+    for name in shown_models:
+        error = predictions[name][rows] - expected[rows]
+        histograms[name] = [np.histogram(error[:, k], bins=50) for k in range(6)]
+    payload_kept = np.asarray([str(label) for label in np.asarray(payload)[keep]], dtype=object)
+    jobs = [job(insitu_timeseries_figure, out_dir, x, x_label, expected[keep],
+                {name: predictions[name][keep] for name in shown_models}, held[keep]),
+            job(insitu_errors_figure, out_dir, histograms, {name: list(map(float, rms[name])) for name in shown_models},
+                bool(held.any())),
+            job(insitu_force_space_figure, out_dir, expected[keep], payload_kept)]
     if lambda_curve:
-        figure = _new_figure(7, 4, left=0.12, bottom=0.15, top=0.88)
-        ax = figure.subplots()
-        values = np.array(lambda_curve)
-        positive = values[:, 0] > 0
-        ax.semilogx(values[positive, 0], values[positive, 1], "o-", color=LOO_COLOR, markersize=4)
-        if (~positive).any():
-            ax.axhline(values[~positive, 1][0], color=LOAD_COLOR, linestyle="--", label="lambda = 0")
-        if lam:
-            ax.axvline(lam, color=RESIDUAL_COLOR, linestyle=":", label=f"chosen {lam:.3g}")
-        ax.set_xlabel(f"lambda [{lambda_unit}]")
-        ax.set_ylabel("held-out error / prior-with-offset error [1]")
-        ax.legend(fontsize=8)
-        ax.set_title("Choice of the regularisation towards the prior")
-        figures.append(save_figure(
-            figure, out_dir, "insitu_lambda.png", "Lambda curve",
-            "Held-out squared error of the fit relative to the prior with its offset re-estimated, against lambda. "
-            "Small lambda trusts the log, large lambda returns the prior; the chosen value is the minimum. A flat "
-            "curve means the log and the prior agree; a minimum far below 1, that the prior was off.",
-        ))
+        jobs.append(job(insitu_lambda_figure, out_dir, [tuple(map(float, point)) for point in lambda_curve], lam,
+                        lambda_unit))
+    figures = draw_figures(jobs)
 
     rows_table = [[f"{axis} [{AXIS_UNITS[k]}]", *[rms[name][k] if name in rms else None for name in ("prior", "prior_offset", "new")]]
                   for k, axis in enumerate(AXES)]

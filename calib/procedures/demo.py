@@ -54,23 +54,25 @@ def run_demo(out_dir: Path = Path("reports"), on_line: Callable[[str], None] | N
     loads_path = out_dir / "truss" / "loads.csv"
     run_truss_loads(data / "ft" / "truss_icub_v3.yaml", loads_path)  # writes the file
     say(f"truss-loads: wrote {loads_path} from truss_icub_v3.yaml")
+    from ..drawing import figure_pool
     from ..report import INDEX_LINK
 
     entries = []
     token = INDEX_LINK.set("../index.html")  # every report of the demo links back to index.html
     try:
-        for name, step in progress.track(steps, "Demo (procedures)"):
-            outcome = step()
-            expected = "" if outcome.passed else EXPECTED_FAILURES.get(name, "")
-            say(f"{name}: {'PASS' if outcome.passed else 'FAIL'}: {outcome.summary}"
-                + (" (on purpose, see index.html)" if expected else ""))
-            entries.append(IndexEntry(
-                title=outcome.title or name,
-                href=str(outcome.report.relative_to(out_dir)) if outcome.report else "",
-                passed=outcome.passed,
-                summary=outcome.summary,
-                note=expected,
-            ))
+        with figure_pool():  # one figure server (when the command line started one) for every procedure
+            for name, step in progress.track(steps, "Demo (procedures)"):
+                outcome = step()
+                expected = "" if outcome.passed else EXPECTED_FAILURES.get(name, "")
+                say(f"{name}: {'PASS' if outcome.passed else 'FAIL'}: {outcome.summary}"
+                    + (" (on purpose, see index.html)" if expected else ""))
+                entries.append(IndexEntry(
+                    title=outcome.title or name,
+                    href=str(outcome.report.relative_to(out_dir)) if outcome.report else "",
+                    passed=outcome.passed,
+                    summary=outcome.summary,
+                    note=expected,
+                ))
     finally:
         INDEX_LINK.reset(token)
     index = render_index(entries, out_dir / "index.html")
