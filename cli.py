@@ -25,7 +25,8 @@ class _Command(typer.core.TyperCommand):
         pieces = [self.options_metavar] if self.options_metavar else []
         for param in self.get_params(ctx):
             if isinstance(param, typer.core.TyperArgument):
-                name = param.display_name_raw if param.required else f"[{param.display_name_raw}]"
+                shown = param.metavar or (param.name or "").upper()
+                name = shown if param.required else f"[{shown}]"
                 pieces.append(name + ("..." if param.nargs != 1 else ""))
             else:
                 pieces.extend(param.get_usage_pieces(ctx))

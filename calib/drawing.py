@@ -93,6 +93,9 @@ def _serve(connection, workers: int) -> None:
     from .report import warm_up
 
     warm_up()
+    import gc
+
+    gc.freeze()  # the warm heap goes to the permanent generation: the forked workers' collections leave it alone
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
                                initializer=_detach_from_terminal_signals)
     pool.submit(_ready)

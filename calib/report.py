@@ -86,12 +86,29 @@ def save_figure(figure: MplFigure, out_dir: Path, filename: str, title: str, cap
 
 
 def warm_up() -> None:
-    """Import matplotlib and load the fonts (a figure worker does it while it waits)."""
+    """Import matplotlib and draw one small figure with what the reports use (bars, a
+    twin axis, rotated tick labels, a heat map with a colour bar, texts at 7-9 pt, a
+    legend), so that fonts, glyphs and code paths are loaded: the figure server does it
+    while the command reads, and the drawing workers it forks inherit it warm."""
     import io as _io
 
-    figure = _new_figure(1, 1)
-    figure.subplots().set_title("warm-up")
-    figure.savefig(_io.BytesIO(), format="png", dpi=DPI)
+    figure = _new_figure(4, 3)
+    left, right = figure.subplots(1, 2)
+    _bars(left, np.arange(3), np.ones(3), color=LOAD_COLOR, label="load")
+    left.set_title("warm-up", fontsize=9, y=1.0, pad=6)
+    left.set_ylabel("fx [N]")
+    _label_cases(left, ["1", "2", "3"])
+    twin = left.twinx()
+    twin.xaxis.set_visible(False)
+    twin.plot([0, 1], [0, 1], "_", color="black", label="residual")
+    twin.set_ylabel("residual [N]", fontsize=8)
+    twin.tick_params(axis="y", labelsize=7)
+    image = right.imshow(np.eye(2), cmap="RdBu_r", vmin=-1, vmax=1)
+    right.text(0, 0, "1", ha="center", va="center", fontsize=8)
+    figure.colorbar(image, ax=right, label="C")
+    figure.legend(loc="lower center", fontsize=8, frameon=False)
+    figure.suptitle("warm-up")
+    figure.savefig(_io.BytesIO(), format="png", dpi=DPI, metadata=PNG_METADATA)
 
 
 def _new_figure(width: float, height: float, **adjust: float) -> MplFigure:
@@ -358,10 +375,10 @@ def ft_figures(
     cases = [str(case) for case in cases]
     jobs = [job(ft_loads_residuals_figure, out_dir, cases, loads, residual),
             job(ft_residual_squared_figure, out_dir, cases, residual, loo_residual),
-            job(ft_matrix_figure, out_dir, matrix),
-            job(ft_noise_figure, out_dir, noise_counts)]
+            job(ft_matrix_figure, out_dir, matrix)]
     if prior_matrix is not None:
         jobs.append(job(ft_prior_figure, out_dir, matrix, prior_matrix))
+    jobs.append(job(ft_noise_figure, out_dir, noise_counts))  # largest first: the two workers end together
     return draw_figures(jobs)
 
 
