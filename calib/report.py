@@ -86,9 +86,8 @@ def save_figure(figure: MplFigure, out_dir: Path, filename: str, title: str, cap
 
 
 def warm_up() -> None:
-    """Import matplotlib and draw one small figure with what the reports use (bars, a
-    twin axis, rotated tick labels, a heat map with a colour bar, texts at 7-9 pt, a
-    legend), so that fonts, glyphs and code paths are loaded: the figure server does it
+    """Import matplotlib and draw one small figure with what the reports use (bars,
+    rotated tick labels, a heat map with a colour bar, texts at 7-9 pt, a legend), so that fonts, glyphs and code paths are loaded: the figure server does it
     while the command reads, and the drawing workers it forks inherit it warm."""
     import io as _io
 
@@ -98,11 +97,8 @@ def warm_up() -> None:
     left.set_title("warm-up", fontsize=9, y=1.0, pad=6)
     left.set_ylabel("fx [N]")
     _label_cases(left, ["1", "2", "3"])
-    twin = left.twinx()
-    twin.xaxis.set_visible(False)
-    twin.plot([0, 1], [0, 1], "_", color="black", label="residual")
-    twin.set_ylabel("residual [N]", fontsize=8)
-    twin.tick_params(axis="y", labelsize=7)
+    left.plot([0, 1], [0, 1], "_", color="black", label="residual")
+    _few_ticks(left)
     image = right.imshow(np.eye(2), cmap="RdBu_r", vmin=-1, vmax=1)
     right.text(0, 0, "1", ha="center", va="center", fontsize=8)
     figure.colorbar(image, ax=right, label="C")
@@ -218,6 +214,14 @@ def _bars(ax, x: np.ndarray, height: np.ndarray, *, bottom: np.ndarray | float =
     return bars
 
 
+def _few_ticks(ax) -> None:
+    """At most about five value ticks: each tick costs about a millisecond to draw, and a
+    6-panel figure has dozens."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.yaxis.set_major_locator(MaxNLocator(nbins=4))
+
+
 def _case_ticks(axes: np.ndarray, cases: Sequence[str]) -> None:
     """Label the cases on the bottom row of a grid of panels sharing the case axis; the
     rows above draw no case axis (24 ticks per panel are most of such a figure's cost)."""
@@ -238,7 +242,7 @@ def ft_loads_residuals_figure(out_dir: Path, cases: Sequence[str], loads: np.nda
                               residual: np.ndarray) -> FigureRef:
     """Applied load per case with the residual stacked on it (thesis figure 5.6)."""
     x = np.arange(len(cases))
-    figure = _new_figure(11, 8, right=0.93, wspace=0.42, bottom=0.14, top=0.91)
+    figure = _new_figure(11, 8, right=0.98, wspace=0.25, bottom=0.14, top=0.91)
     axes = figure.subplots(3, 2, sharex=True)
     for k, ax in enumerate(axes.T.ravel()):
         largest_load = float(np.abs(loads[:, k]).max()) or 1.0
@@ -250,32 +254,22 @@ def ft_loads_residuals_figure(out_dir: Path, cases: Sequence[str], loads: np.nda
         _bars(ax, x, residual[:, k] * factor, bottom=loads[:, k], color=RESIDUAL_COLOR,
               label="residual, magnified (stacked)")
         ax.set_ylabel(f"{AXES[k]} [{AXIS_UNITS[k]}]")
-        # a fixed title position: matplotlib's automatic one measures every tick of the
-        # twinned axes (a third of this figure's cost)
-        ax.set_title(f"{AXES[k]}: max |residual| {largest_residual:.3g} {AXIS_UNITS[k]} (stacked x{factor:.0e})",
+        # a fixed title position: matplotlib's automatic one measures every tick again
+        ax.set_title(f"{AXES[k]}: max |residual| {largest_residual:.3g} {AXIS_UNITS[k]} (red: residual x{factor:.0e})",
                      fontsize=9, y=1.0, pad=6)
         ax.axhline(0, color="black", linewidth=0.5)
         ax.set_ylim(-1.25 * largest_load, 1.25 * largest_load)
-        zoom = ax.twinx()
-        zoom.xaxis.set_visible(False)  # the case axis is drawn once, by `ax`
-        zoom.plot(x, residual[:, k], "_", color="black", markersize=9, markeredgewidth=1.5,
-                  label="residual, true scale (right axis)")
-        zoom.set_ylabel(f"residual [{AXIS_UNITS[k]}]", fontsize=8)
-        zoom.tick_params(axis="y", labelsize=7)
-        limit = largest_residual * 1.15 or 1.0
-        zoom.set_ylim(-limit, limit)
+        _few_ticks(ax)
     _case_ticks(axes, cases)
-    handles = axes[0, 0].get_legend_handles_labels()
-    twin_handles = zoom.get_legend_handles_labels()
-    figure.legend(handles[0] + twin_handles[0], handles[1] + twin_handles[1], loc="lower center", ncol=3, fontsize=8,
-                  frameon=False)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, frameon=False)
     figure.suptitle("Applied load per case and component, with the fit residual stacked on it")
     return save_figure(
         figure, out_dir, "loads_residuals.png", "Applied loads and residuals",
         "Grey bars are the applied loads, red segments the residual C v - F stacked on top (as in the "
-        "thesis's figure 5.6), magnified by the power of ten in each title so that they show; the black dashes "
-        "are the residual at its true scale (right axis). One case whose segment or dash stands far from the "
-        "others points at a wrong weight or lever arm, or a slipped hook.",
+        "thesis's figure 5.6), magnified by the power of ten in each panel's title so that they show (the "
+        "residuals at their true scale are in the tables 'Residual per case'). One case whose segment stands far "
+        "from the others points at a wrong weight or lever arm, or a slipped hook.",
     )
 
 
@@ -283,7 +277,7 @@ def ft_residual_squared_figure(out_dir: Path, cases: Sequence[str], residual: np
                                loo_residual: np.ndarray) -> FigureRef:
     """In-sample and left-out squared residual per case (thesis figure 5.7)."""
     x = np.arange(len(cases))
-    figure = _new_figure(11, 7.5)
+    figure = _new_figure(11, 8, bottom=0.14, top=0.91)
     axes = figure.subplots(3, 2, sharex=True)
     width = 0.4
     for k, ax in enumerate(axes.T.ravel()):
@@ -293,10 +287,12 @@ def ft_residual_squared_figure(out_dir: Path, cases: Sequence[str], residual: np
         _bars(ax, x + width / 2, left_out, width=width, color=LOO_COLOR, label="left out")
         ax.set_xlim(-0.6, len(cases) - 0.4)
         ax.set_ylim(0, 1.05 * max(float(in_sample.max(initial=0)), float(left_out.max(initial=0))) or 1.0)
+        _few_ticks(ax)
         unit = AXIS_UNITS[k]
         ax.set_ylabel(f"{AXES[k]} residual² [{unit}²]" if unit == "N" else f"{AXES[k]} residual² [(N m)²]")
     _case_ticks(axes, cases)
-    axes[0, 0].legend(fontsize=8)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="lower center", ncol=2, fontsize=8, frameon=False)  # outside the data
     figure.suptitle("Residual quadratic error per case and component")
     return save_figure(
         figure, out_dir, "residual_squared.png", "Residual quadratic error",
