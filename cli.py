@@ -48,7 +48,7 @@ class _Group(typer.core.TyperGroup):
 def _typer(help_text: str) -> typer.Typer:
     """One app or sub-app. Help is rendered by the plain (click) formatter, not rich:
     it keeps [brackets] and units, shows a flag as `--json` (not `--json <bool>`), and
-    `calib --help` does not import rich (0.08 s against 0.05 s for `import typer`)."""
+    `calib --help` does not import rich (1.06x a bare `import typer`, benchmarks/bench_help.py)."""
     return typer.Typer(help=help_text, cls=_Group, no_args_is_help=True, add_completion=False,
                        pretty_exceptions_enable=False, rich_markup_mode=None)
 

@@ -56,10 +56,19 @@ def draw_figures(jobs: Sequence[FigureJob]) -> list:
                 refs.append(item.draw(*item.args))
                 progress.advance()
         else:
-            for ref in server.draw(jobs):
-                refs.append(ref)
-                progress.advance()
+            try:
+                for ref in server.draw(jobs):
+                    refs.append(ref)
+                    progress.advance()
+            except ServerGone:  # killed (out of memory?) or a worker died: draw the rest here
+                for item in jobs[len(refs):]:
+                    refs.append(item.draw(*item.args))
+                    progress.advance()
     return refs
+
+
+class ServerGone(Exception):
+    """The figure server or one of its workers is no longer there."""
 
 
 def _detach_from_terminal_signals() -> None:
@@ -132,13 +141,20 @@ class _FigureServer:
     def draw(self, jobs: Sequence[FigureJob]) -> Iterator[Any]:
         """Each job's FigureRef, in order. A job's error is raised once every job has
         answered, so that no worker is still writing when the caller cleans up."""
-        self.connection.send(list(jobs))
+        from concurrent.futures.process import BrokenProcessPool
+
+        try:
+            self.connection.send(list(jobs))
+        except OSError:
+            raise ServerGone() from None
         error = None
         for _ in jobs:
             try:
                 kind, value = self.connection.recv()
-            except EOFError:
-                raise RuntimeError("the figure server stopped (killed?) before drawing every figure") from None
+            except (EOFError, OSError):
+                raise ServerGone() from None
+            if kind == "error" and isinstance(value, BrokenProcessPool):
+                raise ServerGone()
             if kind == "error":
                 error = error or value
             elif error is None:

@@ -117,3 +117,18 @@ def test_console_figures_are_the_bytes_of_in_process_figures(tmp_path):
     assert len(console) == 5 and console == library
     result = json.loads((tmp_path / "console" / "result.json").read_text())
     assert result["command_line"][:2] == ["calib", "ft-matrix"]
+
+
+def test_a_server_that_died_leaves_the_figures_to_this_process(tmp_path):
+    seen = _script("""
+        import signal
+        drawing.prestart_server()
+        server = drawing._PRESTARTED[0]
+        time.sleep(1.0)
+        os.killpg(server.process.pid, signal.SIGKILL)  # as the out-of-memory killer would
+        server.process.join()
+        with drawing.figure_pool():
+            pids = drawing.draw_figures([drawing.job(whoami, 0.0) for _ in range(3)])
+        print(json.dumps({"me": os.getpid(), "pids": pids}))
+        """, tmp_path)
+    assert seen["pids"] == [seen["me"]] * 3
