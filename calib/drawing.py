@@ -16,7 +16,9 @@ wherever they are drawn (tested). Outside a pool, and in library use, the jobs r
 Lifetime: the server and its workers form a process group of their own and ignore SIGINT
 (the command handles Ctrl-C and ends them); they are killed if the command dies (Linux
 parent-death signal), and killed as a group before the command removes its staging folder
-on an error, so that no worker writes into a folder that is gone.
+on an error, so that no worker writes into a folder that is gone. They write nothing to
+the terminal. A server or worker that dies leaves the remaining figures to the command,
+which draws them itself.
 """
 
 from __future__ import annotations
@@ -79,6 +81,7 @@ def _detach_from_terminal_signals() -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGTTOU, signal.SIG_IGN)  # a background group never stops on terminal output
     try:
         import ctypes
 
@@ -96,6 +99,13 @@ def _serve(connection, workers: int) -> None:
     """The figure server's loop: warm up, fork the warm workers, draw what is sent."""
     os.setpgid(0, 0)  # a process group of its own with its workers: killed as one
     _detach_from_terminal_signals()
+    # Nothing of ours on the terminal (a matplotlib warning would tear the progress bars):
+    # results and errors go back through the pipe, and a crash makes the command draw the
+    # figures itself, where any error shows.
+    quiet = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(quiet, 1)
+    os.dup2(quiet, 2)
+    os.close(quiet)
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
