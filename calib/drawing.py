@@ -73,10 +73,11 @@ class ServerGone(Exception):
     """The figure server or one of its workers is no longer there."""
 
 
-def _detach_from_terminal_signals() -> None:
+def _detach_from_terminal_signals(parent_pid: int) -> None:
     """In a server or worker process: ignore Ctrl-C (the command ends us), die with the
-    parent (Linux: PR_SET_PDEATHSIG, which fork clears, so each process sets it), and
-    report no progress of our own."""
+    parent `parent_pid` (Linux: PR_SET_PDEATHSIG, which fork clears, so each process sets
+    it; a parent already gone before that is caught by its pid), and report no progress
+    of our own."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -88,6 +89,8 @@ def _detach_from_terminal_signals() -> None:
         ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
+    if os.getppid() != parent_pid:  # the parent died before the signal was armed
+        os._exit(0)
     progress._LISTENER.set(None)
 
 
@@ -95,10 +98,10 @@ def _ready() -> None:
     """The first job of the server's pool: submitting it forks every worker."""
 
 
-def _serve(connection, workers: int) -> None:
+def _serve(connection, workers: int, parent_pid: int) -> None:
     """The figure server's loop: warm up, fork the warm workers, draw what is sent."""
     os.setpgid(0, 0)  # a process group of its own with its workers: killed as one
-    _detach_from_terminal_signals()
+    _detach_from_terminal_signals(parent_pid)
     # Nothing of ours on the terminal (a matplotlib warning would tear the progress bars):
     # results and errors go back through the pipe, and a crash makes the command draw the
     # figures itself, where any error shows.
@@ -116,7 +119,7 @@ def _serve(connection, workers: int) -> None:
 
     gc.freeze()  # the warm heap goes to the permanent generation: the forked workers' collections leave it alone
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
-                               initializer=_detach_from_terminal_signals)
+                               initializer=_detach_from_terminal_signals, initargs=(os.getpid(),))
     pool.submit(_ready)
     try:
         while True:
@@ -144,7 +147,7 @@ class _FigureServer:
 
         context = multiprocessing.get_context("fork")
         self.connection, child_end = context.Pipe()
-        self.process = context.Process(target=_serve, args=(child_end, workers), name="calib-figures")
+        self.process = context.Process(target=_serve, args=(child_end, workers, os.getpid()), name="calib-figures")
         self.process.start()
         child_end.close()
 

@@ -23,7 +23,7 @@ import pandas as pd
 
 from . import progress
 from .errors import CalibError, InputFileError, OptionError, OutputError
-from .files import _atomic_write, atomic_output, write_bytes_atomic, write_text_atomic  # noqa: F401 (re-exported)
+from .files import _atomic_write, atomic_output, write_text_atomic
 from .files import make_dir as _make_dir
 
 TABLE_SUFFIXES = (".csv", ".parquet", ".pq")
