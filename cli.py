@@ -121,20 +121,6 @@ class _ProgressBars:
         self.bars.remove_task(handle)
 
 
-_CONSOLE = False  # set by main(): a console run (not typer's test runner inside another program)
-
-
-def _figures_ahead(report: bool) -> None:
-    """First thing in a console command that will write a report: fork the figure server,
-    which imports matplotlib on the second core while this process imports pandas, reads
-    and fits (calib.drawing). Only from the console, where nothing else runs yet: forking a
-    host program (a test runner with its threads) is not ours to do."""
-    if report and _CONSOLE:
-        from calib.drawing import prestart_server
-
-        prestart_server()
-
-
 def _run(action: Callable[[], object]) -> None:
     """Call a procedure, print its lines, exit with its code.
 
@@ -193,7 +179,6 @@ def _root(
 @app.command(cls=_Command)
 def demo(out: Path = typer.Option(Path("reports"), "--out", help="Folder for the reports and index.html.")) -> None:
     """Run every procedure on the shipped datasets and write OUT/index.html."""
-    _figures_ahead(True)
     from calib.procedures.demo import run_demo
 
     _run(lambda: run_demo(out, on_line=_say))
@@ -220,7 +205,6 @@ def ft_matrix(
     no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html (batch use)."),
 ) -> None:
     """Compute the 6x6 FT calibration matrix from truss load cases and write the iCub firmware files."""
-    _figures_ahead(not no_report)
     from calib.ft import FTLimits
     from calib.procedures.ft_matrix import run_ft_matrix
 
@@ -255,7 +239,6 @@ def fit_temperature(
     no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html."),
 ) -> None:
     """Check each gauge's linearity and hysteresis and fit the series/parallel compensation resistors."""
-    _figures_ahead(not no_report)
     from calib.procedures.fit_temperature import run_fit_temperature
     from calib.thermal import CompensationSpec
 
@@ -290,7 +273,6 @@ def check_joints(
     no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html."),
 ) -> None:
     """Check the joint torque sensors against the gravity torques of the arm model."""
-    _figures_ahead(not no_report)
     from calib.procedures.check_joints import run_check_joints
 
     _run(lambda: run_check_joints(sweeps, dumper=dumper, ports_path=ports, static_speed_deg_s=static_speed_deg_s,
@@ -363,7 +345,6 @@ def ft_insitu(
     no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html."),
 ) -> None:
     """Calibrate or validate a mounted FT sensor from the robot's own weight (model-based)."""
-    _figures_ahead(not no_report)
     from calib.dumper import parse_window
     from calib.procedures.ft_insitu import InsituOptions, run_ft_insitu
 
@@ -484,9 +465,7 @@ def main() -> None:
     calib._entry:main, which also turns SIGINT/SIGTERM at any moment into exit 130."""
     import calib.procedures
 
-    global _CONSOLE
     calib.procedures.COMMAND_LINE = ("calib", *sys.argv[1:])
-    _CONSOLE = True
     try:
         code = app(prog_name="calib", standalone_mode=False)
     except KeyboardInterrupt:
