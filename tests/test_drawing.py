@@ -132,3 +132,13 @@ def test_a_server_that_died_leaves_the_figures_to_this_process(tmp_path):
         print(json.dumps({"me": os.getpid(), "pids": pids}))
         """, tmp_path)
     assert seen["pids"] == [seen["me"]] * 3
+
+
+def test_the_console_entry_starts_the_server_only_for_a_report():
+    from calib._entry import writes_report
+
+    assert writes_report(["ft-matrix", "--raw", "r.csv", "--loads", "l.csv"])
+    assert writes_report(["-q", "demo"]) and writes_report(["--quiet", "fit-temperature", "s.csv"])
+    assert not writes_report(["ft-matrix", "--raw", "r.csv", "--no-report"])
+    assert not writes_report(["ft-insitu", "--help"]) and not writes_report(["--version"]) and not writes_report([])
+    assert not writes_report(["firmware", "show", "demo"]) and not writes_report(["simulate", "ft"])
