@@ -166,7 +166,7 @@ def _read_csv_arrow(path: Path, text_columns: Sequence[str]) -> pd.DataFrame:
         null_values=sorted(STR_NA_VALUES), strings_can_be_null=True)
     table = arrow_csv.read_csv(path, parse_options=arrow_csv.ParseOptions(ignore_empty_lines=True),
                                convert_options=convert)
-    return table.to_pandas()
+    return table.to_pandas(split_blocks=True, self_destruct=True)  # a block per column: no consolidating copy
 
 
 def _text_column(series: pd.Series, path: Path, what: str, name: str) -> pd.Series:
@@ -193,7 +193,7 @@ def numeric_columns(frame: pd.DataFrame, path: Path, what: str, columns: Iterabl
     (NaN) or is infinite.
     """
     columns = list(columns)
-    out = np.empty((len(frame), len(columns)), dtype=np.float64)
+    out = np.empty((len(frame), len(columns)), dtype=np.float64, order="F")  # columns written whole
     for k, name in enumerate(columns):
         series = frame[name]
         if pd.api.types.is_bool_dtype(series):
