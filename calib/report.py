@@ -609,7 +609,7 @@ def insitu_timeseries_figure(out_dir: Path, x: np.ndarray, x_label: str, expecte
     """Expected and calibrated wrench over the (decimated) log."""
     from .insitu import MODEL_TITLES as titles
 
-    figure = _new_figure(11, 8, top=0.9, bottom=0.08, hspace=0.35, wspace=0.25, right=0.98)
+    figure = _new_figure(11, 8, top=0.9, bottom=0.12, hspace=0.35, wspace=0.25, right=0.98)
     axes = figure.subplots(3, 2, sharex=True)
     for k, ax in enumerate(axes.T.ravel()):
         ax.plot(x, expected[:, k], "-", color="black", linewidth=0.8, label="expected (model)")
@@ -623,7 +623,8 @@ def insitu_timeseries_figure(out_dir: Path, x: np.ndarray, x_label: str, expecte
         ax.set_ylabel(f"{AXES[k]} [{AXIS_UNITS[k]}]")
     for ax in axes[-1]:
         ax.set_xlabel(x_label)
-    axes[0, 0].legend(fontsize=7, loc="upper right")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)  # outside the data
     figure.suptitle("Sensor wrench: expected from the model against the calibrated readings")
     return save_figure(
         figure, out_dir, "insitu_timeseries.png", "Expected and measured wrench over the log",
@@ -638,17 +639,20 @@ def insitu_errors_figure(out_dir: Path, histograms: dict[str, list[tuple[np.ndar
     """Histograms (counts, bin edges per component) of calibrated minus expected wrench."""
     from .insitu import MODEL_TITLES as titles
 
-    figure = _new_figure(11, 7, top=0.9, bottom=0.09, hspace=0.45, wspace=0.25)
+    figure = _new_figure(11, 7, top=0.88, bottom=0.14, hspace=0.5, wspace=0.25)
     axes = figure.subplots(2, 3)
     for k, ax in enumerate(axes.ravel()):
         for name, per_axis in histograms.items():
             counts, edges = per_axis[k]
-            ax.stairs(counts, edges, fill=True, color=INSITU_COLORS[name], alpha=0.6,
-                      label=f"{titles[name]} ({rms[name][k]:.3g})")
+            ax.stairs(counts, edges, fill=True, color=INSITU_COLORS[name], alpha=0.6, label=titles[name])
         ax.set_xlabel(f"{AXES[k]} error [{AXIS_UNITS[k]}]")
         ax.set_ylabel("rows [count]")
-        ax.legend(fontsize=6)
-    figure.suptitle("Error distribution on the " + ("held-out rows" if on_held_out else "log") + " (RMS in the legend)")
+        ax.set_title("RMS " + ", ".join(f"{rms[name][k]:.3g}" for name in histograms) + f" {AXIS_UNITS[k]}",
+                     fontsize=8, y=1.0, pad=4)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)  # outside the data
+    figure.suptitle("Error distribution on the " + ("held-out rows" if on_held_out else "log")
+                    + " (each panel's title: the RMS of " + " and ".join(titles[name] for name in histograms) + ")")
     return save_figure(
         figure, out_dir, "insitu_errors.png", "Error histograms",
         "Distribution of calibrated minus expected wrench per component. A narrow peak at zero is a good matrix; "
@@ -658,7 +662,7 @@ def insitu_errors_figure(out_dir: Path, histograms: dict[str, list[tuple[np.ndar
 
 def insitu_force_space_figure(out_dir: Path, expected: np.ndarray, payload: np.ndarray) -> FigureRef:
     """Expected forces of the (decimated) log in three planes, by payload."""
-    figure = _new_figure(11, 4, top=0.85, bottom=0.15, wspace=0.3)
+    figure = _new_figure(11, 4.4, top=0.86, bottom=0.24, wspace=0.3)
     axes = figure.subplots(1, 3)
     labels = list(dict.fromkeys(payload.tolist()))
     palette = [LOO_COLOR, RESIDUAL_COLOR, "#2da44e", "#8250df", "#bf8700", LOAD_COLOR]
@@ -670,7 +674,9 @@ def insitu_force_space_figure(out_dir: Path, expected: np.ndarray, payload: np.n
         ax.set_xlabel(f"{AXES[a]} [N]")
         ax.set_ylabel(f"{AXES[b]} [N]")
         ax.set_aspect("equal", adjustable="datalim")
-    axes[0].legend(fontsize=7, markerscale=4)
+    handles, names = axes[0].get_legend_handles_labels()
+    figure.legend(handles, names, loc="lower center", ncol=min(len(names), 6), fontsize=8, markerscale=4,
+                  frameon=False, title="payload", title_fontsize=8)  # outside the data
     figure.suptitle("Force space covered by the log (expected forces, by payload)")
     return save_figure(
         figure, out_dir, "insitu_force_space.png", "Force space of the log",
