@@ -17,3 +17,9 @@ def measure(command: list[str], accepted_codes: tuple[int, ...] = (0, 1)) -> tup
     if os.waitstatus_to_exitcode(status) not in accepted_codes:
         raise SystemExit(f"{command} failed: {process.stderr.read().decode()}")
     return elapsed, usage.ru_maxrss / 1024.0
+
+
+def best(command: list[str], repeat: int, accepted_codes: tuple[int, ...] = (0, 1)) -> tuple[float, float]:
+    """The shortest wall time (s) and the largest peak RSS (MiB) over `repeat` runs."""
+    runs = [measure(command, accepted_codes) for _ in range(repeat)]
+    return min(r[0] for r in runs), max(r[1] for r in runs)

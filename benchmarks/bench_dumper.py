@@ -20,7 +20,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from _measure import measure
+from _measure import best
 
 BARE_PARSE = r"""
 import sys, numpy as np, pandas as pd
@@ -35,11 +35,6 @@ for part in ("left_leg", "right_leg"):
             groups.append(rest.partition(")")[0])
     np.array(" ".join(groups).split(), dtype=float).reshape(len(times), -1)
 """
-
-
-def best(command: list[str], repeat: int) -> tuple[float, float]:
-    runs = [measure(command) for _ in range(repeat)]
-    return min(r[0] for r in runs), max(r[1] for r in runs)
 
 
 def main() -> None:

@@ -27,12 +27,7 @@ from calib.procedures.ft_matrix import default_truss_path
 from calib.synth import simulate_ft_samples
 from calib.truss import load_truss
 
-from _measure import measure
-
-
-def best(command: list[str], repeat: int) -> tuple[float, float]:
-    runs = [measure(command) for _ in range(repeat)]
-    return min(r[0] for r in runs), max(r[1] for r in runs)
+from _measure import best
 
 
 def main() -> None:

@@ -18,12 +18,7 @@ from pathlib import Path
 
 from calib.procedures.ft_matrix import run_simulate_ft
 
-from _measure import measure
-
-
-def best(command: list[str], repeat: int) -> tuple[float, float]:
-    runs = [measure(command) for _ in range(repeat)]
-    return min(r[0] for r in runs), max(r[1] for r in runs)
+from _measure import best
 
 
 def main() -> None:

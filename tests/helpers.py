@@ -8,9 +8,14 @@ import sys
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 SHARED_REFERENCE = REPO.parent / "shared" / "reference"
+# The firmware files in service shipped in ../shared; CI always has them beside the checkout.
+REAL_MATRIX_FILES = (sorted(SHARED_REFERENCE.glob("icub-ft-matrices/matrix_*.txt"))
+                     if SHARED_REFERENCE.is_dir() else [])
+needs_shared = pytest.mark.skipif(not REAL_MATRIX_FILES, reason="../shared/reference is not beside this checkout")
 
 
 class Result:

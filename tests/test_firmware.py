@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from helpers import SHARED_REFERENCE
+from helpers import REAL_MATRIX_FILES, needs_shared
 from calib.errors import DataError, InputFileError
 from calib.firmware import (
     FirmwareMatrix,
@@ -18,8 +18,6 @@ from calib.firmware import (
 )
 from calib.synth import three_spoke_matrix
 
-REAL_FILES = sorted(SHARED_REFERENCE.glob("icub-ft-matrices/matrix_*.txt")) if SHARED_REFERENCE.is_dir() else []
-needs_shared = pytest.mark.skipif(not REAL_FILES, reason="../shared/reference is not beside this checkout")
 
 
 def _random_firmware(seed: int) -> FirmwareMatrix:
@@ -116,7 +114,7 @@ def test_overflowing_file_is_detected():
 
 
 @needs_shared
-@pytest.mark.parametrize("path", REAL_FILES, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", REAL_MATRIX_FILES, ids=lambda p: p.name)
 def test_real_icub_files_are_read_and_requantised_identically(path):
     firmware = read_firmware_file(path)
     assert firmware.gain == 1
@@ -134,15 +132,15 @@ def test_real_icub_files_are_read_and_requantised_identically(path):
 
 @needs_shared
 def test_firmware_show_prints_a_real_file(run_cli):
-    result = run_cli("firmware", "show", REAL_FILES[0])
+    result = run_cli("firmware", "show", REAL_MATRIX_FILES[0])
     assert result.exit_code == 0, result.output
     assert "PASS: no row can overflow" in result.stdout
     assert "FS" in result.stdout
     import json
 
-    document = json.loads(run_cli("firmware", "show", REAL_FILES[0], "--json").stdout)
+    document = json.loads(run_cli("firmware", "show", REAL_MATRIX_FILES[0], "--json").stdout)
     assert document["overflow_rows"] == [] and len(document["full_scale"]) == 6
-    np.testing.assert_allclose(document["matrix"], read_firmware_file(REAL_FILES[0]).matrix)
+    np.testing.assert_allclose(document["matrix"], read_firmware_file(REAL_MATRIX_FILES[0]).matrix)
 
 
 def test_firmware_show_exits_1_on_an_overflowing_file(run_cli, tmp_path):

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers import SHARED_REFERENCE, assert_refused
+from helpers import REAL_MATRIX_FILES, assert_refused, needs_shared
 from calib.errors import InputFileError
 from calib.firmware import (
     CAN_OVERFLOW,
@@ -23,8 +23,6 @@ from calib.firmware import (
     row_verdicts,
 )
 
-REAL_FILES = sorted(SHARED_REFERENCE.glob("icub-ft-matrices/matrix_*.txt")) if SHARED_REFERENCE.is_dir() else []
-needs_shared = pytest.mark.skipif(not REAL_FILES, reason="../shared/reference is not beside this checkout")
 REGISTERS = np.tile(np.array([0x00, 0x80, 0x02, 0x64, 0x29, 0x62]), (6, 1))
 
 
@@ -40,7 +38,7 @@ def _lines(path) -> list[str]:
 
 
 @needs_shared
-@pytest.mark.parametrize("path", REAL_FILES, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", REAL_MATRIX_FILES, ids=lambda p: p.name)
 @pytest.mark.parametrize("variant", ["lf", "crlf_lower", "trailing_blank", "lf_lower_trailing"])
 def test_variants_in_service_read_as_the_original(path, variant, tmp_path, run_cli):
     lines = _lines(path)
@@ -63,7 +61,7 @@ def test_variants_in_service_read_as_the_original(path, variant, tmp_path, run_c
 
 @needs_shared
 def test_the_matlab_token_10000_reads_as_zero_with_a_warning_naming_its_line(tmp_path, run_cli):
-    lines = _lines(REAL_FILES[0])
+    lines = _lines(REAL_MATRIX_FILES[0])
     small = min(range(36), key=lambda k: abs(np.int16(np.uint16(int(lines[k], 16)))))
     lines[small] = "10000"
     path = tmp_path / "matrix_SN900.txt"
@@ -87,7 +85,7 @@ def _matlab_like(firmware: FirmwareMatrix) -> np.ndarray:
 
 
 @needs_shared
-@pytest.mark.parametrize("path", REAL_FILES, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", REAL_MATRIX_FILES, ids=lambda p: p.name)
 def test_files_of_the_matlab_tool_are_safe_within_the_unsaturated_range(path, tmp_path, run_cli):
     firmware = read_firmware_file(path)
     q = _matlab_like(firmware)
@@ -152,18 +150,18 @@ def test_a_row_judged_safe_never_overflows_the_board_output(row, tare, scale_dow
 
 @needs_shared
 def test_compare_names_a_flipped_coefficient_by_row_and_channel(tmp_path, run_cli):
-    lines = _lines(REAL_FILES[-1])
+    lines = _lines(REAL_MATRIX_FILES[-1])
     original = lines[7]  # fy/ch1
     lines[7] = "FFFF"
     read_back = tmp_path / "matrix_readback.txt"
     read_back.write_text("\n".join(lines) + "\n")
-    result = run_cli("firmware", "compare", REAL_FILES[-1], read_back)
+    result = run_cli("firmware", "compare", REAL_MATRIX_FILES[-1], read_back)
     assert result.exit_code == 1, result.output
     assert f"fy/ch1: {original} vs FFFF" in result.stdout
     assert "1 entries differ" in result.stdout and "fy" in result.stdout.splitlines()[-1]
-    document = json.loads(run_cli("firmware", "compare", REAL_FILES[-1], read_back, "--json").stdout)
+    document = json.loads(run_cli("firmware", "compare", REAL_MATRIX_FILES[-1], read_back, "--json").stdout)
     (difference,) = document["differences"]
-    firmware = read_firmware_file(REAL_FILES[-1])
+    firmware = read_firmware_file(REAL_MATRIX_FILES[-1])
     expected_change = (-1 - firmware.q[1, 1]) / firmware.q[1, 1]
     assert difference["entry"] == "fy/ch1" and difference["relative_change"] == pytest.approx(expected_change)
     assert document["matrix_relative_change"]["fx"] == 0.0
