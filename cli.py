@@ -130,11 +130,7 @@ def _run(action: Callable[[], object]) -> None:
     """
     try:
         with _working():
-            try:
-                outcome = action()
-            finally:  # a figure server that no procedure took over (an early error, no report)
-                if "calib.drawing" in sys.modules:
-                    sys.modules["calib.drawing"].stop_prestarted()
+            outcome = action()
     except CalibError as error:
         typer.echo(f"calib: error: {_terminal(error)}", err=True)
         raise typer.Exit(2) from None

@@ -151,6 +151,12 @@ def _read_frame(path: Path, what: str, suffix: str, text_columns: Sequence[str])
     return frame
 
 
+# The texts pandas' CSV readers take for a missing value (its documented default
+# `na_values`), so that a file reads the same through either reader.
+NA_STRINGS = ("", "#N/A", "#N/A N/A", "#NA", "-1.#IND", "-1.#QNAN", "-NaN", "-nan", "1.#IND", "1.#QNAN",
+              "<NA>", "N/A", "NA", "NULL", "NaN", "None", "n/a", "nan", "null")
+
+
 def _read_csv_arrow(path: Path, text_columns: Sequence[str]) -> pd.DataFrame:
     """A CSV file by pyarrow's reader, converted once to pandas: the text columns as
     categoricals (dictionary-encoded while parsing), missing values as pandas reads them
@@ -159,11 +165,10 @@ def _read_csv_arrow(path: Path, text_columns: Sequence[str]) -> pd.DataFrame:
     faster than pandas' own pyarrow engine on a million rows (no second conversion pass)."""
     import pyarrow as pa
     import pyarrow.csv as arrow_csv
-    from pandas._libs.parsers import STR_NA_VALUES
 
     convert = arrow_csv.ConvertOptions(
         column_types={name: pa.dictionary(pa.int32(), pa.string()) for name in text_columns},
-        null_values=sorted(STR_NA_VALUES), strings_can_be_null=True)
+        null_values=list(NA_STRINGS), strings_can_be_null=True)
     table = arrow_csv.read_csv(path, parse_options=arrow_csv.ParseOptions(ignore_empty_lines=True),
                                convert_options=convert)
     return table.to_pandas(split_blocks=True, self_destruct=True)  # a block per column: no consolidating copy

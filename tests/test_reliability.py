@@ -350,3 +350,13 @@ def test_gravity_option_is_three_bounded_numbers_or_refused(text):
         assert "\n" not in str(error)
         return
     assert len(gravity) == 3 and np.all(np.isfinite(gravity)) and np.abs(gravity).max() <= 1000
+
+
+def test_csv_missing_value_texts_are_pandas_defaults():
+    """calib reads CSV with pyarrow's reader; a missing value must mean what it means to
+    pandas' own readers (its default na_values), or a file would read differently."""
+    from pandas._libs.parsers import STR_NA_VALUES
+
+    from calib.io import NA_STRINGS
+
+    assert set(NA_STRINGS) == set(STR_NA_VALUES)
