@@ -77,7 +77,11 @@ _QUIET = False  # --quiet: nothing on stdout but what the user asked for (errors
 
 
 def _say(line: str) -> None:
-    if not _QUIET:
+    if _QUIET:
+        return
+    if _ProgressBars.live is not None:  # above the live bars, which would otherwise erase it
+        _ProgressBars.live.say(_terminal(line))
+    else:
         typer.echo(_terminal(line))
 
 
@@ -100,7 +104,11 @@ def _working():
 
 class _ProgressBars:
     """A :class:`calib.progress.Listener` drawing rich progress bars; transient (the bars
-    go away when the command ends, the printed lines stay)."""
+    go away when the command ends, the printed lines stay). A line printed while the bars
+    are shown (the demo's verdicts) goes through their console, which writes it above the
+    bars; written past rich, the next redraw of the bars would erase it."""
+
+    live: "_ProgressBars | None" = None  # the display on screen, if any
 
     def __init__(self, command: str) -> None:
         self.command = command
@@ -119,10 +127,16 @@ class _ProgressBars:
         self.stack.enter_context(self.bars)
         self.stack.enter_context(progress.listening(self))
         self.bars.add_task(f"calib {_terminal(self.command)}", total=None)
+        self.stack.callback(setattr, _ProgressBars, "live", None)
+        _ProgressBars.live = self
         return self
 
     def __exit__(self, *exc_info):
         return self.stack.__exit__(*exc_info)
+
+    def say(self, line: str) -> None:
+        """`line` as it is: no markup, highlighting or emoji; a long line wraps in the terminal."""
+        self.bars.console.print(line, markup=False, highlight=False, emoji=False, soft_wrap=True)
 
     def start(self, description: str, total: int | None) -> object:
         return self.bars.add_task("  " + _terminal(description), total=total)
