@@ -70,3 +70,78 @@ def test_reports_readme_names_the_files_the_demo_writes(demo):
         for name in names:
             assert (demo / folder / name).is_file(), (folder, name)
     assert {"matrix_SIM.txt", "calibrationDataSIM.dat"} <= set(folders["ft-matrix"])
+
+
+def _table(page: Path, title: str) -> tuple[list[str], list[list[str]], str]:
+    """The columns, rows (cell texts) and caption of the report table headed `title`."""
+    import html
+
+    text = page.read_text()
+    found = re.search(r"<h2>" + re.escape(html.escape(title)) + r"</h2>\n(?:<p>(.*?)</p>\n)?(.*?)</table>", text,
+                      flags=re.S)
+    assert found, (page, title)
+    cells = lambda row, tag: [html.unescape(c) for c in re.findall(rf"<{tag}[^>]*>(.*?)</{tag}>", row, flags=re.S)]  # noqa: E731
+    rows = re.findall(r"<tr>(.*?)</tr>", found.group(2), flags=re.S)
+    return cells(rows[0], "th"), [cells(row, "td") for row in rows[1:]], html.unescape(found.group(1) or "")
+
+
+def test_the_comparison_with_the_prior_names_its_units(demo):
+    """Issue 24.5: each row of the ft-matrix comparison is in its component's unit."""
+    columns, rows, caption = _table(demo / "ft-matrix" / "report.html",
+                                    "Comparison with the prior matrix calibrationDataSIM.dat")
+    assert columns == ["component", "RMS prediction difference", "prior residual RMS"]
+    assert [row[0] for row in rows] == ["fx [N]", "fy [N]", "fz [N]", "tx [N m]", "ty [N m]", "tz [N m]"]
+    assert "N for forces, N m for torques" in caption
+
+
+def test_the_thermal_drift_columns_name_their_units(demo):
+    """Issue 24.5: every drift column of the fit-temperature table says uV/V per C."""
+    columns, rows, _ = _table(demo / "fit-temperature" / "report.html", "Compensation per channel")
+    for name in ("drift before", "drift after", "drift parts", "p95 tolerance"):
+        assert f"{name} [uV/V/C]" in columns, columns
+    assert "Rs part [ohm]" in columns and "Rp part [ohm]" in columns
+    assert len(rows) == 9
+
+
+def test_the_index_explains_every_failed_check(demo):
+    """Issue 24.6: the index's "why" gives one reason per failed check of each procedure
+    (check-joints fails three: the elbow's RMS and gain errors, the shoulder yaw's gain)."""
+    import html
+    import json
+
+    from calib.procedures.demo import EXPECTED_FAILURES
+
+    index = html.unescape((demo / "index.html").read_text())
+    for name in REPORTS:
+        failed = [c["name"] for c in json.loads((demo / name / "result.json").read_text())["checks"] if not c["pass"]]
+        for check in failed:
+            assert f"<li>{check}: {EXPECTED_FAILURES[name][check]}</li>" in index, (name, check)
+        assert set(failed) == set(EXPECTED_FAILURES.get(name, {})), name  # no reason for a check that passed
+    assert "elbow gain error: that band, against the elbow's 1.6 N m range of gravity torque" in index
+    assert index.count("On purpose:") == 2 and "NOT expected" not in index
+
+
+def test_an_unexpected_failure_is_named_as_such():
+    from calib.procedures.demo import why_failed
+
+    assert why_failed("check-joints", ["elbow RMS error", "wrist gain error"]) == (
+        "elbow RMS error: the elbow has a 0.6 N m stiction band (RMS error above 0.3 N m)",
+        "wrist gain error: NOT expected of the shipped data")
+    assert why_failed("ft-matrix", []) == ()
+
+
+def test_the_insitu_report_reads_as_sentences_and_leaves_out_a_prior_that_removes_no_offset(demo):
+    """Issue 24.7 and 24.10: the identifiability note is a sentence; the demo's prior (a
+    matrix_<SN>.txt, no tare) removes no offset, so its "as given" error (36 N on fy, the
+    raw counts' offset) is not shown: the table compares the refitted prior and the new fit."""
+    import html
+
+    page = demo / "ft-insitu" / "report.html"
+    text = html.unescape(page.read_text())
+    assert "<p>Identifiability: the log excites every wrench direction.</p>" in text
+    columns, rows, _ = _table(page, "RMS error per component")
+    assert columns == ["component", "prior + refitted offset", "new fit"]
+    assert [row[0] for row in rows] == ["fx [N]", "fy [N]", "fz [N]", "tx [N m]", "ty [N m]", "tz [N m]"]
+    assert ("The prior as given is not shown: it removes no offset, so its error is mostly the raw counts' offset "
+            "(the prior has no tare)") in text
+    assert "prior as given 36" not in text and "prior + refitted offset 0.3078" in text  # the fy check's detail

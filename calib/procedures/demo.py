@@ -10,14 +10,39 @@ from ..resources import datasets_dir
 from . import Outcome
 
 
-# Why the shipped data fail where they do: they were made to (datasets/README.md).
+# Why the shipped data fail where they do, per failed check: they were made to
+# (datasets/README.md). The index explains each check that failed, and says so of one
+# not listed here.
 EXPECTED_FAILURES = {
-    "fit-temperature": "On purpose: ft/ch4 cannot be compensated (its gauges' alpha ratio 1.02 is below their "
-                       "resistance ratio 1.05) and gauge sg2 of the elbow sensor reads 0.15 C high on the down leg "
-                       "(hysteresis), which also leaves that bridge bowing about 550 uV/V over the sweep.",
-    "check-joints": "On purpose: the elbow has a 0.6 N m stiction band (RMS error above 0.3 N m), and an "
-                    "unmodelled 0.12 kg payload on the forearm shows as a 9 % gain error of the shoulder yaw.",
+    "fit-temperature": {
+        "ft/ch4 compensation feasible": "ft/ch4 cannot be compensated (its gauges' alpha ratio 1.02 is below their "
+                                        "resistance ratio 1.05)",
+        "joint_elbow/bridge sg2 hysteresis": "gauge sg2 of the elbow sensor reads 0.15 C high on the down leg",
+        "joint_elbow/bridge residual drift peak-to-peak": "that hysteresis leaves the elbow bridge bowing about "
+                                                          "550 uV/V over the sweep",
+    },
+    "check-joints": {
+        "elbow RMS error": "the elbow has a 0.6 N m stiction band (RMS error above 0.3 N m)",
+        "shoulder_yaw gain error": "an unmodelled 0.12 kg payload on the forearm shows as a 9 % gain error of the "
+                                   "shoulder yaw",
+        "elbow gain error": "that band, against the elbow's 1.6 N m range of gravity torque, leaves the elbow's gain "
+                            "uncertain (7 % off, above the 5 % limit but within its standard error of 17 %)",
+    },
 }
+
+
+def why_failed(procedure: str, failed_checks: list[str]) -> tuple[str, ...]:
+    """The index's "why" of a procedure whose `failed_checks` (names) failed: one line per
+    check, its reason, or that the shipped data were not made to fail it."""
+    reasons = EXPECTED_FAILURES.get(procedure, {})
+    return tuple(f"{name}: {reasons.get(name, 'NOT expected of the shipped data')}" for name in failed_checks)
+
+
+def _failed_checks(result_json: Path) -> list[str]:
+    import json
+
+    return [check["name"] for check in json.loads(result_json.read_text(encoding="utf-8"))["checks"]
+            if not check["pass"]]
 
 
 DEMO_FOLDERS = ("truss", "ft-matrix", "fit-temperature", "check-joints", "ft-insitu")
@@ -88,15 +113,17 @@ def _demo_into(stage: Path, out_dir: Path, say: Callable[[str], None]) -> Outcom
         with figure_pool():  # one figure server (when the command line started one) for every procedure
             for name, step in progress.track(steps, "Demo (procedures)"):
                 outcome = step()
-                expected = "" if outcome.passed else EXPECTED_FAILURES.get(name, "")
+                failed = [] if outcome.passed else _failed_checks(stage / name / "result.json")
+                on_purpose = bool(failed) and all(check in EXPECTED_FAILURES.get(name, {}) for check in failed)
                 say(f"{name}: {'PASS' if outcome.passed else 'FAIL'}: {outcome.summary}"
-                    + (" (on purpose, see index.html)" if expected else ""))
+                    + (" (on purpose, see index.html)" if on_purpose else ""))
                 entries.append(IndexEntry(
                     title=outcome.title or name,
                     href=str(outcome.report.relative_to(stage)) if outcome.report else "",
                     passed=outcome.passed,
                     summary=outcome.summary,
-                    note=expected,
+                    note=("On purpose:" if on_purpose else "Not all on purpose:") if failed else "",
+                    reasons=why_failed(name, failed),
                 ))
     finally:
         INDEX_LINK.reset(token)

@@ -248,6 +248,24 @@ def read_bag_log(bag: Path, sensor_model, wrench_topic: str | None, joint_topic:
                      lost=aligned)
 
 
+def _prior_as_given_hidden(kind: str, prior: "Prior") -> str:
+    """Why the prior as given is not shown (empty when it is). A prior that removes no
+    offset (no tare in a matrix_<SN>.txt, no FT_OFFSET for wrench readings, which keep the
+    board's tare) errs by about the readings' offset, e.g. 190 N: a number that tells a
+    reader nothing of the matrix."""
+    if np.any(np.asarray(prior.offset_term) != 0):
+        return ""
+    what = "the raw counts' offset (the prior has no tare)" if kind == "counts" else \
+        "the board's tare, which wrench readings keep (the prior has no FT_OFFSET)"
+    return (f"the prior as given is not shown: it removes no offset, so its error is mostly {what}; it is in "
+            "result.json, and the prior with its offset refitted is the comparison")
+
+
+def _shown_rms(hidden: str, rms: dict) -> dict:
+    """The models whose RMS a reader is shown (not the prior as given when `hidden` says why)."""
+    return {name: values for name, values in rms.items() if not (hidden and name == "prior")}
+
+
 def _per_axis(values) -> dict[str, float]:
     return {axis: float(v) for axis, v in zip(AXES, values)}
 
@@ -396,7 +414,7 @@ def run_ft_insitu(
     fit = _fit(source.log, expected, screen, prior, options)
     validations = _validations(source, expected, screen, fit, prior, sensor_model, payloads, options,
                                validate_dumper, validate_log, ports_path, side)
-    checks = _checks(fit, validations, prior, options)
+    checks = _checks(fit, validations, prior, options, _prior_as_given_hidden(source.log.kind, prior))
     probes = _validity(expected, screen, fit, prior, options)
     files, withheld = _calibration_files(source.log, sensor, fit, checks, probes, options, board, file_serial,
                                          write_firmware_on_fail)
@@ -714,7 +732,8 @@ def _evaluate(name, log: InsituLog, expected, rows, fit: InsituFit, options) -> 
     return Validation(name, int(rows.sum()), {model: equations.rms(beta) for model, beta in fit.betas.items()})
 
 
-def _checks(fit: InsituFit, validations: list[Validation], prior: Prior, options: InsituOptions) -> list[Check]:
+def _checks(fit: InsituFit, validations: list[Validation], prior: Prior, options: InsituOptions,
+            prior_hidden: str) -> list[Check]:
     """The verdict. A calibration passes when it beats prior + offset on every axis
     (cross-validated, and on every validation); --evaluate-only passes a prior that a
     fresh calibration would improve by at most 25 % on any axis, or whose error is within
@@ -738,7 +757,8 @@ def _checks(fit: InsituFit, validations: list[Validation], prior: Prior, options
                 checks.append(Check(f"new fit RMS {axis} ({where}) against prior + refitted offset", new,
                                     float(reference * (1 + BEATS_TOLERANCE)), AXIS_UNITS[k],
                                     bool(new <= reference * (1 + BEATS_TOLERANCE)),
-                                    f"prior + refitted offset {reference:.4g}, prior as given {float(rms['prior'][k]):.4g}"))
+                                    f"prior + refitted offset {reference:.4g}"
+                                    + ("" if prior_hidden else f", prior as given {float(rms['prior'][k]):.4g}")))
     for k, axis in enumerate(AXES):
         limit = options.tolerance_n if k < 3 else options.tolerance_nm
         if limit is not None:
@@ -1015,12 +1035,15 @@ def _report(out_dir, source: Source, sensor_model, sensor, fixed_frame, prior, e
              f"({prior.description}). Expected wrench: {sensor} of {sensor_model.label} held at {fixed_frame}, "
              f"free side {sensor_model.free_side} ({sensor_model.total_mass_kg:.4g} kg)."]
     notes += [f"Calibration files: {text}" for text in withheld] + list(screen.notes)
+    hidden = _prior_as_given_hidden(log.kind, prior)
+    notes += [hidden[0].upper() + hidden[1:] + "."] if hidden else []
     notes += [f"Validity warning: {p.warning}; {VALIDITY_ADVICE}." for p in probes if p.warning]
     shaded = [(i.start_s, i.end_s, "excluded") for i in screen.excluded_intervals if i.start_s is not None]
     shaded += [(i.start_s, i.end_s, "suspect") for i in screen.suspect_intervals if i.start_s is not None]
     return insitu_report(expected, predictions, screen.use, log.payload, log.time_s, fit.lambda_curve,
                          fit.lam, checks, inputs, document["parameters"], document["identifiability"],
-                         {k: v for k, v in fit.rms.items() if k in shown_betas}, out_dir, exit_code(checks) == 0,
+                         {k: v for k, v in _shown_rms(hidden, fit.rms).items() if k in shown_betas}, out_dir,
+                         exit_code(checks) == 0,
                          title=_title(sensor, sensor_model, options), extra_tables=[Table(*t) for t in tables],
                          notes=notes, outputs=["result.json", "samples.parquet", *files],
                          lambda_unit="counts²" if log.kind == "counts" else "N²",
@@ -1084,13 +1107,16 @@ def _outcome(out_dir, report, source: Source, sensor_model, sensor, fixed_frame,
                              screen.suspect_intervals)
     titles = dict(MODEL_TITLES, new="fresh fit (the yardstick)" if options.evaluate_only else MODEL_TITLES["new"])
     lines.append(f"{'RMS, ' + fit.judged_on + ' (N, N m)':<29}" + " ".join(f"{a:>9}" for a in AXES))
-    for name in fit.rms:
+    hidden = _prior_as_given_hidden(log.kind, prior)
+    for name in _shown_rms(hidden, fit.rms):
         lines.append(f"  {titles[name]:<27}" + " ".join(f"{v:>9.4g}" for v in fit.rms[name]))
     for validation in validations:
         lines.append(f"RMS on {shown(validation.name)} ({validation.rows} samples):")
         for name in validation.rms:
             lines.append(f"  {titles[name]:<27}" + " ".join(f"{v:>9.4g}" for v in validation.rms[name]))
     lines.append(_identifiability(fit, prior, options))
+    if hidden:
+        lines.append(f"note: {hidden}")
     lines.extend(f"note: {note}" for note in screen.notes)
     lines.extend(f"warning: {p.warning}; {VALIDITY_ADVICE}" for p in probes if p.warning)
     lines.append(verdict_line(checks))
@@ -1120,10 +1146,13 @@ def _report_tables(log, prior, beta, offset, options, document, offset_meaning):
     columns = list(CHANNELS) if log.kind == "counts" else [f"{a} (board)" for a in AXES]
     tables = []
     if not options.evaluate_only:
-        rows = [[f"{axis} [{AXIS_UNITS[k]}{'/count' if log.kind == 'counts' else '/(' + AXIS_UNITS[k] + ')'}]",
-                 *matrix[k]] for k, axis in enumerate(AXES)]
+        rows = [[f"{axis} [{AXIS_UNITS[k]}/count]" if log.kind == "counts" else
+                 f"{axis} [{AXIS_UNITS[k]}/N | {AXIS_UNITS[k]}/(N m)]", *matrix[k]] for k, axis in enumerate(AXES)]
         tables.append(("New matrix" + (" C (N or N m per count)" if log.kind == "counts" else " C2 (secondary)"),
-                       ["component", *columns], rows))
+                       ["component", *columns], rows,
+                       "" if log.kind == "counts" else
+                       "Each row's unit per block: on the force columns (fx..fz), then on the torque columns "
+                       "(tx..tz); N/(N m) is 1/m and N m/N is m."))
         with np.errstate(divide="ignore", invalid="ignore"):
             change = (matrix - prior.matrix) / np.abs(prior.matrix).max(axis=1, keepdims=True)
         tables.append(("Change from the prior, relative to each row's largest prior entry", ["component", *columns],

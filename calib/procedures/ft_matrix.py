@@ -450,7 +450,8 @@ def _summary_lines(calibration: Calibration, context: FirmwareContext, out_dir: 
         )
     if prior_summary:
         diff = prior_summary["prediction_difference_rms"]
-        lines.append("prior vs new, RMS prediction difference: " + ", ".join(f"{a} {v:.4g}" for a, v in diff.items()))
+        lines.append("prior vs new, RMS prediction difference: "
+                     + ", ".join(f"{a} {diff[a]:.4g} {u}" for a, u in zip(AXES, AXIS_UNITS)))
     lines.append(verdict_line(calibration.checks))
     if context.serial_note:
         lines.append(f"note: {context.serial_note}")
@@ -572,8 +573,10 @@ def _case_tables(calibration: Calibration, kind: str, prior_summary: dict | None
         tables.append(Table(
             f"Comparison with the prior matrix {prior_summary['file']}",
             ["component", "RMS prediction difference", "prior residual RMS"],
-            [[a, prior_summary["prediction_difference_rms"][a], prior_summary["prior_residual_rms"][a]] for a in AXES],
-            "RMS over these cases of (prior - new) predictions, and of the prior's own residual against the loads."))
+            [[f"{a} [{u}]", prior_summary["prediction_difference_rms"][a], prior_summary["prior_residual_rms"][a]]
+             for a, u in zip(AXES, AXIS_UNITS)],
+            "RMS over these cases of (prior - new) predictions, and of the prior's own residual against the loads, "
+            "in the row's unit (N for forces, N m for torques)."))
     return tables
 
 

@@ -17,6 +17,7 @@ class IndexEntry:
     passed: bool | None
     summary: str
     note: str = ""  # why a failure is expected (the demo's data fail on purpose)
+    reasons: tuple[str, ...] = ()  # one line per failed check: its name and why
 
 
 def render_index(entries: Sequence[IndexEntry], path: Path) -> Path:

@@ -127,7 +127,9 @@ def insitu_lambda_figure(out_dir: Path, lambda_curve: Sequence[tuple[float, floa
     positive = values[:, 0] > 0
     ax.semilogx(values[positive, 0], values[positive, 1], "o-", color=LOO_COLOR, markersize=4)
     if (~positive).any():
-        ax.axhline(values[~positive, 1][0], color=LOAD_COLOR, linestyle="--", label="lambda = 0")
+        # lambda = 0 has no place on a log axis: its error is drawn across as a level
+        ax.axhline(values[~positive, 1][0], color=LOAD_COLOR, linestyle="--",
+                   label="error at lambda = 0 (no pull to the prior)")
     if lam:
         ax.axvline(lam, color=RESIDUAL_COLOR, linestyle=":", label=f"chosen {lam:.3g}")
     ax.set_xlabel(f"lambda [{lambda_unit}]")
@@ -137,7 +139,8 @@ def insitu_lambda_figure(out_dir: Path, lambda_curve: Sequence[tuple[float, floa
     return save_figure(
         figure, out_dir, "insitu_lambda.png", "Lambda curve",
         "Cross-validated squared error of the fit against lambda, per axis divided by its smallest value over the "
-        "grid and averaged over the axes (1 is the best). Small lambda trusts the log, large lambda returns the "
+        "grid and averaged over the axes (1 is the best); the dashed level is the error without regularisation "
+        "(lambda = 0, which a log axis cannot show). Small lambda trusts the log, large lambda returns the "
         "prior; the chosen value is the minimum. A curve rising to the right means the prior was off; a flat "
         "curve, that the log and the prior agree.",
     )
@@ -178,16 +181,17 @@ def insitu_report(expected, predictions, use, payload, time_s, lambda_curve, lam
                         lambda_unit))
     figures = draw_figures(jobs)
 
-    rows_table = [[f"{axis} [{AXIS_UNITS[k]}]", *[rms[name][k] if name in rms else None for name in ("prior", "prior_offset", "new")]]
-                  for k, axis in enumerate(AXES)]
-    tables = [Table("RMS error per component", ["component", titles["prior"], titles["prior_offset"], titles["new"]],
+    models = [name for name in ("prior", "prior_offset", "new") if name in rms]
+    rows_table = [[f"{axis} [{AXIS_UNITS[k]}]", *[rms[name][k] for name in models]] for k, axis in enumerate(AXES)]
+    tables = [Table("RMS error per component", ["component", *[titles[name] for name in models]],
                     rows_table, f"{rms_label[0].upper() + rms_label[1:]} over the fitted rows: each block of the log "
-                    "judged by a fit to the others (the prior as given: over the fitted rows)."),
+                    "judged by a fit to the others" + (" (the prior as given: over the fitted rows)." if "prior" in rms
+                                                       else ".")),
               *extra_tables]
     doc = ReportDoc(
         title=title, command="calib ft-insitu", passed=passed, inputs=inputs,
         parameters=parameters, checks=checks, tables=tables, figures=figures,
-        notes=[*notes, identifiability],
+        notes=[*notes, f"Identifiability: {identifiability}" + ("" if identifiability.endswith(".") else ".")],
         outputs=[*outputs, *[f.filename for f in figures], "report.html"],
     )
     return render_report(doc, out_dir)

@@ -11,6 +11,11 @@ from .figures import LOO_COLOR, RESIDUAL_COLOR, FigureRef, _new_figure, _safe_fi
 from .page import ReportDoc, Table, render_report
 
 
+def plus_term(value: float, spec: str = ".3g") -> str:
+    """`value` as the added term of a sum: "+ 0.05", "- 0.0515" (never "+ -0.0515")."""
+    return f"{'-' if value < 0 else '+'} {abs(value):{spec}}"
+
+
 def joint_figure(result, out_dir: Path) -> FigureRef:
     """Measured and expected torque against the joint angle, error below (thesis figure 5.8)."""
     figure = _new_figure(8, 6.5, left=0.12, top=0.86, bottom=0.1, hspace=0.1)
@@ -30,7 +35,7 @@ def joint_figure(result, out_dir: Path) -> FigureRef:
     top.plot(angle[order], result.expected_nm[order], "-", color=LOO_COLOR, label="model gravity torque")
     corrected = result.gain * result.expected_nm[order] + result.offset_nm
     top.plot(angle[order], corrected, ":", color="black", linewidth=1.0,
-             label=f"model x {result.gain:.4g} + {result.offset_nm:.3g} N m (fitted gain, offset)")
+             label=f"model x {result.gain:.4g} {plus_term(result.offset_nm)} N m (fitted gain, offset)")
     top.set_ylabel("torque [N m]")
     top.legend(fontsize=7, loc="best", framealpha=0.8)
     top.set_title(f"RMS error {result.rms_error_nm:.3g} N m (limit {result.tolerance_nm:g} N m; shaded below: +-RMS)\n"

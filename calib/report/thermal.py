@@ -12,6 +12,17 @@ from .figures import LOAD_COLOR, LOO_COLOR, RESIDUAL_COLOR, FigureRef, _literal,
 from .page import ReportDoc, Table, render_report
 
 
+def channel_title(result) -> str:
+    """The title of a channel's figure: what is compensated and how; for an infeasible
+    channel, what the figure shows instead (saying once that the objective is infeasible)."""
+    head = f"{result.sensor} / {result.channel}: compensate {result.compensated_gauge} ({result.spec.topology}"
+    if result.feasible:
+        return f"{head}, objective {result.spec.objective})"
+    if "infeasible" in result.built:  # "drift objective (match is infeasible)"
+        return f"{head}); shown: {result.built}"
+    return f"{head}); objective {result.spec.objective} infeasible, shown: {result.built}"
+
+
 def thermal_channel_figure(result, out_dir: Path) -> FigureRef:
     """Four panels for one channel: R(T) of both gauges, bridge output before, after, tolerance."""
     figure = _new_figure(11, 7.5, top=0.9, bottom=0.08, hspace=0.4, wspace=0.28)
@@ -48,9 +59,7 @@ def thermal_channel_figure(result, out_dir: Path) -> FigureRef:
     ax_mc.set_ylabel("Monte-Carlo draws [count]")
     ax_mc.set_title(f"{len(result.monte_carlo_drift)} draws within +-{result.spec.tolerance_pct:g} %", fontsize=9)
     ax_mc.legend(fontsize=7)
-    verdict = "" if result.feasible else f" (requested objective infeasible; shown: {result.built})"
-    figure.suptitle(_literal(f"{result.sensor} / {result.channel}: compensate {result.compensated_gauge} "
-                             f"({result.spec.topology}, objective {result.spec.objective}){verdict}"))
+    figure.suptitle(_literal(channel_title(result)))
     name = f"thermal_{_safe_filename(result.sensor)}_{_safe_filename(result.channel)}.png"
     return save_figure(
         figure, out_dir, name, f"{result.sensor} / {result.channel}",
@@ -109,8 +118,9 @@ def thermal_report(results, checks, inputs, parameters, out_dir: Path, passed: b
                                   s.duration_s, s.tau_s, s.settled, s.resistance_ohm])
     tables = [
         Table("Compensation per channel",
-              ["channel", "compensated gauge", "feasible", "built", "Rs [ohm]", "Rp [ohm]", "Rs part", "Rp part",
-               "drift before", "drift after", "drift parts", "p95 tolerance", "p-p before [uV/V]",
+              ["channel", "compensated gauge", "feasible", "built", "Rs [ohm]", "Rp [ohm]", "Rs part [ohm]",
+               "Rp part [ohm]", "drift before [uV/V/C]", "drift after [uV/V/C]", "drift parts [uV/V/C]",
+               "p95 tolerance [uV/V/C]", "p-p before [uV/V]",
                "p-p parts [uV/V]", "offset parts [uV/V]", "span factor",
                "P(Rs) [W]", "P(Rp) [W]", "ADC counts/C", "load drift [unit/C]"],
               channel_rows,
