@@ -362,3 +362,44 @@ def test_an_extra_reading_is_not_taken_for_a_sender_time(tmp_path):
     path.write_text("".join(f"{k} {1457614036 + 0.01 * k:.6f} 1 2 3 4 5 6 7\n" for k in range(20)))
     with pytest.raises(InputFileError, match="not a sender time"):
         read_analog(path)
+
+
+def test_the_secondary_report_labels_each_block_and_leaves_out_a_tare_laden_prior(run_cli, standing, tmp_path):
+    """Issue 24.8 and 24.10. The rows of C2 are in N per N on the force columns and N per
+    N m on the torque columns (and the reverse for torque rows). Without an FT_OFFSET the
+    prior as given keeps the board's tare (hundreds of N here): not shown, with a note; an
+    XML whose FT_OFFSET removes it makes it a fair comparison again, shown."""
+    import html
+    import re
+
+    root, truth = standing
+    out = tmp_path / "out"
+    result = _fit(run_cli, root, out)
+    assert result.exit_code == 0, result.output
+    document = json.loads((out / "result.json").read_text())
+    assert np.abs(truth["offset"]).max() > 1 and set(document["holdout_rms"]["prior"]) == set("fx fy fz tx ty tz".split())
+    text = html.unescape((out / "report.html").read_text())
+    rows = re.findall(r'<tr><td class="text">([ft][xyz] \[[^<]*\])</td>', text.split("<h2>New matrix C2 (secondary)</h2>")[1])
+    assert rows[:6] == ["fx [N/N | N/(N m)]", "fy [N/N | N/(N m)]", "fz [N/N | N/(N m)]",
+                        "tx [N m/N | N m/(N m)]", "ty [N m/N | N m/(N m)]", "tz [N m/N | N m/(N m)]"], rows
+    assert ("Each row's unit per block: on the force columns (fx..fz), then on the torque columns (tx..tz); "
+            "N/(N m) is 1/m and N m/N is m.") in text
+    note = ("the prior as given is not shown: it removes no offset (wrench readings keep the board's tare, and the "
+            "prior has no FT_OFFSET), so its error holds that offset and says little of the matrix")
+    assert note[0].upper() + note[1:] in text
+    assert "<th>prior as given</th>" not in text and "prior as given" not in result.stdout.replace(note, "")
+    assert f"note: {note}; it is in result.json, and the prior with its offset refitted is the comparison" \
+        in result.stdout.splitlines()
+    models = [line[2:29].strip() for line in result.stdout.splitlines() if line.startswith("  ")]
+    assert models == ["prior + refitted offset", "new fit"], result.stdout  # the RMS rows printed
+
+    xml = tmp_path / "wbd.xml"  # the identity with the true tare as FT_OFFSET
+    xml.write_text('<?xml version="1.0"?>\n<device name="wholebodydynamics">\n'
+                   '  <group name="FT_SECONDARY_CALIBRATION"><param name="r_leg_ft">('
+                   + " ".join(["1.0" if i % 7 == 0 else "0.0" for i in range(36)]) + ')</param></group>\n'
+                   '  <group name="FT_OFFSET"><param name="r_leg_ft">(' + " ".join(map(repr, truth["offset"]))
+                   + ')</param></group>\n</device>\n')
+    shown = _fit(run_cli, root, tmp_path / "with-offset", "--prior", xml, "--no-report")
+    assert shown.exit_code == 0, shown.output
+    assert any(line.startswith("  prior as given") for line in shown.stdout.splitlines()), shown.stdout
+    assert "not shown" not in shown.stdout

@@ -132,8 +132,8 @@ def test_an_unexpected_failure_is_named_as_such():
 
 def test_the_insitu_report_reads_as_sentences_and_leaves_out_a_prior_that_removes_no_offset(demo):
     """Issue 24.7 and 24.10: the identifiability note is a sentence; the demo's prior (a
-    matrix_<SN>.txt, no tare) removes no offset, so its "as given" error (36 N on fy, the
-    raw counts' offset) is not shown: the table compares the refitted prior and the new fit."""
+    matrix_<SN>.txt, no tare) removes no offset, so its "as given" error (36 N on fy, with
+    the raw counts' offset in it) is not shown: the table compares the refitted prior and the new fit."""
     import html
 
     page = demo / "ft-insitu" / "report.html"
@@ -142,6 +142,6 @@ def test_the_insitu_report_reads_as_sentences_and_leaves_out_a_prior_that_remove
     columns, rows, _ = _table(page, "RMS error per component")
     assert columns == ["component", "prior + refitted offset", "new fit"]
     assert [row[0] for row in rows] == ["fx [N]", "fy [N]", "fz [N]", "tx [N m]", "ty [N m]", "tz [N m]"]
-    assert ("The prior as given is not shown: it removes no offset, so its error is mostly the raw counts' offset "
-            "(the prior has no tare)") in text
+    assert ("The prior as given is not shown: it removes no offset (raw counts keep the ADC's offset, and the prior "
+            "has no tare), so its error holds that offset and says little of the matrix") in text
     assert "prior as given 36" not in text and "prior + refitted offset 0.3078" in text  # the fy check's detail

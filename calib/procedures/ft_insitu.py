@@ -250,15 +250,15 @@ def read_bag_log(bag: Path, sensor_model, wrench_topic: str | None, joint_topic:
 
 def _prior_as_given_hidden(kind: str, prior: "Prior") -> str:
     """Why the prior as given is not shown (empty when it is). A prior that removes no
-    offset (no tare in a matrix_<SN>.txt, no FT_OFFSET for wrench readings, which keep the
-    board's tare) errs by about the readings' offset, e.g. 190 N: a number that tells a
-    reader nothing of the matrix."""
+    offset (no tare in a matrix_<SN>.txt; for wrench readings, which keep the board's tare,
+    no FT_OFFSET) errs by the readings' offset as well as by its matrix, e.g. 190 N: a
+    number that tells a reader little of the matrix."""
     if np.any(np.asarray(prior.offset_term) != 0):
         return ""
-    what = "the raw counts' offset (the prior has no tare)" if kind == "counts" else \
-        "the board's tare, which wrench readings keep (the prior has no FT_OFFSET)"
-    return (f"the prior as given is not shown: it removes no offset, so its error is mostly {what}; it is in "
-            "result.json, and the prior with its offset refitted is the comparison")
+    what = ("raw counts keep the ADC's offset, and the prior has no tare" if kind == "counts" else
+            "wrench readings keep the board's tare, and the prior has no FT_OFFSET")
+    return (f"the prior as given is not shown: it removes no offset ({what}), so its error holds that offset and "
+            "says little of the matrix; it is in result.json, and the prior with its offset refitted is the comparison")
 
 
 def _shown_rms(hidden: str, rms: dict) -> dict:
