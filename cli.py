@@ -207,7 +207,7 @@ def _root(
 
 @app.command(cls=_Command)
 def demo(out: Path = typer.Option(Path("reports"), "--out", help="Folder for the reports and index.html.")) -> None:
-    """Run every procedure on the shipped datasets and write OUT/index.html."""
+    """Run truss-loads, ft-matrix, fit-temperature, check-joints, ft-insitu and payload on the shipped datasets; write OUT/index.html."""
     from calib.procedures.demo import run_demo
 
     _run(lambda: run_demo(out, on_line=_say))

@@ -150,10 +150,10 @@ def test_the_demo_on_a_terminal_keeps_every_result_line(tmp_path):
     index = (out / "index.html").read_text()
     entries = re.findall(r'<a href="([\w-]+)/report.html">.*?</a></td>\n<td class="text"><span[^>]*>(PASS|FAIL)</span>'
                          r'</td>\n<td class="text">(.*?)</td>', index, flags=re.S)
-    assert [name for name, _, _ in entries] == ["ft-matrix", "fit-temperature", "check-joints", "ft-insitu"]
+    assert [name for name, _, _ in entries] == ["ft-matrix", "fit-temperature", "check-joints", "ft-insitu", "payload"]
     verdicts = [f"{name}: {verdict}: {html.unescape(summary)}" for name, verdict, summary in entries]
-    assert len(screen) == 6, screen
+    assert len(screen) == len(verdicts) + 2, screen
     assert screen[0] == f"truss-loads: wrote {out / 'truss' / 'loads.csv'} from truss_icub_v3.yaml"
-    for line, verdict in zip(screen[1:5], verdicts):
+    for line, verdict in zip(screen[1:-1], verdicts):
         assert line in (verdict, verdict + " (on purpose, see index.html)"), (line, verdict)
-    assert screen[5] == f"wrote {out / 'index.html'}"
+    assert screen[-1] == f"wrote {out / 'index.html'}"

@@ -8,9 +8,10 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-REPORTS = ("ft-matrix", "fit-temperature", "check-joints", "ft-insitu")
+REPORTS = ("ft-matrix", "fit-temperature", "check-joints", "ft-insitu", "payload")
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
@@ -64,7 +65,7 @@ def test_reports_readme_names_the_files_the_demo_writes(demo):
     for match in re.finditer(r"^- `([a-z-]+)/([^`]*)`(.*(?:\n  .*)*)", text, flags=re.M):
         folder, first, rest = match.groups()
         folders[folder] = ([first] if first else []) + re.findall(r"`([\w.-]+\.(?:txt|dat|csv|json|html))`", rest)
-    assert set(folders) == {"truss", "ft-matrix", "fit-temperature", "check-joints", "ft-insitu"}, folders
+    assert set(folders) == {"truss", "ft-matrix", "fit-temperature", "check-joints", "ft-insitu", "payload"}, folders
     for folder, names in folders.items():
         assert names, folder
         for name in names:
@@ -145,3 +146,41 @@ def test_the_insitu_report_reads_as_sentences_and_leaves_out_a_prior_that_remove
     assert ("The prior as given is not shown: it removes no offset (raw counts keep the ADC's offset, and the prior "
             "has no tare), so its error holds that offset and says little of the matrix") in text
     assert "prior as given 36" not in text and "prior + refitted offset 0.3078" in text  # the fy check's detail
+
+
+def test_the_demo_identifies_the_shipped_tool(demo):
+    """Issue 24.4: the demo also runs payload, on the shipped bag of a Panda with a 1.2 kg
+    tool; each identified parameter lies within 5 standard errors of the truth the bag was
+    written from (its noise: 0.05 N, 0.003 N m per sample)."""
+    import json
+
+    from calib.resources import datasets_dir
+
+    truth = json.loads((datasets_dir() / "payload" / "truth.json").read_text())
+    found = json.loads((demo / "payload" / "result.json").read_text())
+    assert found["pass"] and found["n_poses"] == 6
+    for key in ("mass_kg", "com_m", "force_bias_n", "torque_bias_nm"):
+        error = np.atleast_1d(np.subtract(found[key], truth[key]))
+        assert np.all(np.abs(error) < 5 * np.atleast_1d(found["std"][key])), (key, error, found["std"][key])
+    assert "payload/report.html" in (demo / "index.html").read_text()
+
+
+def test_the_shipped_panda_is_example_robot_datas_without_its_meshes():
+    """datasets/payload/panda.urdf: the same joints, placements, limits and inertias as
+    the example-robot-data original (a test dependency), with no mesh left to resolve."""
+    import pinocchio as pin
+
+    from calib.resources import datasets_dir
+    from helpers import example_robot
+
+    shipped = datasets_dir() / "payload" / "panda.urdf"
+    assert "<mesh" not in shipped.read_text() and "package://" not in shipped.read_text()
+    ours, theirs = (pin.buildModelFromUrdf(str(path)) for path in (shipped, example_robot("panda_description/urdf/panda.urdf")))
+    assert list(ours.names) == list(theirs.names) and ours.nq == theirs.nq == 9
+    np.testing.assert_array_equal(ours.lowerPositionLimit, theirs.lowerPositionLimit)
+    np.testing.assert_array_equal(ours.upperPositionLimit, theirs.upperPositionLimit)
+    for a, b in zip(ours.inertias, theirs.inertias):
+        np.testing.assert_array_equal(a.toDynamicParameters(), b.toDynamicParameters())
+    for a, b in zip(ours.jointPlacements, theirs.jointPlacements):
+        np.testing.assert_array_equal(a.homogeneous, b.homogeneous)
+    assert [f.name for f in ours.frames] == [f.name for f in theirs.frames]

@@ -1,4 +1,5 @@
-"""`calib demo`: every procedure on the shipped datasets, and an index page linking them."""
+"""`calib demo`: truss-loads, ft-matrix, fit-temperature, check-joints, ft-insitu and payload on the
+shipped datasets, and an index page linking their reports."""
 
 from __future__ import annotations
 
@@ -45,11 +46,11 @@ def _failed_checks(result_json: Path) -> list[str]:
             if not check["pass"]]
 
 
-DEMO_FOLDERS = ("truss", "ft-matrix", "fit-temperature", "check-joints", "ft-insitu")
+DEMO_FOLDERS = ("truss", "ft-matrix", "fit-temperature", "check-joints", "ft-insitu", "payload")
 
 
 def run_demo(out_dir: Path = Path("reports"), on_line: Callable[[str], None] | None = None) -> Outcome:
-    """Run each procedure on the shipped data into `out_dir`, then write index.html.
+    """Run each procedure of DEMO_FOLDERS on the shipped data into `out_dir`, then write index.html.
 
     The demo is one transaction: every procedure writes into one staging folder, and only
     when all of them and index.html are written do its folders and index.html replace
@@ -88,6 +89,7 @@ def _demo_into(stage: Path, out_dir: Path, say: Callable[[str], None]) -> Outcom
     from .fit_temperature import run_fit_temperature
     from .ft_insitu import InsituOptions, run_ft_insitu
     from .ft_matrix import run_ft_matrix, run_truss_loads
+    from .payload import run_payload
 
     data = datasets_dir()
     archive = data / "ft" / "workbench"
@@ -102,6 +104,8 @@ def _demo_into(stage: Path, out_dir: Path, say: Callable[[str], None]) -> Outcom
                                             payloads_path=insitu_data / "payloads.yaml", serial="SN000",
                                             options=InsituOptions(temperature=True, lambda_sweep=True),
                                             out_dir=stage / "ft-insitu")),
+        ("payload", lambda: run_payload(bag=data / "payload" / "bag", urdf=data / "payload" / "panda.urdf",
+                                        sensor_frame="panda_link8", out_dir=stage / "payload")),
     ]
     truss_yaml = data / "ft" / "truss_icub_v3.yaml"
     staged_output(stage / "truss", [], lambda folder: run_truss_loads(truss_yaml, Path(folder) / "loads.csv"))
