@@ -367,14 +367,14 @@ def test_an_extra_reading_is_not_taken_for_a_sender_time(tmp_path):
 def test_the_secondary_report_labels_each_block_and_leaves_out_a_tare_laden_prior(run_cli, standing, tmp_path):
     """Issue 24.8 and 24.10. The rows of C2 are in N per N on the force columns and N per
     N m on the torque columns (and the reverse for torque rows). Without an FT_OFFSET the
-    prior as given keeps the board's tare (hundreds of N here): not shown, with a note; an
+    prior as given keeps the board's tare (5 N on fz here): not shown, with a note; an
     XML whose FT_OFFSET removes it makes it a fair comparison again, shown."""
     import html
     import re
 
     root, truth = standing
     out = tmp_path / "out"
-    result = _fit(run_cli, root, out)
+    result = _fit(run_cli, root, out, "--validate-window", "60:80")
     assert result.exit_code == 0, result.output
     document = json.loads((out / "result.json").read_text())
     assert np.abs(truth["offset"]).max() > 1 and set(document["holdout_rms"]["prior"]) == set("fx fy fz tx ty tz".split())
@@ -391,7 +391,7 @@ def test_the_secondary_report_labels_each_block_and_leaves_out_a_tare_laden_prio
     assert f"note: {note}; it is in result.json, and the prior with its offset refitted is the comparison" \
         in result.stdout.splitlines()
     models = [line[2:29].strip() for line in result.stdout.splitlines() if line.startswith("  ")]
-    assert models == ["prior + refitted offset", "new fit"], result.stdout  # the RMS rows printed
+    assert models == ["prior + refitted offset", "new fit"] * 2, result.stdout  # the fit's and the window's RMS
 
     xml = tmp_path / "wbd.xml"  # the identity with the true tare as FT_OFFSET
     xml.write_text('<?xml version="1.0"?>\n<device name="wholebodydynamics">\n'

@@ -1028,14 +1028,15 @@ def _report(out_dir, source: Source, sensor_model, sensor, fixed_frame, prior, e
     judged = "prior_offset" if options.evaluate_only else "new"
     offset, offset_meaning = _result_offset(log, fit.betas[judged])
     tables = _report_tables(log, prior, fit.betas[judged], offset, options, document, offset_meaning)
-    tables += _screen_tables(screen, document["validation"], probes, options)
+    hidden = _prior_as_given_hidden(log.kind, prior)
+    tables += _screen_tables(screen, [{**v, "rms": _shown_rms(hidden, v["rms"])} for v in document["validation"]],
+                             probes, options)
     reading_kind = ("raw counts" if log.kind == "counts"
                     else "wrench readings: the wholeBodyDynamics secondary calibration")
     notes = [f"Model f = C v + b + k (T - T0) ({reading_kind}), least squares regularised towards the prior "
              f"({prior.description}). Expected wrench: {sensor} of {sensor_model.label} held at {fixed_frame}, "
              f"free side {sensor_model.free_side} ({sensor_model.total_mass_kg:.4g} kg)."]
     notes += [f"Calibration files: {text}" for text in withheld] + list(screen.notes)
-    hidden = _prior_as_given_hidden(log.kind, prior)
     notes += [hidden[0].upper() + hidden[1:] + "."] if hidden else []
     notes += [f"Validity warning: {p.warning}; {VALIDITY_ADVICE}." for p in probes if p.warning]
     shaded = [(i.start_s, i.end_s, "excluded") for i in screen.excluded_intervals if i.start_s is not None]
@@ -1112,7 +1113,7 @@ def _outcome(out_dir, report, source: Source, sensor_model, sensor, fixed_frame,
         lines.append(f"  {titles[name]:<27}" + " ".join(f"{v:>9.4g}" for v in fit.rms[name]))
     for validation in validations:
         lines.append(f"RMS on {shown(validation.name)} ({validation.rows} samples):")
-        for name in validation.rms:
+        for name in _shown_rms(hidden, validation.rms):
             lines.append(f"  {titles[name]:<27}" + " ".join(f"{v:>9.4g}" for v in validation.rms[name]))
     lines.append(_identifiability(fit, prior, options))
     if hidden:
