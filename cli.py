@@ -68,7 +68,7 @@ def _typer(help_text: str) -> typer.Typer:
 
 app = _typer("Calibrate and validate the strain-gauge sensors of torque-controlled robots (iCub arm).")
 simulate_app = _typer("Write synthetic datasets with known ground truth.")
-firmware_app = _typer("Read and compare iCub strain-board calibration files.")
+firmware_app = _typer("Read and compare iCub strain-board calibration files and ATI DAQ .cal files.")
 app.add_typer(simulate_app, name="simulate")
 app.add_typer(firmware_app, name="firmware")
 
@@ -541,11 +541,11 @@ def simulate_payload(
 
 @firmware_app.command("show", cls=_Command)
 def firmware_show(
-    file: Path = typer.Argument(..., metavar="FILE", help="matrix_<SERIAL>.txt or calibrationData<SERIAL>.dat"),
+    file: Path = typer.Argument(..., metavar="FILE", help="matrix_<SERIAL>.txt, calibrationData<SERIAL>.dat or an ATI .cal file"),
     json_output: bool = typer.Option(False, "--json", help="Print JSON instead of text."),
     max_quantization_pct: float = typer.Option(0.1, "--max-quantization-pct", help="Pass limit: each row's quantisation error, % of its range (as ft-matrix's check)."),
 ) -> None:
-    """Print the physical matrix, full scales, each row's overflow verdict and quantisation error (exit 1 if a row can overflow or is too coarse)."""
+    """Print the physical matrix, full scales, each row's overflow verdict, quantisation error and read-back integrity (exit 1 if a row can overflow, is too coarse or looks corrupted); for a .cal, its user matrix in N and N m per volt (exit 1 if its Axis and UserAxis rows disagree)."""
     from calib.procedures.firmware import show_firmware
 
     _run(lambda: show_firmware(file, as_json=json_output, max_quantization_pct=max_quantization_pct))
@@ -553,8 +553,8 @@ def firmware_show(
 
 @firmware_app.command("compare", cls=_Command)
 def firmware_compare(
-    a: Path = typer.Argument(..., metavar="A", help="First firmware file (.txt or .dat), e.g. the file you flashed."),
-    b: Path = typer.Argument(..., metavar="B", help="Second firmware file, e.g. what was read back from the board."),
+    a: Path = typer.Argument(..., metavar="A", help="First firmware file (.txt or .dat), e.g. the file you flashed, or an ATI .cal file."),
+    b: Path = typer.Argument(..., metavar="B", help="Second firmware file, e.g. what was read back from the board (a .cal with a .cal)."),
     json_output: bool = typer.Option(False, "--json", help="Print JSON instead of text."),
 ) -> None:
     """Compare two firmware files entry by entry (exit 0 equal, 1 different)."""

@@ -214,7 +214,8 @@ def quantize(matrix: np.ndarray, serial: str | None = None) -> FirmwareMatrix:
     """Full scales and Q1.15 coefficients for the physical matrix C (rows fx..tz).
 
     FS_i starts at ceil(32768^2 sum_j |C_ij| / 32767) (no overflow before rounding) and is
-    raised until the rounded row also satisfies sum_j |q_ij| <= 32767.
+    raised until the rounded row also satisfies sum_j |q_ij| <= 32767. No coefficient is
+    -1 (:func:`_round_q15`).
     """
     matrix = np.asarray(matrix, dtype=float)
     if not np.all(np.isfinite(matrix)):
@@ -233,7 +234,7 @@ def quantize(matrix: np.ndarray, serial: str | None = None) -> FirmwareMatrix:
             )
         fs = max(1, int(np.ceil(start - 1e-9)))
         while True:
-            row = np.round(matrix[i] * float(Q15) ** 2 / fs).astype(np.int64)
+            row = _round_q15(matrix[i] * float(Q15) ** 2 / fs)
             if np.abs(row).sum() <= Q15_ROW_LIMIT:
                 break
             fs += 1
@@ -244,6 +245,16 @@ def quantize(matrix: np.ndarray, serial: str | None = None) -> FirmwareMatrix:
             )
         q[i], full_scale[i] = row, fs
     return FirmwareMatrix(q=q, full_scale=full_scale, gain=1, serial=serial)
+
+
+def _round_q15(exact: np.ndarray) -> np.ndarray:
+    """Coefficients rounded to integers, except that -1 (0xFFFF, the word of a failed
+    read-back, see :mod:`calib.firmware_integrity`) becomes the nearer of 0 and -2: an
+    extra error below one count, so that FFFF in a read-back always means a read error."""
+    row = np.round(exact).astype(np.int64)
+    for j in np.flatnonzero(row == -1):
+        row[j] = -2 if exact[j] < -1 else 0
+    return row
 
 
 def _to_u16(value: int) -> int:
@@ -526,18 +537,22 @@ def parse_calibration_dat(text: str, path: Path) -> FirmwareMatrix:
     )
 
 
-def read_firmware_file(path: Path) -> FirmwareMatrix:
-    """Read either file format; the content, not the name, decides which."""
-    from .io import read_small_text
-
-    path = Path(path)
-    text = read_small_text(path, "firmware", MAX_FILE_BYTES)
+def parse_firmware_text(text: str, path: Path) -> FirmwareMatrix:
+    """Either file format from its text; the content, not the name, decides which."""
     first = next((line.strip() for line in text.splitlines() if line.strip()), "")
     if not first:
         raise InputFileError(f"firmware file {path} is empty")
     if first == "File version:":
         return parse_calibration_dat(text, path)
     return parse_matrix_txt(text, path)
+
+
+def read_firmware_file(path: Path) -> FirmwareMatrix:
+    """Read either file format; the content, not the name, decides which."""
+    from .io import read_small_text
+
+    path = Path(path)
+    return parse_firmware_text(read_small_text(path, "firmware", MAX_FILE_BYTES), path)
 
 
 # --------------------------------------------------------------------------------------

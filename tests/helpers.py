@@ -69,3 +69,16 @@ def example_robot(relative: str) -> Path:
 UR5 = "ur_description/urdf/ur5_robot.urdf"
 PANDA = "panda_description/urdf/panda.urdf"
 TALOS = "talos_data/robots/talos_reduced.urdf"
+
+
+def unwrapped(text: str) -> str:
+    """Printed text with its line breaks and runs of spaces as single spaces (wrapped
+    sentences read whole)."""
+    return " ".join(text.split())
+
+
+def verdict_of(stdout: str) -> str:
+    """The final PASS/FAIL sentence of a command's output, unwrapped."""
+    lines = stdout.splitlines()
+    start = max(k for k, line in enumerate(lines) if line.startswith(("PASS", "FAIL")))
+    return unwrapped("\n".join(lines[start:]))

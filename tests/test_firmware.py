@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from helpers import REAL_MATRIX_FILES
+from helpers import REAL_MATRIX_FILES, verdict_of
 from calib.errors import DataError, InputFileError
 from calib.firmware import (
     FirmwareMatrix,
@@ -33,9 +33,13 @@ def test_quantisation_never_overflows_and_uses_the_smallest_safe_full_scale(seed
     # One count less of full scale would let the exact (unrounded) row sum exceed 32767.
     smaller = firmware.full_scale - 1
     assert np.all(32768**2 * np.abs(matrix).sum(axis=1) / smaller > 32767)
-    # The implied physical matrix is C within half a Q1.15 step.
+    # The implied physical matrix is C within half a Q1.15 step, except where the nearest
+    # coefficient is -1 (FFFF, the word of a failed read-back): there within one step, never -1.
     step = firmware.full_scale[:, None] / 32768**2
-    assert np.all(np.abs(firmware.matrix - matrix) <= 0.5 * step + 1e-18)
+    nearest = np.round(matrix / step)
+    error = np.abs(firmware.matrix - matrix)
+    assert np.all(error[nearest != -1] <= 0.5 * np.broadcast_to(step, error.shape)[nearest != -1] + 1e-18)
+    assert np.all(error <= step + 1e-18) and not np.any(firmware.q == -1)
 
 
 def test_full_scale_that_does_not_fit_16_bits_is_refused():
@@ -132,8 +136,9 @@ def test_real_icub_files_are_read_and_requantised_identically(path):
 def test_firmware_show_prints_a_real_file(run_cli):
     result = run_cli("firmware", "show", REAL_MATRIX_FILES[0])
     assert result.exit_code == 0, result.output
-    verdict = result.stdout.splitlines()[-1]
+    verdict = verdict_of(result.stdout)
     assert verdict.startswith("PASS: overflow: no row can overflow; quantisation: every row within 0.1 % of its range")
+    assert verdict.endswith("integrity: every row normalised for its full scale, no FFFF")
     assert "FS" in result.stdout
     import json
 
@@ -147,9 +152,10 @@ def test_firmware_show_exits_1_on_an_overflowing_file(run_cli, tmp_path):
     path.write_text("\n".join(["1770"] * 36 + ["1"] + ["100"] * 6) + "\n")  # 6 x 0x1770 = 36000 > 33798
     result = run_cli("firmware", "show", path)
     assert result.exit_code == 1
-    verdict = result.stdout.splitlines()[-1]
+    verdict = verdict_of(result.stdout)
     assert verdict.startswith("FAIL: overflow: row(s) fx, fy, fz, tx, ty, tz can overflow")
-    assert verdict.endswith("; quantisation passed: every row within 0.1 % of its range (largest fx 0.00057 %)")
+    assert verdict.endswith("; quantisation passed: every row within 0.1 % of its range (largest fx 0.00057 %); "
+                            "integrity passed: every row normalised for its full scale, no FFFF")
 
 
 def test_firmware_show_refuses_a_missing_file(run_cli, tmp_path):

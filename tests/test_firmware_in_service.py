@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers import REAL_MATRIX_FILES, assert_refused
+from helpers import REAL_MATRIX_FILES, assert_refused, unwrapped, verdict_of
 from calib.errors import InputFileError
 from calib.firmware import (
     CAN_OVERFLOW,
@@ -69,7 +69,7 @@ def test_the_matlab_token_10000_reads_as_zero_with_a_warning_naming_its_line(tmp
     assert len(firmware.warnings) == 1 and f"line {small + 1}:" in firmware.warnings[0]
     result = run_cli("firmware", "show", path)
     assert result.exit_code == 0, result.output
-    assert f"line {small + 1}: '10000'" in result.stdout and "read as 0" in result.stdout
+    assert f"line {small + 1}: '10000'" in unwrapped(result.stdout) and "read as 0" in unwrapped(result.stdout)
 
 
 def _matlab_like(firmware: FirmwareMatrix) -> np.ndarray:
@@ -92,7 +92,7 @@ def test_files_of_the_matlab_tool_are_safe_within_the_unsaturated_range(path, tm
     assert back.verdicts == [SAFE_UNSATURATED] * 2 + [SAFE_ANY_INPUT] * 4
     result = run_cli("firmware", "show", out)
     assert result.exit_code == 0, result.output
-    assert "MATLAB" in result.stdout and SAFE_UNSATURATED in result.stdout and "PASS" in result.stdout
+    assert "MATLAB" in result.stdout and SAFE_UNSATURATED in result.stdout and verdict_of(result.stdout).startswith("PASS")
     document = json.loads(run_cli("firmware", "show", out, "--json").stdout)
     assert document["q15"] == q.tolist() and document["full_scale"] == firmware.full_scale.tolist()
     assert document["overflow_rows"] == [] and document["row_verdict"][:3] == ["safe_unsaturated"] * 2 + ["safe_any_input"]
@@ -300,14 +300,20 @@ def test_show_fails_a_file_whose_rows_keep_a_few_bits(tmp_path, run_cli):
     assert result.exit_code == 1, result.output
     pct = 100 / (2 * np.sqrt(6) * np.abs(q).sum(axis=1))
     assert f"quant. {pct[1]:>8.2g} %" in result.stdout  # 1.7 % for fy, sum |q| = 12
-    assert result.stdout.splitlines()[-1] == (
+    integrity = ("; ".join(f"row {axis}: sum |q| {total}, below the 32758 its full scale 32767 implies"
+                           for axis, total in zip(("fx", "fy", "fz", "tx", "ty", "tz"), np.abs(q).sum(axis=1)))
+                 + " (a coefficient read back wrong, or a full scale larger than the row needs: compare with the file "
+                   "flashed, calib firmware compare FLASHED FILE)")
+    assert verdict_of(result.stdout) == (
         f"FAIL: quantisation: row(s) fx {pct[0]:.3g} %, fy {pct[1]:.3g} %, fz {pct[2]:.3g} % above 0.1 % of their "
         "range: their coefficients keep too few significant bits; re-quantise the matrix with smaller full scales; "
-        "overflow passed: no row can overflow")
+        f"integrity: {integrity}; overflow passed: no row can overflow")
+    # a file in service of this kind (full scale 32767 on every row) fails the integrity check as well
     relaxed = run_cli("firmware", "show", path, "--max-quantization-pct", "2")
-    assert relaxed.exit_code == 0, relaxed.output
-    assert relaxed.stdout.splitlines()[-1].startswith(
-        "PASS: overflow: no row can overflow; quantisation: every row within 2 % of its range (largest fy 1.7 %)")
+    assert relaxed.exit_code == 1, relaxed.output
+    assert verdict_of(relaxed.stdout) == (
+        f"FAIL: integrity: {integrity}; overflow passed: no row can overflow; quantisation passed: every row within "
+        "2 % of its range (largest fy 1.7 %)")
     document = json.loads(run_cli("firmware", "show", path, "--json").stdout)
     assert document["pass"] is False and document["checks"]["quantisation"]["rows"] == ["fx", "fy", "fz"]
     np.testing.assert_allclose(document["quantization_error_pct"], pct)
@@ -320,8 +326,14 @@ def test_show_refuses_a_meaningless_quantisation_limit(tmp_path, run_cli, value)
                    "--max-quantization-pct must be a number in (0, 100]")
 
 
+def _normalised(q) -> np.ndarray:
+    """Rows scaled to sum |q| within 6 of 32767, as the iCub tools write them."""
+    q = np.asarray(q, dtype=float)
+    return np.trunc(q * 32767 / np.abs(q).sum(axis=1, keepdims=True)).astype(np.int64)
+
+
 def test_show_of_a_dat_prints_its_registers_offsets_and_tare(tmp_path, run_cli):
-    q = np.arange(36).reshape(6, 6) * 100 - 1800
+    q = _normalised(np.arange(36).reshape(6, 6) * 100 - 1800)
     board = _board(q, [100] * 6, tare=[0, 1, 2, 3, 4, -5])
     path = tmp_path / "calibrationDataSN1.dat"
     path.write_text(format_calibration_dat(board, "SN1", board))
@@ -351,7 +363,8 @@ def test_compare_gives_full_scales_in_their_units_no_none_and_no_empty_heading(t
     assert "  board type: strain2 vs not given" in lines and "  file version: 3 vs 2" in lines
     assert "None" not in result.stdout and not [line for line in lines if line.rstrip().endswith(":")
                                                 and not line.startswith("DIFFERENT")]
-    assert "warning: A is of serial SN1 (in the file), B of serial SN2 (in the file): compare the files of one sensor" in lines
+    assert ("warning: A is of serial SN1 (in the file), B of serial SN2 (in the file): compare the files of one sensor"
+            in unwrapped(result.stdout))
     assert "physical matrix change per row" in lines[-1]  # the tz row changed with its full scale
 
 

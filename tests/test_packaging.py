@@ -100,7 +100,7 @@ def test_every_unit_in_the_options_help_shows_in_the_rendered_help(tmp_path):
 def test_quiet_prints_nothing_but_errors(tmp_path):
     done = run_console_script("-q", "firmware", "show", tmp_path / "missing.txt", cwd=tmp_path)
     assert done.returncode == 2 and done.stdout == "" and done.stderr.startswith("calib: error:")
-    (tmp_path / "matrix_X.txt").write_text("100\n" * 36 + "1\n" + "10\n" * 6)
+    (tmp_path / "matrix_X.txt").write_text("1555\n" * 36 + "1\n" + "10\n" * 6)  # rows normalised: 6 x 0x1555 = 32766
     done = run_console_script("--quiet", "firmware", "show", tmp_path / "matrix_X.txt", cwd=tmp_path)
     assert done.returncode == 0 and done.stdout == "" and done.stderr == ""
     loud = run_console_script("firmware", "show", tmp_path / "matrix_X.txt", cwd=tmp_path)

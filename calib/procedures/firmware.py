@@ -7,7 +7,8 @@ from pathlib import Path
 
 from .. import AXES, AXIS_UNITS, CHANNELS
 from ..errors import OptionError
-from ..firmware import CAN_OVERFLOW, FirmwareMatrix, compare_firmware, read_firmware_file
+from ..firmware import CAN_OVERFLOW, FirmwareMatrix, compare_firmware, parse_firmware_text
+from ..firmware_integrity import is_factory_identity, row_integrity
 from ..ft import FTLimits
 from ..io import dumps_json, shown
 from . import Outcome
@@ -21,21 +22,27 @@ def _check_limit(max_quantization_pct: float) -> None:
 
 
 def firmware_checks(firmware: FirmwareMatrix, max_quantization_pct: float) -> dict:
-    """The two checks of a firmware file: no row can overflow (within the board's input
-    range), and every row keeps its matrix to within `max_quantization_pct` % of its range
-    (:func:`calib.firmware.quantization_error_pct`, the measure of ft-matrix's check)."""
+    """The three checks of a firmware file: no row can overflow (within the board's input
+    range), every row keeps its matrix to within `max_quantization_pct` % of its range
+    (:func:`calib.firmware.quantization_error_pct`, the measure of ft-matrix's check), and
+    no row looks like a corrupted read-back (:mod:`calib.firmware_integrity`)."""
     quantization = firmware.quantization_error_pct
     coarse = [i for i, value in enumerate(quantization) if not value <= max_quantization_pct]
     overflow = firmware.overflow_rows.tolist()
+    integrity = row_integrity(firmware)
     return {
         "overflow": {"pass": not overflow, "rows": [AXES[i] for i in overflow]},
         "quantisation": {"pass": not coarse, "limit_pct": max_quantization_pct, "rows": [AXES[i] for i in coarse]},
+        "integrity": {"pass": all(r.passed for r in integrity), "rows": [AXES[r.row] for r in integrity if not r.passed],
+                      "ffff_entries": [e for r in integrity for e in r.entries()],
+                      "per_row": [r.summary() for r in integrity]},
     }
 
 
-def _verdict(firmware: FirmwareMatrix, checks: dict) -> str:
-    """One line naming both checks, the failed ones first: "no overflow" alone never reads
-    as "this file is good"."""
+CHECK_NAMES = ("overflow", "quantisation", "integrity")
+
+
+def _check_texts(firmware: FirmwareMatrix, checks: dict) -> dict:
     quantization = firmware.quantization_error_pct
     limit = checks["quantisation"]["limit_pct"]
     texts = {}
@@ -52,47 +59,95 @@ def _verdict(firmware: FirmwareMatrix, checks: dict) -> str:
         listed = ", ".join(f"{axis} {quantization[AXES.index(axis)]:.3g} %" for axis in checks["quantisation"]["rows"])
         texts["quantisation"] = (f"row(s) {listed} above {limit:g} % of their range: their coefficients keep too few "
                                  "significant bits; re-quantise the matrix with smaller full scales")
-    failed = [name for name in ("overflow", "quantisation") if not checks[name]["pass"]]
+    if checks["integrity"]["pass"]:
+        texts["integrity"] = "every row normalised for its full scale, no FFFF"
+    else:
+        failed = [r for r in row_integrity(firmware) if not r.passed]
+        texts["integrity"] = ("; ".join(r.text() for r in failed)
+                              + " (a coefficient read back wrong, or a full scale larger than the row needs: "
+                                "compare with the file flashed, calib firmware compare FLASHED FILE)")
+    return texts
+
+
+def _verdict(firmware: FirmwareMatrix, checks: dict) -> str:
+    """One sentence naming every check, the failed ones first: "no overflow" alone never
+    reads as "this file is good"; the factory identity is named as uncalibrated."""
+    texts = _check_texts(firmware, checks)
+    failed = [name for name in CHECK_NAMES if not checks[name]["pass"]]
     if not failed:
-        return f"PASS: overflow: {texts['overflow']}; quantisation: {texts['quantisation']}"
-    passed = [name for name in ("overflow", "quantisation") if checks[name]["pass"]]
+        head = ("PASS (uncalibrated: the factory identity matrix, 7FFF on the diagonal: the board passes its channels "
+                "through)" if is_factory_identity(firmware) else "PASS")
+        return head + ": " + "; ".join(f"{name}: {texts[name]}" for name in CHECK_NAMES)
+    passed = [name for name in CHECK_NAMES if checks[name]["pass"]]
     return ("FAIL: " + "; ".join(f"{name}: {texts[name]}" for name in failed)
             + "".join(f"; {name} passed: {texts[name]}" for name in passed))
 
 
+WIDTH = 100  # columns of the printed text
+
+
+def wrapped(text: str, indent: str = "  ") -> list[str]:
+    """A long sentence as lines of at most WIDTH columns (words are not split)."""
+    import textwrap
+
+    return textwrap.wrap(text, WIDTH, subsequent_indent=indent, break_long_words=False, break_on_hyphens=False)
+
+
 def show_firmware(path: Path, as_json: bool = False,
                   max_quantization_pct: float = DEFAULT_MAX_QUANTIZATION_PCT) -> Outcome:
-    """Read a firmware file and describe it: physical matrix, full scales, each row's
-    overflow verdict and quantisation error, and a .dat's registers or offsets and tare.
+    """Read a calibration file and describe it: an ATI .cal (:mod:`calib.procedures.ati`),
+    or an iCub firmware file: physical matrix, full scales, each row's overflow verdict,
+    quantisation error and read-back integrity, and a .dat's registers or offsets and tare.
 
-    Exit code 1 when some row can overflow within the board's unsaturated input range, or
-    keeps its matrix less precisely than `max_quantization_pct` % of its range.
+    Exit code 1 when some row can overflow within the board's unsaturated input range,
+    keeps its matrix less precisely than `max_quantization_pct` % of its range, or looks
+    like a corrupted read-back (:mod:`calib.firmware_integrity`).
     """
     _check_limit(max_quantization_pct)
-    firmware = read_firmware_file(Path(path))
+    firmware = read_calibration_file(Path(path))
+    if firmware.kind == "ati":
+        from .ati import show_ati
+
+        return show_ati(firmware, as_json)
     checks = firmware_checks(firmware, max_quantization_pct)
     passed = all(check["pass"] for check in checks.values())
     code = 0 if passed else 1
     if as_json:
-        document = {**firmware.summary(), "checks": checks, "pass": passed}
+        document = {**firmware.summary(), "checks": checks, "uncalibrated": is_factory_identity(firmware),
+                    "pass": passed}
         return Outcome(exit_code=code, lines=(dumps_json(document).rstrip("\n"),))
     lines = [
-        f"{Path(path).name}: serial {shown(firmware.serial) if firmware.serial else 'unknown'}"
+        f"{shown(Path(path).name)}: serial {shown(firmware.serial) if firmware.serial else 'unknown'}"
         + (f", file version {firmware.file_version}" if firmware.file_version else "")
         + (f", board {firmware.board_type}" if firmware.board_type else ""),
-        "physical matrix C (N or N m per count), rows fx..tz, columns ch0..ch5; FS: full scale; quant.: the row's "
-        "quantisation error, % of its range:",
+        "physical matrix C (N or N m per count), rows fx..tz:",
+        "    " + "".join(f"{channel:>13}" for channel in CHANNELS),
     ]
+    lines.extend(f"  {axis}  " + " ".join(f"{v:>12.5e}" for v in firmware.matrix[k]) for k, axis in enumerate(AXES))
+    lines.append("each row: FS full scale; sum |q| of its Q1.15 coefficients; quant.: quantisation error, % of its "
+                 "range:")
     verdicts = firmware.verdicts
     quantization = firmware.quantization_error_pct
     for k, axis in enumerate(AXES):
-        lines.append(f"  {axis}  " + " ".join(f"{v:>12.5e}" for v in firmware.matrix[k])
-                     + f"   FS {int(firmware.full_scale[k]):>5d} {AXIS_UNITS[k]:<3}  sum|q| {int(firmware.row_abs_sum[k]):>5d}"
-                     + f"  quant. {quantization[k]:>8.2g} %  {verdicts[k]}")
+        lines.append(f"  {axis}  FS {int(firmware.full_scale[k]):>5d} {AXIS_UNITS[k]:<3}  sum|q| "
+                     f"{int(firmware.row_abs_sum[k]):>5d}  quant. {quantization[k]:>8.2g} %  {verdicts[k]}")
     lines.extend(_board_lines(firmware))
-    lines.extend(f"note: {note}" for note in firmware.notes())
-    lines.append(_verdict(firmware, checks))
+    for note in firmware.notes():
+        lines.extend(wrapped(f"note: {note}"))
+    lines.extend(wrapped(_verdict(firmware, checks)))
     return Outcome(exit_code=code, lines=tuple(lines))
+
+
+def read_calibration_file(path: Path):
+    """A firmware file (:func:`calib.firmware.read_firmware_file`) or an ATI .cal: the
+    content decides (an XML document is a .cal)."""
+    from ..ati import MAX_CAL_BYTES, is_cal_text, parse_cal
+    from ..io import read_small_text
+
+    text = read_small_text(Path(path), "calibration", MAX_CAL_BYTES)
+    if is_cal_text(text):
+        return parse_cal(text, Path(path))
+    return parse_firmware_text(text, Path(path))
 
 
 def _board_lines(firmware: FirmwareMatrix) -> list[str]:
@@ -110,15 +165,21 @@ def _board_lines(firmware: FirmwareMatrix) -> list[str]:
 
 
 def compare_firmware_files(path_a: Path, path_b: Path, as_json: bool = False) -> Outcome:
-    """Compare two firmware files entry by entry (exit 0 equal, 1 different)."""
-    a, b = read_firmware_file(Path(path_a)), read_firmware_file(Path(path_b))
+    """Compare two firmware files, or two ATI .cal files (:mod:`calib.procedures.ati`),
+    entry by entry (exit 0 equal, 1 different); a .cal and a firmware file are refused."""
+    a, b = read_calibration_file(Path(path_a)), read_calibration_file(Path(path_b))
+    if "ati" in (a.kind, b.kind):
+        from .ati import compare_ati
+
+        return compare_ati(a, b, Path(path_a), Path(path_b), as_json)
     comparison = compare_firmware(a, b)
     code = 0 if comparison.equal else 1
     if as_json:
         document = {"a": Path(path_a).name, "b": Path(path_b).name, **comparison.summary()}
         return Outcome(exit_code=code, lines=(dumps_json(document).rstrip("\n"),))
-    lines = [f"A = {path_a}, B = {path_b}"]
-    lines.extend(f"warning: {text}" for text in comparison.warnings)
+    lines = [f"A = {shown(path_a, 200)}, B = {shown(path_b, 200)}"]
+    for text in comparison.warnings:
+        lines.extend(wrapped(f"warning: {text}"))
     lines.extend(f"note: A {w}" for w in a.warnings)
     lines.extend(f"note: B {w}" for w in b.warnings)
     lines.extend(f"not compared: {text}" for text in comparison.not_compared)
@@ -130,6 +191,6 @@ def compare_firmware_files(path_a: Path, path_b: Path, as_json: bool = False) ->
     lines.extend(f"  {d.text()}" for d in comparison.differences)
     changed = [(axis, v) for axis, v in zip(AXES, comparison.matrix_relative_change) if v > 0]
     if changed:
-        lines.append("physical matrix change per row (largest |C_B - C_A| / largest |C_A| of the row): "
-                     + ", ".join(f"{axis} {100 * v:.3g} %" for axis, v in changed))
+        lines.extend(wrapped("physical matrix change per row (largest |C_B - C_A| / largest |C_A| of the row): "
+                             + ", ".join(f"{axis} {100 * v:.3g} %" for axis, v in changed)))
     return Outcome(exit_code=code, lines=tuple(lines))

@@ -1,0 +1,140 @@
+"""`calib firmware show FILE.cal` and `calib firmware compare A.cal B.cal`: ATI DAQ
+calibration files (:mod:`calib.ati`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .. import AXES, AXIS_UNITS
+from ..ati import GAUGES, AtiCalibration
+from ..errors import InputFileError
+from ..firmware import Difference
+from ..io import dumps_json, shown
+from . import Outcome
+from .firmware import wrapped
+
+MATRIX_UNIT = "N or N m per gauge volt"
+
+
+def _header(cal: AtiCalibration, name: str) -> list[str]:
+    return wrapped(f"{shown(name)}: ATI {shown(cal.body_style) or 'sensor'}"
+                   + (f" ({shown(cal.family)})" if cal.family else "")
+                   + f", serial {shown(cal.serial)}, part number {shown(cal.part_number) or 'not given'}, "
+                   f"calibrated {shown(cal.calibration_date) or 'on a date not given'}") + [
+        f"CalFileVersion {cal.file_version}, {cal.num_gauges} gauges; units in the file: force {cal.force_units}, "
+        f"torque {cal.torque_units}, distance {cal.dist_units} (shown in N and N m)"]
+
+
+def _matrix_lines(cal: AtiCalibration) -> list[str]:
+    source = ("the UserAxis rows" if cal.user_axes is not None
+              else "the Axis rows / scale, moved by the basic transform (1.0 has no UserAxis rows)")
+    lines = wrapped(f"user matrix ({MATRIX_UNIT}) from {source}, rows fx..tz:")
+    lines.append("    " + "".join(f"{g:>13}" for g in GAUGES))
+    lines.extend(f"  {axis}  " + " ".join(f"{v:>12.5e}" for v in cal.matrix[k]) for k, axis in enumerate(AXES))
+    lines.extend(wrapped("maximum loads: " + ", ".join(f"{axis} {v:.6g} {unit}" for axis, v, unit
+                                                       in zip(AXES, cal.max_load, AXIS_UNITS))))
+    t = cal.transform
+    lines.append(f"basic transform: Dx {t.dx:g}, Dy {t.dy:g}, Dz {t.dz:g} {cal.dist_units}; Rx 0, Ry 0, Rz 0")
+    return lines
+
+
+def _verdict(cal: AtiCalibration) -> tuple[bool, str]:
+    consistency = cal.consistency()
+    if consistency is None:
+        return True, ("PASS: CalFileVersion 1.0: the matrix is the Axis rows / scale moved by the basic transform "
+                      "(no UserAxis rows to check it against)")
+    unit = cal.torque_units if consistency.entry.startswith("T") else cal.force_units
+    entry = consistency.entry.lower()
+    if consistency.agrees:
+        return True, (f"PASS: the UserAxis rows agree with the Axis rows / scale moved by the basic transform, within "
+                      f"the rounding of their printed digits (closest to it: {entry}, {consistency.ratio:.2f} of it)")
+    return False, (f"FAIL: the UserAxis rows disagree with the Axis rows: {entry} is {consistency.user_value:.5f} "
+                   f"{unit}/V in UserAxis but {consistency.axis_value:.5f} from Axis / scale moved by the basic "
+                   f"transform, {consistency.ratio:.3g} times the rounding of their digits: the file was edited or "
+                   "damaged; ask ATI for the calibration file of this serial")
+
+
+def show_ati(cal: AtiCalibration, as_json: bool = False) -> Outcome:
+    """Describe a .cal file; exit 1 when its UserAxis and Axis rows disagree."""
+    passed, verdict = _verdict(cal)
+    code = 0 if passed else 1
+    if as_json:
+        document = {**cal.summary(), "checks": {"consistency": {"pass": passed}}, "pass": passed}
+        return Outcome(exit_code=code, lines=(dumps_json(document).rstrip("\n"),))
+    lines = _header(cal, cal.source or "") + _matrix_lines(cal) + wrapped(verdict)
+    return Outcome(exit_code=code, lines=tuple(lines))
+
+
+def _not_comparable(a, b, path_a: Path, path_b: Path) -> InputFileError:
+    ati, other = (path_a, path_b) if a.kind == "ati" else (path_b, path_a)
+    return InputFileError(
+        f"{shown(ati.name)} is an ATI .cal (N and N m per gauge volt), {shown(other.name)} an iCub firmware file "
+        "(per ADC count): their matrices are not comparable; compare two .cal files (e.g. the sensor's and one "
+        "calib wrote) or two firmware files")
+
+
+def ati_differences(a: AtiCalibration, b: AtiCalibration) -> tuple[list[Difference], np.ndarray]:
+    """Matrix entries that differ by more than both files' rounding (SI), maximum loads,
+    the basic transform and the identity fields; and each row's largest change relative
+    to A's largest entry of the row."""
+    ma, mb = a.matrix, b.matrix
+    allowed = a.rounding + b.rounding + 1e-9 * np.maximum(np.abs(ma), np.abs(mb))
+    scale = np.abs(ma).max(axis=1)
+    differences = []
+    for i, j in zip(*np.nonzero(np.abs(mb - ma) > allowed)):
+        change = 100.0 * float((mb[i, j] - ma[i, j]) / scale[i]) if scale[i] > 0 else None
+        differences.append(Difference(f"{AXES[i]}/{GAUGES[j]}", f"{ma[i, j]:.6g}", f"{mb[i, j]:.6g}", change,
+                                      "%" if change is not None else ""))
+    for i in np.flatnonzero(~np.isclose(a.max_load, b.max_load, rtol=1e-9, atol=0.0)):
+        differences.append(Difference(f"maximum load {AXES[i]}", f"{a.max_load[i]:.6g}", f"{b.max_load[i]:.6g}",
+                                      float(b.max_load[i] - a.max_load[i]), AXIS_UNITS[i]))
+    for name in ("dx", "dy", "dz"):
+        va = getattr(a.transform, name) * _metres(a)
+        vb = getattr(b.transform, name) * _metres(b)
+        if not np.isclose(va, vb, rtol=1e-9, atol=0.0):
+            differences.append(Difference(f"basic transform {name.capitalize()}", f"{va:.6g}", f"{vb:.6g}",
+                                          float(vb - va), "m"))
+    for name in ("serial", "body_style", "part_number", "calibration_date", "file_version"):
+        va, vb = getattr(a, name), getattr(b, name)
+        if va != vb:
+            differences.append(Difference(name.replace("_", " "), shown(va) or "empty", shown(vb) or "empty"))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        change = np.abs(mb - ma).max(axis=1)
+        relative = np.where(scale > 0, change / scale, np.where(change > 0, np.inf, 0.0))
+    return differences, relative
+
+
+def _metres(cal: AtiCalibration) -> float:
+    from ..ati import DIST_UNITS
+
+    return DIST_UNITS[cal.dist_units]
+
+
+def compare_ati(a, b, path_a: Path, path_b: Path, as_json: bool = False) -> Outcome:
+    """Compare two .cal files in SI (exit 0 equal within their rounding, 1 different)."""
+    if a.kind != b.kind:
+        raise _not_comparable(a, b, path_a, path_b)
+    differences, relative = ati_differences(a, b)
+    units = [f"{what} units differ (A {ua}, B {ub}): compared in SI" for what, ua, ub in
+             (("force", a.force_units, b.force_units), ("torque", a.torque_units, b.torque_units),
+              ("distance", a.dist_units, b.dist_units)) if ua != ub]
+    code = 0 if not differences else 1
+    if as_json:
+        document = {"a": path_a.name, "b": path_b.name, "equal": not differences,
+                    "differences": [d.summary() for d in differences],
+                    "matrix_relative_change": dict(zip(AXES, relative.tolist())), "notes": units}
+        return Outcome(exit_code=code, lines=(dumps_json(document).rstrip("\n"),))
+    lines = [f"A = {shown(path_a, 200)}, B = {shown(path_b, 200)}"] + [f"note: {u}" for u in units]
+    if not differences:
+        lines.extend(wrapped("EQUAL: every matrix entry within the rounding of the two files' digits, and every "
+                             "maximum load, the basic transform and the sensor's identity match"))
+        return Outcome(exit_code=0, lines=tuple(lines))
+    lines.append(f"DIFFERENT: {len(differences)} entries differ (matrix entries in {MATRIX_UNIT}):")
+    lines.extend(f"  {d.text()}" for d in differences)
+    changed = [(axis, v) for axis, v in zip(AXES, relative) if v > 0]
+    if changed:
+        lines.extend(wrapped("matrix change per row (largest |M_B - M_A| / largest |M_A| of the row): "
+                             + ", ".join(f"{axis} {100 * v:.3g} %" for axis, v in changed)))
+    return Outcome(exit_code=code, lines=tuple(lines))
