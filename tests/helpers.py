@@ -16,6 +16,8 @@ TEST_DATA = Path(__file__).resolve().parent / "data"
 # The firmware files in service (matrix_<SN>.txt of three real sensors).
 REAL_MATRIX_FILES = sorted(TEST_DATA.glob("icub-ft-matrices/matrix_*.txt"))
 assert len(REAL_MATRIX_FILES) == 3, f"tests/data/icub-ft-matrices is incomplete: {REAL_MATRIX_FILES}"
+# The calibration file of a real ATI Nano17 (CalFileVersion 1.1).
+REAL_ATI_FILE = TEST_DATA / "ati" / "FT14048.cal"
 # The first lines of three ports of a real yarpdatadumper log.
 DUMPER_SAMPLE = TEST_DATA / "yarpdatadumper-sample"
 

@@ -22,9 +22,9 @@ def _header(cal: AtiCalibration, name: str) -> list[str]:
     return wrapped(f"{shown(name)}: ATI {shown(cal.body_style) or 'sensor'}"
                    + (f" ({shown(cal.family)})" if cal.family else "")
                    + f", serial {shown(cal.serial)}, part number {shown(cal.part_number) or 'not given'}, "
-                   f"calibrated {shown(cal.calibration_date) or 'on a date not given'}") + [
+                   f"calibrated {shown(cal.calibration_date) or 'on a date not given'}") + wrapped(
         f"CalFileVersion {cal.file_version}, {cal.num_gauges} gauges; units in the file: force {cal.force_units}, "
-        f"torque {cal.torque_units}, distance {cal.dist_units} (shown in N and N m)"]
+        f"torque {cal.torque_units}, distance {cal.dist_units}; shown in N and N m")
 
 
 def _matrix_lines(cal: AtiCalibration) -> list[str]:
