@@ -30,7 +30,6 @@ compensation, whose thermistor terms calib does not apply).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from decimal import Decimal, InvalidOperation
 from pathlib import Path
@@ -448,7 +447,3 @@ def write_cal(path: Path, calibration: AtiCalibration, matrix_si: np.ndarray, no
 def is_cal_text(text: str) -> bool:
     """An XML document (the firmware formats are plain lines of numbers and headers)."""
     return text.lstrip().startswith("<")
-
-
-def differs(a: float, b: float) -> bool:
-    return not math.isclose(a, b, rel_tol=0.0, abs_tol=0.0)

@@ -184,7 +184,7 @@ def test_compare_names_what_differs(tmp_path, run_cli):
     lines = result.stdout.splitlines()
     change = 100 * 0.1e-3 / 0.04831227  # of the row's largest |M| (tx/g1, 48.31227 N mm/V)
     assert f"  tx/g2: 0.0441452 vs 0.0442452 ({change:+.3g} % of the row's largest |C|)" in lines
-    assert "  serial: FT14048 vs FT1" in lines and "DIFFERENT: 2 entries differ" in lines[1]
+    assert "  serial: FT14048 vs FT1" in lines and "DIFFERENT: 2 entries differ" in lines[2]
     document = json.loads(run_cli("firmware", "compare", REAL_ATI_FILE, _variant(tmp_path, text), "--json").stdout)
     assert [d["entry"] for d in document["differences"]] == ["tx/g2", "serial"]
     assert document["matrix_relative_change"]["fx"] == 0.0

@@ -126,7 +126,7 @@ def compare_ati(a, b, path_a: Path, path_b: Path, as_json: bool = False) -> Outc
                     "differences": [d.summary() for d in differences],
                     "matrix_relative_change": dict(zip(AXES, relative.tolist())), "notes": units}
         return Outcome(exit_code=code, lines=(dumps_json(document).rstrip("\n"),))
-    lines = [f"A = {shown(path_a, 200)}, B = {shown(path_b, 200)}"] + [f"note: {u}" for u in units]
+    lines = [f"A = {shown(path_a, 200)}", f"B = {shown(path_b, 200)}"] + [f"note: {u}" for u in units]
     if not differences:
         lines.extend(wrapped("EQUAL: every matrix entry within the rounding of the two files' digits, and every "
                              "maximum load, the basic transform and the sensor's identity match"))

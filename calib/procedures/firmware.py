@@ -124,8 +124,7 @@ def show_firmware(path: Path, as_json: bool = False,
         "    " + "".join(f"{channel:>13}" for channel in CHANNELS),
     ]
     lines.extend(f"  {axis}  " + " ".join(f"{v:>12.5e}" for v in firmware.matrix[k]) for k, axis in enumerate(AXES))
-    lines.append("each row: FS full scale; sum |q| of its Q1.15 coefficients; quant.: quantisation error, % of its "
-                 "range:")
+    lines.append("per row: FS full scale, sum|q| of its Q1.15 coefficients, quant.: quantisation error (% of range):")
     verdicts = firmware.verdicts
     quantization = firmware.quantization_error_pct
     for k, axis in enumerate(AXES):
@@ -177,11 +176,11 @@ def compare_firmware_files(path_a: Path, path_b: Path, as_json: bool = False) ->
     if as_json:
         document = {"a": Path(path_a).name, "b": Path(path_b).name, **comparison.summary()}
         return Outcome(exit_code=code, lines=(dumps_json(document).rstrip("\n"),))
-    lines = [f"A = {shown(path_a, 200)}, B = {shown(path_b, 200)}"]
-    for text in comparison.warnings:
-        lines.extend(wrapped(f"warning: {text}"))
-    lines.extend(f"note: A {w}" for w in a.warnings)
-    lines.extend(f"note: B {w}" for w in b.warnings)
+    lines = [f"A = {shown(path_a, 200)}", f"B = {shown(path_b, 200)}"]
+    texts = ([f"warning: {text}" for text in comparison.warnings] + [f"note: A {w}" for w in a.warnings]
+             + [f"note: B {w}" for w in b.warnings])
+    for text in texts:
+        lines.extend(wrapped(text))
     lines.extend(f"not compared: {text}" for text in comparison.not_compared)
     if comparison.equal:
         lines.append("EQUAL: every coefficient, full scale and gain"
