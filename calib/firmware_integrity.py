@@ -78,7 +78,7 @@ class RowIntegrity:
             parts.append(f"{', '.join(self.entries())} FFFF (-1), the word of a failed read")
         if not self.normalised:
             parts.append(f"sum |q| {self.row_sum}, below the {self.minimum} its full scale {self.full_scale} implies")
-        return f"row {AXES[self.row]}: " + " and ".join(parts)
+        return f"row {AXES[self.row]}: " + ", and ".join(parts)
 
     def summary(self) -> dict:
         return {"row": AXES[self.row], "row_abs_sum": self.row_sum, "minimum_row_abs_sum": self.minimum,

@@ -56,7 +56,7 @@ def test_ffff_in_place_of_any_coefficient_of_a_real_file_fails_naming_it(path, t
         minimum = minimum_row_sum(int(original.full_scale[row]))
         # a large coefficient lost also breaks the row's normalisation, and the message says by how much
         if int(original.row_abs_sum[row]) - lost < minimum:
-            assert (f"and sum |q| {int(original.row_abs_sum[row]) - lost}, below the {minimum} its full scale "
+            assert (f", and sum |q| {int(original.row_abs_sum[row]) - lost}, below the {minimum} its full scale "
                     f"{int(original.full_scale[row])} implies") in verdict
         assert "calib firmware compare FLASHED FILE" in verdict
 
