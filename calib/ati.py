@@ -421,10 +421,13 @@ def format_cal(calibration: AtiCalibration, note: str = "") -> str:
     lines.append(f"<FTSensor {_attributes(calibration.sensor_attributes)}>")
     lines.append(f"\t<Calibration {_attributes(calibration.calibration_attributes)}>")
     for a in calibration.axes:
-        lines.append(f"\t\t<Axis {_attributes([('Name', a.name), ('values', _values(a.values)), ('max', _g(a.max)), ('scale', repr(a.scale))])}/>")
-    lines.append(f"\t\t<BasicTransform {_attributes([(k, _g(v)) for k, v in zip(('Dx', 'Dy', 'Dz', 'Rx', 'Ry', 'Rz'), (t.dx, t.dy, t.dz, t.rx, t.ry, t.rz))])}/>")
+        fields = [("Name", a.name), ("values", _values(a.values)), ("max", _g(a.max)), ("scale", repr(a.scale))]
+        lines.append(f"\t\t<Axis {_attributes(fields)}/>")
+    transform = zip(("Dx", "Dy", "Dz", "Rx", "Ry", "Rz"), (t.dx, t.dy, t.dz, t.rx, t.ry, t.rz))
+    lines.append(f"\t\t<BasicTransform {_attributes([(k, _g(v)) for k, v in transform])}/>")
     for a in calibration.user_axes or ():
-        lines.append(f"\t\t<UserAxis {_attributes([('Name', a.name), ('values', _values(a.values)), ('max', _g(a.max))])}/>")
+        fields = [("Name", a.name), ("values", _values(a.values)), ("max", _g(a.max))]
+        lines.append(f"\t\t<UserAxis {_attributes(fields)}/>")
     lines += ["\t</Calibration>", "</FTSensor>"]
     return "\n".join(lines) + "\n"
 

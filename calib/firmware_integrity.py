@@ -15,16 +15,17 @@ each time (#181). Two signals tell such a matrix from the files in service:
        sum_j |q_ij| >= 32767 (FS_i - 1) / FS_i - 8.
 
    All 31 normalised public matrices in service (insitu-ft-analysis, 186 rows) meet
-   sum |q| >= 32767 (FS - 1) / FS itself, the closest row by 0.6 counts; the 32nd keeps a few bits per row (sum |q| 0.04 to
-   8 % of 32767) and fails the quantisation check already. A coefficient read back wrong
-   by more than a few counts of a small full scale (or a fraction of a count of a large
-   one) breaks it; FFFF in place of a large coefficient breaks it by thousands.
+   sum |q| >= 32767 (FS - 1) / FS itself, the closest row by 0.6 counts; the 32nd keeps
+   a few bits per row (sum |q| 0.04 to 8 % of 32767) and fails the quantisation check
+   already. A coefficient that loses more than about 32767 / FS + 8 counts breaks it
+   (some 30 counts on a force row of full scale 1500, 1650 on a torque row of full
+   scale 20): 988 of the 1116 FFFF variants of those 31 matrices do.
 2. **FFFF.** An entry that reads FFFF (-1) replacing a small coefficient barely moves the
    sum. None of the 1116 coefficients of the 31 normalised matrices in service is -1
    (the smallest magnitudes are 0, 2, 2, 3); FFFF is the word of a failed read. An FFFF
    entry fails; calib's quantiser never writes -1 (it writes the nearer of 0 and -2),
    so a file calib wrote never trips it. A file by another tool may hold a real -1 (about
-   one matrix in 50 by the density of small coefficients in service): `calib firmware
+   one matrix in 50, from the 12 coefficients of |q| <= 10 in service): `calib firmware
    compare` with the file flashed tells a real -1 from a read error.
 
 The factory identity (q = 32767 on the diagonal, 0 elsewhere) passes both: it is named

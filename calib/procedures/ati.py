@@ -133,7 +133,8 @@ def compare_ati(a, b, path_a: Path, path_b: Path, as_json: bool = False) -> Outc
         return Outcome(exit_code=0, lines=tuple(lines))
     lines.append(f"DIFFERENT: {len(differences)} entries differ (matrix entries in {MATRIX_UNIT}):")
     lines.extend(f"  {d.text()}" for d in differences)
-    changed = [(axis, v) for axis, v in zip(AXES, relative) if v > 0]
+    rows = {d.entry.split("/")[0] for d in differences if "/" in d.entry}
+    changed = [(axis, v) for axis, v in zip(AXES, relative) if axis in rows]
     if changed:
         lines.extend(wrapped("matrix change per row (largest |M_B - M_A| / largest |M_A| of the row): "
                              + ", ".join(f"{axis} {100 * v:.3g} %" for axis, v in changed)))

@@ -87,10 +87,14 @@ WIDTH = 100  # columns of the printed text
 
 
 def wrapped(text: str, indent: str = "  ") -> list[str]:
-    """A long sentence as lines of at most WIDTH columns (words are not split)."""
+    """A long sentence as lines of at most WIDTH columns (words are not split, nor a
+    number from its unit: "0.1 %", "0.5 N m")."""
+    import re
     import textwrap
 
-    return textwrap.wrap(text, WIDTH, subsequent_indent=indent, break_long_words=False, break_on_hyphens=False)
+    glued = re.sub(r"(\d) (%|N m\b|N\b)", lambda m: m.group(1) + "\0" + m.group(2).replace(" ", "\0"), text)
+    lines = textwrap.wrap(glued, WIDTH, subsequent_indent=indent, break_long_words=False, break_on_hyphens=False)
+    return [line.replace("\0", " ") for line in lines]
 
 
 def show_firmware(path: Path, as_json: bool = False,
