@@ -557,7 +557,7 @@ def firmware_compare(
     b: Path = typer.Argument(..., metavar="B", help="Second firmware file, e.g. what was read back from the board (a .cal with a .cal)."),
     json_output: bool = typer.Option(False, "--json", help="Print JSON instead of text."),
 ) -> None:
-    """Compare two firmware files entry by entry (exit 0 equal, 1 different)."""
+    """Compare two firmware files, or two ATI .cal files, entry by entry (exit 0 equal, 1 different)."""
     from calib.procedures.firmware import compare_firmware_files
 
     _run(lambda: compare_firmware_files(a, b, as_json=json_output))

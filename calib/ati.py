@@ -38,6 +38,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from .errors import DataError, InputFileError
+from .firmware_compare import Difference
 
 AXIS_NAMES = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
 GAUGES = tuple(f"g{j}" for j in range(6))
@@ -192,7 +193,7 @@ class AtiCalibration:
             "units": {"force": self.force_units, "torque": self.torque_units, "distance": self.dist_units},
             "matrix": self.matrix.tolist(), "matrix_unit": "N (rows fx, fy, fz) or N m (rows tx, ty, tz) per V",
             "matrix_source": "UserAxis" if self.user_axes is not None else "Axis / scale moved by BasicTransform",
-            "max_load": self.max_load.tolist(),
+            "max_load": self.max_load.tolist(), "max_load_unit": "N (fx, fy, fz), N m (tx, ty, tz)",
             "basic_transform": {"dx": self.transform.dx, "dy": self.transform.dy, "dz": self.transform.dz,
                                 "rx": self.transform.rx, "ry": self.transform.ry, "rz": self.transform.rz,
                                 "unit": self.dist_units},
@@ -370,6 +371,54 @@ def read_cal(path: Path) -> AtiCalibration:
     from .io import read_small_text
 
     return parse_cal(read_small_text(Path(path), "ATI calibration", MAX_CAL_BYTES), Path(path))
+
+
+# --------------------------------------------------------------------------------------
+# comparing
+
+AXES_LOWER = tuple(name.lower() for name in AXIS_NAMES)  # fx .. tz, calib's names of the rows
+UNITS_SI = ("N", "N", "N", "N m", "N m", "N m")
+
+
+def _shown(value) -> str:
+    from .io import shown
+
+    return shown(value)
+
+
+def ati_differences(a: AtiCalibration, b: AtiCalibration) -> tuple[list[Difference], np.ndarray]:
+    """Matrix entries that differ by more than both files' rounding (SI), maximum loads,
+    the basic transform and the identity fields; and each row's largest change relative
+    to A's largest entry of the row."""
+    ma, mb = a.matrix, b.matrix
+    allowed = a.rounding + b.rounding + 1e-9 * np.maximum(np.abs(ma), np.abs(mb))
+    scale = np.abs(ma).max(axis=1)
+    differences = []
+    for i, j in zip(*np.nonzero(np.abs(mb - ma) > allowed)):
+        change = 100.0 * float((mb[i, j] - ma[i, j]) / scale[i]) if scale[i] > 0 else None
+        differences.append(Difference(f"{AXES_LOWER[i]}/{GAUGES[j]}", f"{ma[i, j]:.6g}", f"{mb[i, j]:.6g}", change,
+                                      "%" if change is not None else ""))
+    for i in np.flatnonzero(~np.isclose(a.max_load, b.max_load, rtol=1e-9, atol=0.0)):
+        differences.append(Difference(f"maximum load {AXES_LOWER[i]}", f"{a.max_load[i]:.6g}", f"{b.max_load[i]:.6g}",
+                                      float(b.max_load[i] - a.max_load[i]), UNITS_SI[i]))
+    for name in ("dx", "dy", "dz"):
+        va = getattr(a.transform, name) * _metres(a)
+        vb = getattr(b.transform, name) * _metres(b)
+        if not np.isclose(va, vb, rtol=1e-9, atol=0.0):
+            differences.append(Difference(f"basic transform {name.capitalize()}", f"{va:.6g}", f"{vb:.6g}",
+                                          float(vb - va), "m"))
+    for name in ("serial", "body_style", "part_number", "calibration_date", "file_version"):
+        va, vb = getattr(a, name), getattr(b, name)
+        if va != vb:
+            differences.append(Difference(name.replace("_", " "), _shown(va) or "empty", _shown(vb) or "empty"))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        change = np.abs(mb - ma).max(axis=1)
+        relative = np.where(scale > 0, change / scale, np.where(change > 0, np.inf, 0.0))
+    return differences, relative
+
+
+def _metres(cal: AtiCalibration) -> float:
+    return DIST_UNITS[cal.dist_units]
 
 
 # --------------------------------------------------------------------------------------

@@ -5,12 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from .. import AXES, AXIS_UNITS
-from ..ati import GAUGES, AtiCalibration
+from ..ati import GAUGES, AtiCalibration, ati_differences
 from ..errors import InputFileError
-from ..firmware import Difference
 from ..io import dumps_json, shown
 from . import Outcome
 from .firmware import wrapped
@@ -73,43 +70,6 @@ def _not_comparable(a, b, path_a: Path, path_b: Path) -> InputFileError:
         f"{shown(ati.name)} is an ATI .cal (N and N m per gauge volt), {shown(other.name)} an iCub firmware file "
         "(per ADC count): their matrices are not comparable; compare two .cal files (e.g. the sensor's and one "
         "calib wrote) or two firmware files")
-
-
-def ati_differences(a: AtiCalibration, b: AtiCalibration) -> tuple[list[Difference], np.ndarray]:
-    """Matrix entries that differ by more than both files' rounding (SI), maximum loads,
-    the basic transform and the identity fields; and each row's largest change relative
-    to A's largest entry of the row."""
-    ma, mb = a.matrix, b.matrix
-    allowed = a.rounding + b.rounding + 1e-9 * np.maximum(np.abs(ma), np.abs(mb))
-    scale = np.abs(ma).max(axis=1)
-    differences = []
-    for i, j in zip(*np.nonzero(np.abs(mb - ma) > allowed)):
-        change = 100.0 * float((mb[i, j] - ma[i, j]) / scale[i]) if scale[i] > 0 else None
-        differences.append(Difference(f"{AXES[i]}/{GAUGES[j]}", f"{ma[i, j]:.6g}", f"{mb[i, j]:.6g}", change,
-                                      "%" if change is not None else ""))
-    for i in np.flatnonzero(~np.isclose(a.max_load, b.max_load, rtol=1e-9, atol=0.0)):
-        differences.append(Difference(f"maximum load {AXES[i]}", f"{a.max_load[i]:.6g}", f"{b.max_load[i]:.6g}",
-                                      float(b.max_load[i] - a.max_load[i]), AXIS_UNITS[i]))
-    for name in ("dx", "dy", "dz"):
-        va = getattr(a.transform, name) * _metres(a)
-        vb = getattr(b.transform, name) * _metres(b)
-        if not np.isclose(va, vb, rtol=1e-9, atol=0.0):
-            differences.append(Difference(f"basic transform {name.capitalize()}", f"{va:.6g}", f"{vb:.6g}",
-                                          float(vb - va), "m"))
-    for name in ("serial", "body_style", "part_number", "calibration_date", "file_version"):
-        va, vb = getattr(a, name), getattr(b, name)
-        if va != vb:
-            differences.append(Difference(name.replace("_", " "), shown(va) or "empty", shown(vb) or "empty"))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        change = np.abs(mb - ma).max(axis=1)
-        relative = np.where(scale > 0, change / scale, np.where(change > 0, np.inf, 0.0))
-    return differences, relative
-
-
-def _metres(cal: AtiCalibration) -> float:
-    from ..ati import DIST_UNITS
-
-    return DIST_UNITS[cal.dist_units]
 
 
 def compare_ati(a, b, path_a: Path, path_b: Path, as_json: bool = False) -> Outcome:

@@ -7,7 +7,8 @@ from pathlib import Path
 
 from .. import AXES, AXIS_UNITS, CHANNELS
 from ..errors import OptionError
-from ..firmware import CAN_OVERFLOW, FirmwareMatrix, compare_firmware, parse_firmware_text
+from ..firmware import CAN_OVERFLOW, FirmwareMatrix, parse_firmware_text
+from ..firmware_compare import compare_firmware
 from ..firmware_integrity import is_factory_identity, row_integrity
 from ..ft import FTLimits
 from ..io import dumps_json, shown
