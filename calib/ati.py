@@ -30,6 +30,7 @@ compensation, whose thermistor terms calib does not apply).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from decimal import Decimal, InvalidOperation
 from pathlib import Path
@@ -253,9 +254,10 @@ class _Reader:
             exact = Decimal(token.strip())
         except InvalidOperation:
             raise self.error(where, f"'{shown(token)}' is not a number") from None
-        if not exact.is_finite():
+        value = float(exact) if exact.is_finite() else math.inf
+        if not math.isfinite(value) or exact.as_tuple().exponent > 300:
             raise self.error(where, f"'{shown(token)}' is not a finite number")
-        return float(exact), 0.5 * 10.0 ** exact.as_tuple().exponent
+        return value, 0.5 * 10.0 ** max(exact.as_tuple().exponent, -300)
 
     def numbers(self, element, where: str, count: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
         tokens = self.text(element, "values", where).split()
