@@ -8,18 +8,19 @@ each time (#181). Two signals tell such a matrix from the files in service:
 1. **Normalisation.** The iCub tools choose each row's full scale as the smallest that
    holds the row (FS = ceil(32767 sum |C|) in the MATLAB tool; the smallest FS with
    sum |q| <= 32767 in calib), so sum_j |q_ij| >= 32767 (FS_i - 1) / FS_i: with one count
-   less of full scale the row would not fit. Six roundings of +-0.5, calib's coefficient
-   moved off -1 (below one count) and its one re-quantisation step when the rounded row
-   overflows leave at most 8 counts less, hence the rule
+   less of full scale the row would not fit. Rounding moves each of the six coefficients
+   by at most one count (half a count, or one where calib moves a coefficient off -1),
+   so the rounded sum is within 6 of the exact one; when the rounded row overflows, calib
+   raises FS by one from an exact sum above 32767 - 6, which costs 6 more. Hence the rule
 
-       sum_j |q_ij| >= 32767 (FS_i - 1) / FS_i - 8.
+       sum_j |q_ij| >= 32767 (FS_i - 1) / FS_i - 12.
 
    All 31 normalised public matrices in service (insitu-ft-analysis, 186 rows) meet
    sum |q| >= 32767 (FS - 1) / FS itself, the closest row by 0.6 counts; the 32nd keeps
    a few bits per row (sum |q| 0.04 to 8 % of 32767) and fails the quantisation check
-   already. A coefficient that loses more than about 32767 / FS + 8 counts breaks it
-   (some 30 counts on a force row of full scale 1500, 1650 on a torque row of full
-   scale 20): 988 of the 1116 FFFF variants of those 31 matrices do.
+   already. A coefficient that loses more than about 32767 / FS + 12 counts breaks it
+   (some 34 counts on a force row of full scale 1500, 1650 on a torque row of full
+   scale 20): 983 of the 1116 FFFF variants of those 31 matrices do.
 2. **FFFF.** An entry that reads FFFF (-1) replacing a small coefficient barely moves the
    sum. None of the 1116 coefficients of the 31 normalised matrices in service is -1
    (the smallest magnitudes are 0, 2, 2, 3); FFFF is the word of a failed read. An FFFF
@@ -42,7 +43,7 @@ from . import AXES
 from .firmware import Q15_ROW_LIMIT, FirmwareMatrix, entry_name
 
 READ_ERROR_VALUE = -1  # 0xFFFF as a signed Q1.15 coefficient
-ROUNDING_SLACK = 8  # counts: six roundings of +-0.5, one coefficient moved off -1, one re-quantisation step
+ROUNDING_SLACK = 12  # counts: six coefficients rounded by up to one count each, and one re-quantisation step
 
 
 def minimum_row_sum(full_scale: int) -> int:

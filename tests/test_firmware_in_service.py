@@ -300,7 +300,7 @@ def test_show_fails_a_file_whose_rows_keep_a_few_bits(tmp_path, run_cli):
     assert result.exit_code == 1, result.output
     pct = 100 / (2 * np.sqrt(6) * np.abs(q).sum(axis=1))
     assert f"quant. {pct[1]:>8.2g} %" in result.stdout  # 1.7 % for fy, sum |q| = 12
-    integrity = ("; ".join(f"row {axis}: sum |q| {total}, below the 32758 its full scale 32767 implies"
+    integrity = ("; ".join(f"row {axis}: sum |q| {total}, below the 32754 its full scale 32767 implies"
                            for axis, total in zip(("fx", "fy", "fz", "tx", "ty", "tz"), np.abs(q).sum(axis=1)))
                  + " (a coefficient read back wrong, or a full scale larger than the row needs: compare with the file "
                    "flashed, calib firmware compare FLASHED FILE)")

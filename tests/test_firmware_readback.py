@@ -95,7 +95,7 @@ def test_a_dat_read_back_with_ffff_fails_too(tmp_path, run_cli):
 @given(st.integers(0, 2**32 - 1), st.floats(0.05, 20.0))
 def test_a_matrix_calib_quantises_always_passes_the_integrity_check(seed, gain):
     """Random matrices with tiny entries, so that many round to -1: calib never writes FFFF
-    and its rows always meet sum |q| >= 32767 (FS - 1) / FS - 8."""
+    and its rows always meet sum |q| >= 32767 (FS - 1) / FS - 12."""
     rng = np.random.default_rng(seed)
     matrix = three_spoke_matrix(seed=seed % 1000) * rng.uniform(0.2, 3.0, (6, 1)) * gain
     tiny = rng.random((6, 6)) < 0.3

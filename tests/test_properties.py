@@ -19,7 +19,12 @@ def test_quantised_rows_never_overflow_and_files_round_trip(matrix):
     firmware = quantize(matrix)
     assert np.all(firmware.row_abs_sum <= 32767)
     assert np.all((1 <= firmware.full_scale) & (firmware.full_scale <= 65535))
-    assert np.all(np.abs(firmware.matrix - matrix) <= 0.5 * firmware.full_scale[:, None] / 32768**2 + 1e-18)
+    # within half a Q1.15 step, except where the nearest coefficient is -1 (FFFF, the word of a
+    # failed read-back, which calib never writes: calib.firmware_integrity): within one step there
+    step = np.broadcast_to(firmware.full_scale[:, None] / 32768**2, (6, 6))
+    error, nearest = np.abs(firmware.matrix - matrix), np.round(matrix / step)
+    assert np.all(error[nearest != -1] <= 0.5 * step[nearest != -1] + 1e-18)
+    assert np.all(error <= step + 1e-18) and not np.any(firmware.q == -1)
     back = parse_matrix_txt(format_matrix_txt(firmware), "matrix_X.txt")
     assert np.array_equal(back.q, firmware.q) and np.array_equal(back.full_scale, firmware.full_scale)
     board = FirmwareMatrix(q=firmware.q, full_scale=firmware.full_scale, serial="X", board_type="strain2",
