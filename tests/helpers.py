@@ -16,6 +16,8 @@ TEST_DATA = Path(__file__).resolve().parent / "data"
 # The firmware files in service (matrix_<SN>.txt of three real sensors).
 REAL_MATRIX_FILES = sorted(TEST_DATA.glob("icub-ft-matrices/matrix_*.txt"))
 assert len(REAL_MATRIX_FILES) == 3, f"tests/data/icub-ft-matrices is incomplete: {REAL_MATRIX_FILES}"
+# The calibration file of a real ATI Nano17 (CalFileVersion 1.1).
+REAL_ATI_FILE = TEST_DATA / "ati" / "FT14048.cal"
 # The first lines of three ports of a real yarpdatadumper log.
 DUMPER_SAMPLE = TEST_DATA / "yarpdatadumper-sample"
 
@@ -69,3 +71,16 @@ def example_robot(relative: str) -> Path:
 UR5 = "ur_description/urdf/ur5_robot.urdf"
 PANDA = "panda_description/urdf/panda.urdf"
 TALOS = "talos_data/robots/talos_reduced.urdf"
+
+
+def unwrapped(text: str) -> str:
+    """Printed text with its line breaks and runs of spaces as single spaces (wrapped
+    sentences read whole)."""
+    return " ".join(text.split())
+
+
+def verdict_of(stdout: str) -> str:
+    """The final PASS/FAIL sentence of a command's output, unwrapped."""
+    lines = stdout.splitlines()
+    start = max(k for k, line in enumerate(lines) if line.startswith(("PASS", "FAIL")))
+    return unwrapped("\n".join(lines[start:]))
