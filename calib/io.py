@@ -10,15 +10,14 @@ folder, then renamed over the target, so a crash never leaves half a file behind
 from __future__ import annotations
 
 import hashlib
-import math
 import os
 import signal
 from dataclasses import dataclass
-from json.encoder import encode_basestring as _encode_json_string  # what json.dumps(ensure_ascii=False) uses
 from pathlib import Path
 from typing import Any, BinaryIO, Iterable, Sequence
 
 import numpy as np
+import orjson
 import pandas as pd
 
 from . import progress
@@ -380,92 +379,53 @@ def write_csv_atomic(path: Path, frame: pd.DataFrame) -> Path:
                                    for k in range(0, max(len(frame), 1), CSV_CHUNK_ROWS)))
 
 
-def jsonable(value: Any) -> Any:
-    """Convert numpy scalars/arrays and non-finite floats into JSON-safe values.
-
-    NaN and infinities become null, so every JSON file calib writes is standard JSON.
-    """
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
-    if isinstance(value, (np.bool_, bool)):
-        return bool(value)
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        value = float(value)
-        return value if math.isfinite(value) else None
-    return value
-
-
 def dumps_json(value: Any) -> str:
-    """Deterministic JSON text: fixed key order as built, repr floats, trailing newline.
+    """The JSON text of every file and line calib writes: 2-space indent, keys in the
+    order the document was built (deterministic), a trailing newline; numpy arrays and
+    scalars as lists and numbers, NaN and infinities as null (standard JSON).
 
-    The text of ``json.dumps(jsonable(value), indent=2, allow_nan=False,
-    ensure_ascii=False) + "\\n"`` (tested), written in one pass: the standard library
-    indents with its pure-Python encoder, which took 0.2 s for the result of a
-    thousand-channel fit (fit-temperature's budget is 1 ms per channel).
+    Written by orjson. Floats are Python's shortest repr (as json.dumps writes them):
+    orjson writes the same digits but a different exponent between 1e-9 and 1e-4
+    (``1e-7`` for ``1e-07``, ``0.00001`` for ``1e-05``), so those few go in as
+    pre-written fragments, and the bytes of every result.json stay what they were.
+    Object keys must be strings: a key of another type (``1`` beside ``"1"``) raises
+    TypeError (an internal error), never two equal keys in one object.
     """
-    parts: list[str] = []
-    _encode_json(value, parts, "\n")
-    parts.append("\n")
-    return "".join(parts)
+    return orjson.dumps(_json_ready(value), option=orjson.OPT_INDENT_2 | orjson.OPT_APPEND_NEWLINE).decode()
 
 
-_JSON_CONSTANTS = {None: "null", True: "true", False: "false"}
-
-
-def _encode_json(value: Any, parts: list[str], newline: str) -> None:
-    """Append the JSON text of jsonable(value) to `parts`, nested at `newline` (indent 2)."""
+def _json_ready(value: Any) -> Any:
+    """`value` with numpy values as Python ones and the floats orjson would write
+    differently from repr as orjson fragments (see :func:`dumps_json`)."""
     kind = type(value)
-    if kind is float:  # the common cases first, by exact type
-        parts.append(float.__repr__(value) if math.isfinite(value) else "null")
-    elif kind is str:
-        parts.append(_encode_json_string(value))
-    elif kind is dict or kind is list:
-        _encode_json_container(value, parts, newline)
-    elif isinstance(value, str):
-        parts.append(_encode_json_string(value))
-    elif isinstance(value, (float, np.floating)):
+    if kind is float or isinstance(value, np.floating):
         value = float(value)
-        parts.append(float.__repr__(value) if math.isfinite(value) else "null")
-    elif isinstance(value, (bool, np.bool_)) or value is None:
-        parts.append(_JSON_CONSTANTS[None if value is None else bool(value)])
-    elif isinstance(value, (int, np.integer)):
-        parts.append(int.__repr__(int(value)))
-    elif isinstance(value, (dict, list, tuple)):
-        _encode_json_container(value, parts, newline)
-    elif isinstance(value, np.ndarray):
-        _encode_json(value.tolist(), parts, newline)  # a list, or the scalar of a 0-d array
-    else:
-        raise TypeError(f"Object of type {type(value).__name__} is not JSON serializable")
-
-
-def _encode_json_container(value: dict | list | tuple, parts: list[str], newline: str) -> None:
-    if not value:
-        parts.append("{}" if isinstance(value, dict) else "[]")
-        return
-    inner = newline + "  "
-    if isinstance(value, dict):
-        separator = "{" + inner
+        if value != 0.0 and -1e-4 < value < 1e-4:
+            return orjson.Fragment(float.__repr__(value))
+        return value  # orjson writes NaN and infinities as null
+    if kind is str or value is None or kind is bool:
+        return value
+    if kind is dict or isinstance(value, dict):
+        ready = {}
         for key, item in value.items():
-            parts.append(separator)
-            parts.append(_encode_json_string(str(key)))
-            parts.append(": ")
-            _encode_json(item, parts, inner)
-            separator = "," + inner
-        parts.append(newline + "}")
-    else:
-        separator = "[" + inner
-        for item in value:
-            parts.append(separator)
-            _encode_json(item, parts, inner)
-            separator = "," + inner
-        parts.append(newline + "]")
-
+            if not isinstance(key, str):
+                raise TypeError(f"JSON object key {key!r} is a {type(key).__name__}, not a string")
+            ready[str(key)] = _json_ready(item)
+        return ready
+    if kind is list or kind is tuple or isinstance(value, (list, tuple)):
+        return [_json_ready(item) for item in value]
+    if isinstance(value, np.ndarray):
+        return _json_ready(value.tolist())  # a list, or the scalar of a 0-d array
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        value = int(value)
+        if not -2**63 <= value < 2**64:  # beyond orjson's 64-bit integers
+            return orjson.Fragment(int.__repr__(value))
+        return value
+    if isinstance(value, str):
+        return str(value)
+    raise TypeError(f"Object of type {type(value).__name__} is not JSON serializable")
 
 
 def write_json_atomic(path: Path, value: Any) -> Path:

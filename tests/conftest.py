@@ -6,11 +6,17 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 from typer.testing import CliRunner
 
 from helpers import Result
 
 import calib
+
+# Property tests draw the same examples on every run and keep no example database: CI (a
+# fresh clone) and a developer's checkout test the same cases.
+settings.register_profile("calib", derandomize=True, database=None)
+settings.load_profile("calib")
 
 REPO = Path(__file__).resolve().parent.parent
 

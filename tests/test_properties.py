@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
@@ -45,24 +46,68 @@ json_scalars = st.one_of(
     st.none(), st.booleans(), st.integers(min_value=-2**70, max_value=2**70), st.floats(), st.text(),
     st.floats(width=32).map(np.float32), st.integers(min_value=-2**31, max_value=2**31).map(np.int64),
     st.booleans().map(np.bool_), st.floats().map(np.float64),
+    st.floats(min_value=-1e-3, max_value=1e-3),  # where orjson's exponents differ from repr's
 )
 json_values = st.recursive(
     json_scalars,
     lambda inner: st.one_of(
         st.lists(inner, max_size=4), st.lists(inner, max_size=4).map(tuple),
-        st.dictionaries(st.one_of(st.text(), st.integers(), st.booleans()), inner, max_size=4),
+        st.dictionaries(st.text(), inner, max_size=4),
         arrays(np.float64, st.integers(0, 3)), arrays(np.float64, ()),
     ),
     max_leaves=20,
 )
 
 
+def _plain(value):
+    """The oracle's conversion, independent of calib: numpy values as Python ones, NaN and
+    infinities as None."""
+    import math
+
+    if isinstance(value, dict):
+        return {key: _plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(item) for item in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
 @settings(max_examples=300, deadline=None)
 @given(json_values)
 def test_json_text_is_the_standard_librarys_indented_text(value):
-    """dumps_json writes in one pass exactly what json.dumps(jsonable(.), indent=2) writes."""
+    """dumps_json (orjson) writes exactly what json.dumps(., indent=2) writes: the bytes of
+    every result.json written before orjson, floats as repr, NaN as null."""
     import json
 
-    from calib.io import dumps_json, jsonable
+    from calib.io import dumps_json
 
-    assert dumps_json(value) == json.dumps(jsonable(value), indent=2, allow_nan=False, ensure_ascii=False) + "\n"
+    assert dumps_json(value) == json.dumps(_plain(value), indent=2, allow_nan=False, ensure_ascii=False) + "\n"
+
+
+@pytest.mark.parametrize("document", [{False: None, "False": None}, {1: "a", "1": "b"}, {"ok": {2.5: 1}},
+                                      {None: 0}, [{(1, 2): "x"}]], ids=repr)
+def test_a_key_that_is_not_a_string_is_an_internal_error_never_a_duplicate_key(document):
+    from calib.io import dumps_json
+
+    with pytest.raises(TypeError, match="not a string"):
+        dumps_json(document)
+
+
+def test_json_of_numpy_values_and_non_finite_numbers():
+    import json
+
+    from calib.io import dumps_json
+
+    text = dumps_json({"a": np.array([[1.5, np.nan], [-np.inf, 1e-05]]), "n": np.int64(-3), "b": np.bool_(False),
+                       "f": np.float32(0.5), "z": -0.0, "s": np.str_("x\n\"y\""), "big": 2**70})
+    assert text.endswith("}\n") and not text.endswith("\n\n")
+    assert '1e-05' in text and '-0.0' in text  # as repr writes them
+    assert json.loads(text) == {"a": [[1.5, None], [None, 1e-05]], "n": -3, "b": False, "f": 0.5, "z": 0.0,
+                                "s": 'x\n"y"', "big": 2**70}
