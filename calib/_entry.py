@@ -17,18 +17,6 @@ def _out_argument(argv: list[str]) -> str | None:
     return None
 
 
-# The commands that write a report (figures) unless given --no-report.
-REPORTING_COMMANDS = ("demo", "ft-matrix", "fit-temperature", "check-joints", "ft-insitu")
-
-
-def writes_report(argv: list[str]) -> bool:
-    """Whether this command line will draw report figures: a reporting command (after
-    the global options), without --no-report or --help. Only decides when to start the
-    figure server; a wrong guess costs a process that is stopped unused."""
-    command = next((arg for arg in argv if not arg.startswith("-")), None)  # global options take no value
-    return command in REPORTING_COMMANDS and not any(arg in ("--no-report", "--help", "-h") for arg in argv)
-
-
 _INTERRUPTED = False
 
 
@@ -37,14 +25,6 @@ def interrupted() -> bool:
     KeyboardInterrupt raised inside it and report an unrelated error instead; the CLI
     asks this before calling such an error a bug."""
     return _INTERRUPTED
-
-
-def _warm_up_figures() -> None:
-    """The figure server's warm-up, run in the server (which imports the reports, numpy
-    and matplotlib there, while this process goes on)."""
-    from calib.report import warm_up
-
-    warm_up()
 
 
 def main() -> None:
@@ -57,12 +37,6 @@ def main() -> None:
     signal.signal(signal.SIGTERM, interrupt)
     code = 0
     try:
-        if writes_report(sys.argv[1:]):
-            # fork the figure server first thing: it imports matplotlib while this process
-            # imports typer and pandas, reads and fits (calib.drawing)
-            from calib.drawing import prestart_server
-
-            prestart_server(warm_up=_warm_up_figures)
         from calib.cli import main as run
 
         run()
@@ -74,11 +48,6 @@ def main() -> None:
         code = done.code if isinstance(done.code, int) else (0 if done.code is None else 1)
         if not isinstance(done.code, (int, type(None))):
             sys.stderr.write(f"{done.code}\n")
-    if "calib.drawing" in sys.modules:  # a figure server no command took over (usage error, ...)
-        try:
-            sys.modules["calib.drawing"].stop_prestarted()
-        except BaseException:  # never let the clean-up change the exit code
-            pass
     # Leave without the interpreter's teardown: the work is done and flushed, and a signal
     # arriving during finalisation (when Python has restored the default handlers) would
     # otherwise kill the process without a word.

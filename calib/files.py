@@ -1,6 +1,5 @@
 """Writing output files atomically: a file is replaced only once its new content is
-complete. Kept free of pandas and numpy, so that the figure workers (calib.drawing)
-start without importing them."""
+complete."""
 
 from __future__ import annotations
 

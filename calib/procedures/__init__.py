@@ -40,10 +40,7 @@ def writes_output_folder(run):
     """Decorator of a procedure with an `out_dir` argument: the procedure writes into a
     staging folder that replaces `out_dir` only when it returns (see
     :func:`calib.io.staged_output`). Every `Path` argument is an input that must not lie
-    inside `out_dir`. A `force` argument, when true, merges into a non-empty folder. A
-    procedure with a true `write_report` argument draws its figures with the figure
-    server the command line started (:func:`calib.drawing.figure_pool`), which is ended
-    before the staging folder is cleaned up."""
+    inside `out_dir`. A `force` argument, when true, merges into a non-empty folder."""
     import functools
     import inspect
 
@@ -65,11 +62,8 @@ def writes_output_folder(run):
                               "names are replaced, others stay)")
 
         def body(stage: Path):
-            from ..drawing import figure_pool
-
             bound.arguments["out_dir"] = stage
-            with figure_pool(enabled=bool(bound.arguments.get("write_report", False))):
-                return run(*bound.args, **bound.kwargs)
+            return run(*bound.args, **bound.kwargs)
 
         return staged_output(out_dir, inputs, body, merge=merge)
 

@@ -56,7 +56,6 @@ def _older_truss_folder(folder: Path) -> bool:
 
 def _demo_into(stage: Path, out_dir: Path, say: Callable[[str], None]) -> Outcome:
     """The demo written into `stage`; lines name the files where they will be (`out_dir`)."""
-    from ..drawing import figure_pool
     from ..io import staged_output
     from ..report import INDEX_LINK, IndexEntry, render_index
     from .check_joints import run_check_joints
@@ -85,19 +84,18 @@ def _demo_into(stage: Path, out_dir: Path, say: Callable[[str], None]) -> Outcom
     entries = []
     token = INDEX_LINK.set("../index.html")  # every report of the demo links back to index.html
     try:
-        with figure_pool():  # one figure server (when the command line started one) for every procedure
-            for name, step in progress.track(steps, "Demo (procedures)"):
-                outcome = step()
-                expected = "" if outcome.passed else EXPECTED_FAILURES.get(name, "")
-                say(f"{name}: {'PASS' if outcome.passed else 'FAIL'}: {outcome.summary}"
-                    + (" (on purpose, see index.html)" if expected else ""))
-                entries.append(IndexEntry(
-                    title=outcome.title or name,
-                    href=str(outcome.report.relative_to(stage)) if outcome.report else "",
-                    passed=outcome.passed,
-                    summary=outcome.summary,
-                    note=expected,
-                ))
+        for name, step in progress.track(steps, "Demo (procedures)"):
+            outcome = step()
+            expected = "" if outcome.passed else EXPECTED_FAILURES.get(name, "")
+            say(f"{name}: {'PASS' if outcome.passed else 'FAIL'}: {outcome.summary}"
+                + (" (on purpose, see index.html)" if expected else ""))
+            entries.append(IndexEntry(
+                title=outcome.title or name,
+                href=str(outcome.report.relative_to(stage)) if outcome.report else "",
+                passed=outcome.passed,
+                summary=outcome.summary,
+                note=expected,
+            ))
     finally:
         INDEX_LINK.reset(token)
     render_index(entries, stage / "index.html")

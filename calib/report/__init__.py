@@ -2,9 +2,9 @@
 
 One module per report (:mod:`.ft_matrix`, :mod:`.thermal`, :mod:`.joints`,
 :mod:`.insitu`) and the demo's :mod:`.index`, on the shared :mod:`.figures` (PNG writer,
-layout, colours) and :mod:`.page` (the HTML page) helpers. The figures are drawn through
-:mod:`calib.drawing` (here or in the figure server), which does not import this package:
-the command line hands the server :func:`warm_up`.
+layout, colours) and :mod:`.page` (the HTML page) helpers. Figures are drawn in this
+process with matplotlib's object-oriented API (a ``Figure`` on the Agg canvas, no pyplot
+state), one function per figure.
 
 Every figure has a title, axes labelled with units and a caption telling the reader what
 to look for. Reports embed their figures (base64), escape every string through Jinja2's
@@ -12,7 +12,7 @@ autoescaping (case names and file names come from users' files), and show the in
 names and checksums, the parameters and the tool's version.
 """
 
-from .figures import DPI, PNG_METADATA, FigureRef, save_figure, warm_up
+from .figures import DPI, PNG_METADATA, FigureRef, draw_figures, save_figure
 from .ft_matrix import (
     ft_figures,
     ft_loads_residuals_figure,
@@ -35,7 +35,7 @@ from .page import INDEX_LINK, ReportDoc, Table, render_report
 from .thermal import thermal_channel_figure, thermal_overview_figure, thermal_report
 
 __all__ = [
-    "DPI", "PNG_METADATA", "FigureRef", "save_figure", "warm_up",
+    "DPI", "PNG_METADATA", "FigureRef", "draw_figures", "save_figure",
     "ft_figures", "ft_loads_residuals_figure", "ft_matrix_figure", "ft_noise_figure", "ft_prior_figure",
     "ft_residual_squared_figure",
     "IndexEntry", "render_index",

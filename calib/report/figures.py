@@ -8,13 +8,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure as MplFigure
 
+from .. import progress
 from ..files import write_bytes_atomic
 
 
@@ -50,33 +51,25 @@ def save_figure(figure: MplFigure, out_dir: Path, filename: str, title: str, cap
     return FigureRef(filename=filename, title=title, caption=caption)
 
 
-def warm_up() -> None:
-    """Import matplotlib and draw one small figure with what the reports use (bars,
-    rotated tick labels, a heat map with a colour bar, texts at 7-9 pt, a legend), so that fonts, glyphs and code paths are loaded: the figure server does it
-    while the command reads, and the drawing workers it forks inherit it warm."""
-    import io as _io
-
-    figure = _new_figure(4, 3)
-    left, right = figure.subplots(1, 2)
-    _bars(left, np.arange(3), np.ones(3), color=LOAD_COLOR, label="load")
-    left.set_title("warm-up", fontsize=9, y=1.0, pad=6)
-    left.set_ylabel("fx [N]")
-    _label_cases(left, ["1", "2", "3"])
-    left.plot([0, 1], [0, 1], "_", color="black", label="residual")
-    _few_ticks(left)
-    image = right.imshow(np.eye(2), cmap="RdBu_r", vmin=-1, vmax=1)
-    right.text(0, 0, "1", ha="center", va="center", fontsize=8)
-    figure.colorbar(image, ax=right, label="C")
-    figure.legend(loc="lower center", fontsize=8, frameon=False)
-    figure.suptitle("warm-up")
-    figure.savefig(_io.BytesIO(), format="png", dpi=DPI, metadata=PNG_METADATA)
+def draw_figures(figures: Sequence[Callable[[], FigureRef]]) -> list[FigureRef]:
+    """Draw the figures of one report, in order, as one progress step: each item is one
+    figure function with its arguments bound (``functools.partial``), which writes one PNG."""
+    refs = []
+    with progress.step("Drawing the figures", total=len(figures)):
+        for draw in figures:
+            refs.append(draw())
+            progress.advance()
+    return refs
 
 
 def _new_figure(width: float, height: float, **adjust: float) -> MplFigure:
-    """A figure with fixed margins (automatic layout engines cost about 2x the drawing)."""
+    """A figure on its own Agg canvas (no pyplot, no global figure state), with fixed
+    margins (automatic layout engines cost about 2x the drawing)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure as MplFigure
 
     figure = MplFigure(figsize=(width, height))
+    FigureCanvasAgg(figure)
     margins = {"left": 0.09, "right": 0.98, "bottom": 0.12, "top": 0.9, "hspace": 0.35, "wspace": 0.25}
     margins.update(adjust)
     figure.subplots_adjust(**margins)

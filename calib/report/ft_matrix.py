@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
@@ -11,8 +12,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure as MplFigure
 
 from .. import AXES, AXIS_UNITS, CHANNELS
-from ..drawing import draw_figures, job
-from .figures import LOAD_COLOR, LOO_COLOR, RESIDUAL_COLOR, FigureRef, _bars, _case_ticks, _few_ticks, _new_figure, save_figure
+from .figures import LOAD_COLOR, LOO_COLOR, RESIDUAL_COLOR, FigureRef, draw_figures, _bars, _case_ticks, _few_ticks, _new_figure, save_figure
 
 
 def _matrix_figure(values: np.ndarray, text: list[list[str]], bound: float, row_labels: list[str],
@@ -166,10 +166,10 @@ def ft_figures(
     """The figures of an FT calibration report (thesis figures 5.6 and 5.7, C, noise,
     and the change from the prior matrix when there is one)."""
     cases = [str(case) for case in cases]
-    jobs = [job(ft_loads_residuals_figure, out_dir, cases, loads, residual),
-            job(ft_residual_squared_figure, out_dir, cases, residual, loo_residual),
-            job(ft_matrix_figure, out_dir, matrix)]
+    jobs = [partial(ft_loads_residuals_figure, out_dir, cases, loads, residual),
+            partial(ft_residual_squared_figure, out_dir, cases, residual, loo_residual),
+            partial(ft_matrix_figure, out_dir, matrix)]
     if prior_matrix is not None:
-        jobs.append(job(ft_prior_figure, out_dir, matrix, prior_matrix))
-    jobs.append(job(ft_noise_figure, out_dir, noise_counts))  # largest first: the two workers end together
+        jobs.append(partial(ft_prior_figure, out_dir, matrix, prior_matrix))
+    jobs.append(partial(ft_noise_figure, out_dir, noise_counts))
     return draw_figures(jobs)

@@ -3,14 +3,14 @@ histograms, the force space covered, the choice of lambda."""
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 from .. import AXES, AXIS_UNITS
-from ..drawing import draw_figures, job
-from .figures import LOAD_COLOR, LOO_COLOR, RESIDUAL_COLOR, FigureRef, _literal, _new_figure, save_figure
+from .figures import LOAD_COLOR, LOO_COLOR, RESIDUAL_COLOR, FigureRef, draw_figures, _literal, _new_figure, save_figure
 from .page import ReportDoc, Table, render_report
 
 
@@ -167,14 +167,14 @@ def insitu_report(expected, predictions, use, payload, time_s, lambda_curve, lam
         error = predictions[name][rows] - expected[rows]
         histograms[name] = [np.histogram(error[:, k], bins=50) for k in range(6)]
     payload_kept = np.asarray([str(label) for label in np.asarray(payload)[keep]], dtype=object)
-    jobs = [job(insitu_timeseries_figure, out_dir, x, x_label, expected[keep],
+    jobs = [partial(insitu_timeseries_figure, out_dir, x, x_label, expected[keep],
                 {name: predictions[name][keep] for name in shown_models}, held[keep],
                 [(float(a), float(b), kind) for a, b, kind in shaded]),
-            job(insitu_errors_figure, out_dir, histograms, {name: list(map(float, rms[name])) for name in shown_models},
+            partial(insitu_errors_figure, out_dir, histograms, {name: list(map(float, rms[name])) for name in shown_models},
                 bool(held.any()), rms_label),
-            job(insitu_force_space_figure, out_dir, expected[keep], payload_kept)]
+            partial(insitu_force_space_figure, out_dir, expected[keep], payload_kept)]
     if lambda_curve:
-        jobs.append(job(insitu_lambda_figure, out_dir, [tuple(map(float, point)) for point in lambda_curve], lam,
+        jobs.append(partial(insitu_lambda_figure, out_dir, [tuple(map(float, point)) for point in lambda_curve], lam,
                         lambda_unit))
     figures = draw_figures(jobs)
 

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from ..drawing import draw_figures, job
-from .figures import LOO_COLOR, RESIDUAL_COLOR, FigureRef, _new_figure, _safe_filename, save_figure
+from .figures import LOO_COLOR, RESIDUAL_COLOR, FigureRef, draw_figures, _new_figure, _safe_filename, save_figure
 from .page import ReportDoc, Table, render_report
 
 
@@ -56,7 +56,7 @@ def joint_figure(result, out_dir: Path) -> FigureRef:
 
 def joints_report(results, checks, inputs, parameters, out_dir: Path, passed: bool,
                   held_postures: dict[str, dict[str, tuple[float, float]]] | None = None) -> Path:
-    figures = draw_figures([job(joint_figure, result, out_dir) for result in results])
+    figures = draw_figures([partial(joint_figure, result, out_dir) for result in results])
     rows = [[r.name, r.n, r.rms_error_nm, r.max_abs_error_nm, r.r2, r.gain, r.gain_std, r.offset_nm, r.offset_std_nm,
              r.rms_after_correction_nm, r.hysteresis_nm, r.gain_excess_std_errors,
              "pass" if r.passed else "FAIL: " + ", ".join(name for name, ok in (("RMS", r.rms_passed), ("gain", r.gain_passed))

@@ -3,12 +3,12 @@ poses covered, on the unit sphere of the sensor frame."""
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from ..drawing import draw_figures, job
-from .figures import LOAD_COLOR, LOO_COLOR, RESIDUAL_COLOR, FigureRef, _bars, _new_figure, save_figure
+from .figures import LOAD_COLOR, LOO_COLOR, RESIDUAL_COLOR, FigureRef, draw_figures, _bars, _new_figure, save_figure
 from .page import ReportDoc, Table, render_report
 
 
@@ -82,9 +82,9 @@ def payload_report(fit, poses, checks, inputs, parameters, out_dir: Path, passed
     residual_force = np.linalg.norm(fit.residuals[:, :3], axis=1)
     residual_torque = np.linalg.norm(fit.residuals[:, 3:], axis=1)
     figures = draw_figures([
-        job(payload_residuals_figure, out_dir, fit.residuals, fit.force_rms_n, fit.torque_rms_nm,
+        partial(payload_residuals_figure, out_dir, fit.residuals, fit.force_rms_n, fit.torque_rms_nm,
             parameters["tolerance_n"], parameters["tolerance_nm"]),
-        job(payload_sphere_figure, out_dir, poses.gravity_s, residual_force),
+        partial(payload_sphere_figure, out_dir, poses.gravity_s, residual_force),
     ])
     summary = fit.summary()
     std = summary["std"]

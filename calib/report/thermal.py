@@ -3,12 +3,12 @@ drift, and the tables of what to build."""
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from ..drawing import draw_figures, job
-from .figures import LOAD_COLOR, LOO_COLOR, RESIDUAL_COLOR, FigureRef, _literal, _new_figure, _safe_filename, save_figure
+from .figures import LOAD_COLOR, LOO_COLOR, RESIDUAL_COLOR, FigureRef, draw_figures, _literal, _new_figure, _safe_filename, save_figure
 from .page import ReportDoc, Table, render_report
 
 
@@ -92,8 +92,8 @@ def thermal_overview_figure(results, limit_uv_per_v: float | None, out_dir: Path
 
 
 def thermal_report(results, checks, inputs, parameters, out_dir: Path, passed: bool) -> Path:
-    figures = draw_figures([job(thermal_overview_figure, results, parameters.get("max_residual_drift_uv_per_v"), out_dir),
-                            *[job(thermal_channel_figure, result, out_dir) for result in results]])
+    figures = draw_figures([partial(thermal_overview_figure, results, parameters.get("max_residual_drift_uv_per_v"), out_dir),
+                            *[partial(thermal_channel_figure, result, out_dir) for result in results]])
     channel_rows, gauge_rows, step_rows = [], [], []
     for r in results:
         channel_rows.append([f"{r.sensor}/{r.channel}", r.compensated_gauge, r.feasible, r.built, r.rs_ohm, r.rp_ohm,
