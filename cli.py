@@ -17,20 +17,7 @@ import typer
 
 from calib.errors import CalibError
 
-class _HelpFlagFalse:
-    """--help, when not given, is False rather than typer's None: typer then leaves the
-    flag as it is instead of building (and importing pydantic for) a bool type adapter,
-    0.07 s of every subcommand's --help (the group's own --help is not given there) and
-    of every command run (benchmarks/bench_help.py)."""
-
-    def get_help_option(self, ctx):
-        option = super().get_help_option(ctx)
-        if option is not None and option.default is None:
-            option.default = False
-        return option
-
-
-class _Command(_HelpFlagFalse, typer.core.TyperCommand):
+class _Command(typer.core.TyperCommand):
     """A command whose usage line reads `calib truss-loads [OPTIONS] TRUSS`: required
     arguments bare, optional ones in [brackets] (typer 0.29 writes `{TRUSS}`)."""
 
@@ -46,9 +33,17 @@ class _Command(_HelpFlagFalse, typer.core.TyperCommand):
         return pieces
 
 
-class _Group(_HelpFlagFalse, typer.core.TyperGroup):
+class _Group(typer.core.TyperGroup):
     """A group whose command list gives each command's whole first sentence, wrapped
-    (click cuts it at 45 characters with "...")."""
+    (click cuts it at 45 characters with "..."), and which, called without a command,
+    prints its help on stdout and exits with 2 (click's code for a missing command),
+    rather than an error line holding the whole help."""
+
+    def parse_args(self, ctx, args: list[str]) -> list[str]:
+        if not args and self.no_args_is_help and not ctx.resilient_parsing:
+            typer.echo(ctx.get_help())
+            ctx.exit(2)
+        return super().parse_args(ctx, args)
 
     def format_commands(self, ctx, formatter) -> None:
         rows = [(name, command.get_short_help_str(limit=500)) for name in self.list_commands(ctx)
@@ -58,15 +53,33 @@ class _Group(_HelpFlagFalse, typer.core.TyperGroup):
                 formatter.write_dl(rows)
 
 
+def _show_help(ctx: typer.Context, value: bool) -> None:
+    if value and not ctx.resilient_parsing:
+        typer.echo(ctx.get_help())
+        raise typer.Exit(0)
+
+
+def _help_option():
+    """A group's --help: a plain flag, False when not given. Typer's own is None when not
+    given, which it coerces through pydantic (0.2 s to import) on every `calib COMMAND
+    --help` and every command run (benchmarks/bench_help.py)."""
+    return typer.Option(False, "--help", is_eager=True, callback=_show_help, help="Show this message and exit.")
+
+
+def _group(show_help: bool = _help_option()) -> None:
+    """The callback of the sub-apps (`simulate`, `firmware`): only their --help."""
+
+
 def _typer(help_text: str) -> typer.Typer:
     """One app or sub-app. Help is rendered by the plain (click) formatter, not rich:
     it keeps [brackets] and units, shows a flag as `--json` (not `--json <bool>`), and
-    `calib --help` does not import rich (1.06x a bare `import typer`, benchmarks/bench_help.py)."""
-    return typer.Typer(help=help_text, cls=_Group, no_args_is_help=True, add_completion=False,
-                       pretty_exceptions_enable=False, rich_markup_mode=None)
+    `calib --help` does not import rich (benchmarks/bench_help.py)."""
+    return typer.Typer(help=help_text, cls=_Group, no_args_is_help=True, add_completion=False, add_help_option=False,
+                       callback=_group, pretty_exceptions_enable=False, rich_markup_mode=None)
 
 
-app = _typer("Calibrate and validate the strain-gauge sensors of torque-controlled robots (iCub arm).")
+app = _typer("Calibrate and validate the strain-gauge sensors of torque-controlled robots: FT sensors, "
+             "joint torque sensors, thermal compensation (any URDF robot; iCub files and models built in).")
 simulate_app = _typer("Write synthetic datasets with known ground truth.")
 firmware_app = _typer("Read and compare iCub strain-board calibration files.")
 app.add_typer(simulate_app, name="simulate")
@@ -179,8 +192,10 @@ def _run(action: Callable[[], object]) -> None:
 
 @app.callback(invoke_without_command=True)
 def _root(
+    ctx: typer.Context,
     version: bool = typer.Option(False, "--version", help="Print the version and exit."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print nothing but errors (exit codes unchanged)."),
+    show_help: bool = _help_option(),
 ) -> None:
     global _QUIET
     _QUIET = quiet
@@ -189,6 +204,9 @@ def _root(
 
         typer.echo(f"calib {__version__}")
         raise typer.Exit(0)
+    if ctx.invoked_subcommand is None:  # `calib -q` alone: as `calib` alone (_Group.parse_args)
+        typer.echo(ctx.get_help())
+        raise typer.Exit(2)
 
 
 @app.command(cls=_Command)
@@ -579,9 +597,7 @@ def main() -> None:
             raise
         context = getattr(error, "ctx", None)
         path = getattr(context, "command_path", None) or "calib"
-        message = error.format_message()
-        if message:  # no message: the help was shown (no arguments)
-            typer.echo(f"calib: error: {_terminal(message)} (see '{path} --help')", err=True)
+        typer.echo(f"calib: error: {_terminal(error.format_message())} (see '{path} --help')", err=True)
         sys.exit(2 if error.exit_code not in (0, 1) else error.exit_code)
     if code == 130:  # an interrupt, wherever it struck (typer turns one into exit 130)
         raise KeyboardInterrupt

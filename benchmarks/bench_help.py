@@ -1,5 +1,5 @@
 """Benchmark of `calib --help` and of a subcommand's `--help` against a bare `import typer`
-(issue 11 and issue 18: at most 1.5x each).
+(issue 21: at most 1.5x and 2.5x; the help is built with typer's public API only).
 
 Not a test: prints the best wall time of each over `--repeat` fresh processes and their
 ratio. Both sides pay the same interpreter start-up (and the site hooks of the installed
@@ -37,7 +37,7 @@ def main() -> None:
         print(f"{label:<28} {seconds:>7.3f} {seconds / baseline:>22.2f}")
     print(f"RATIO calib --help / import typer: {times['calib --help'] / baseline:.2f} (goal <= 1.5)")
     print(f"RATIO calib ft-matrix --help / import typer: {times['calib ft-matrix --help'] / baseline:.2f} "
-          "(goal <= 1.5, issue 18)")
+          "(goal <= 2.5)")
 
 
 if __name__ == "__main__":

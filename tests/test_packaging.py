@@ -57,6 +57,27 @@ def test_console_script_help_and_version(tmp_path):
     assert version.returncode == 0 and version.stdout.startswith("calib ")
 
 
+@pytest.mark.parametrize("command", [[], ["-q"], ["simulate"], ["firmware"]], ids=lambda c: " ".join(["calib", *c]))
+def test_a_group_without_a_command_prints_its_help_plainly_and_exits_2(tmp_path, command):
+    """`calib` alone prints the help on stdout, not as a `calib: error: Usage: ...` line;
+    exit 2 is click's code for a missing command."""
+    done = run_console_script(*command, cwd=tmp_path)
+    assert done.returncode == 2 and done.stderr == ""
+    shown = [c for c in command if c != "-q"]
+    assert done.stdout.startswith(f"Usage: {' '.join(['calib', *shown])} [OPTIONS] COMMAND [ARGS]...\n")
+    assert "Commands:" in done.stdout and "--help" in done.stdout
+
+
+def test_the_tool_is_not_described_as_an_icub_arm_tool(tmp_path):
+    """calib serves any URDF robot: its top-level help and its package summary say so."""
+    from importlib.metadata import metadata
+
+    root = " ".join(run_console_script("--help", cwd=tmp_path).stdout.split())
+    summary = metadata("calib")["Summary"]
+    for text in (root, summary):
+        assert "iCub arm" not in text and "any URDF robot" in text
+
+
 def test_usage_errors_exit_2_without_traceback(tmp_path):
     done = run_console_script("ft-matrix", "--loads", "x.csv", cwd=tmp_path)  # --raw missing
     assert done.returncode == 2 and "Traceback" not in done.stderr and "--raw" in done.stderr
