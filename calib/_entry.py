@@ -27,6 +27,15 @@ def interrupted() -> bool:
     return _INTERRUPTED
 
 
+def _unraisable(info) -> None:
+    """An interrupt raised where Python cannot propagate it (a weakref callback or a
+    finaliser, e.g. inside matplotlib) is dropped silently: the flag above stays set and
+    the command ends at its next check (calib.report.figures.draw_figures), with the one
+    line of an interrupt rather than an "Exception ignored" traceback."""
+    if not issubclass(info.exc_type, KeyboardInterrupt):
+        sys.__unraisablehook__(info)
+
+
 def main() -> None:
     def interrupt(signum, frame):
         global _INTERRUPTED
@@ -35,6 +44,7 @@ def main() -> None:
 
     signal.signal(signal.SIGINT, interrupt)
     signal.signal(signal.SIGTERM, interrupt)
+    sys.unraisablehook = _unraisable
     code = 0
     try:
         from calib.cli import main as run

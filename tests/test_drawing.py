@@ -49,3 +49,41 @@ def test_a_report_uses_no_pyplot_state(tmp_path):
     assert done.returncode == 0, done.stderr
     figures, pyplot = done.stdout.strip().splitlines()[-2:]
     assert figures.count(".png") == 4 and pyplot == "False"
+
+
+def test_an_interrupt_matplotlib_dropped_still_ends_the_command_and_leaves_the_folder(tmp_path, monkeypatch):
+    """The console entry's handler records every SIGINT; one raised inside a weakref
+    callback of matplotlib is lost as an exception, and the drawing loop ends the run."""
+    import pytest
+
+    import calib._entry
+    from calib.procedures.ft_matrix import run_ft_matrix
+
+    archive = datasets_dir() / "ft" / "workbench"
+    out = tmp_path / "out"
+    monkeypatch.setattr(calib._entry, "_INTERRUPTED", True)
+    with pytest.raises(KeyboardInterrupt):
+        run_ft_matrix(workbench_dir=archive, prior_path=archive / "calibrationDataSIM.dat", out_dir=out)
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_the_dropped_interrupt_prints_no_exception_ignored_traceback(capsys, monkeypatch):
+    from calib._entry import _unraisable
+
+    def unraisable(kind):
+        """What Python hands its unraisable hook for `kind` raised in a finaliser."""
+        seen = []
+        monkeypatch.setattr(sys, "unraisablehook", seen.append)
+
+        class Finalised:
+            def __del__(self):
+                raise kind("raised in a finaliser")
+
+        Finalised()
+        monkeypatch.undo()
+        return seen[0]
+
+    _unraisable(unraisable(KeyboardInterrupt))
+    assert capsys.readouterr().err == ""
+    _unraisable(unraisable(ValueError))  # anything else is reported as Python does
+    assert "ValueError: raised in a finaliser" in capsys.readouterr().err
