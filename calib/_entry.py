@@ -29,9 +29,10 @@ def interrupted() -> bool:
 
 def _unraisable(info) -> None:
     """An interrupt raised where Python cannot propagate it (a weakref callback or a
-    finaliser, e.g. inside matplotlib) is dropped silently: the flag above stays set and
-    the command ends at its next check (calib.report.figures.draw_figures), with the one
-    line of an interrupt rather than an "Exception ignored" traceback."""
+    finaliser, e.g. inside matplotlib) is dropped silently: the flag above stays set, and
+    the procedure ends before its output folder is committed
+    (:func:`calib.procedures.writes_output_folder`), with the one line of an interrupt
+    rather than an "Exception ignored" traceback."""
     if not issubclass(info.exc_type, KeyboardInterrupt):
         sys.__unraisablehook__(info)
 

@@ -53,7 +53,8 @@ def test_a_report_uses_no_pyplot_state(tmp_path):
 
 def test_an_interrupt_matplotlib_dropped_still_ends_the_command_and_leaves_the_folder(tmp_path, monkeypatch):
     """The console entry's handler records every SIGINT; one raised inside a weakref
-    callback of matplotlib is lost as an exception, and the drawing loop ends the run."""
+    callback of matplotlib is lost as an exception, and the run ends before its folder is
+    committed."""
     import pytest
 
     import calib._entry

@@ -40,7 +40,9 @@ def writes_output_folder(run):
     """Decorator of a procedure with an `out_dir` argument: the procedure writes into a
     staging folder that replaces `out_dir` only when it returns (see
     :func:`calib.io.staged_output`). Every `Path` argument is an input that must not lie
-    inside `out_dir`. A `force` argument, when true, merges into a non-empty folder."""
+    inside `out_dir`. A `force` argument, when true, merges into a non-empty folder. An
+    interrupt the console entry recorded but Python dropped (:mod:`calib._entry`) leaves
+    the folder as it was."""
     import functools
     import inspect
 
@@ -62,8 +64,13 @@ def writes_output_folder(run):
                               "names are replaced, others stay)")
 
         def body(stage: Path):
+            from .._entry import interrupted
+
             bound.arguments["out_dir"] = stage
-            return run(*bound.args, **bound.kwargs)
+            outcome = run(*bound.args, **bound.kwargs)
+            if interrupted():  # a Ctrl-C Python dropped (raised in a weakref callback of matplotlib)
+                raise KeyboardInterrupt
+            return outcome
 
         return staged_output(out_dir, inputs, body, merge=merge)
 

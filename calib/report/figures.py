@@ -53,18 +53,11 @@ def save_figure(figure: MplFigure, out_dir: Path, filename: str, title: str, cap
 
 def draw_figures(figures: Sequence[Callable[[], FigureRef]]) -> list[FigureRef]:
     """Draw the figures of one report, in order, as one progress step: each item is one
-    figure function with its arguments bound (``functools.partial``), which writes one PNG.
-
-    A Ctrl-C raised inside one of matplotlib's weakref callbacks is printed and dropped by
-    Python; the console entry still records it, and it ends the command after the figure."""
-    from .._entry import interrupted
-
+    figure function with its arguments bound (``functools.partial``), which writes one PNG."""
     refs = []
     with progress.step("Drawing the figures", total=len(figures)):
         for draw in figures:
             refs.append(draw())
-            if interrupted():
-                raise KeyboardInterrupt
             progress.advance()
     return refs
 
