@@ -445,7 +445,7 @@ def test_user_text_is_escaped_in_the_report(run_cli, tmp_path):
 
 
 def test_the_console_script_as_the_readme_runs_it(tmp_path):
-    """The installed `calib` (figure server and all) on the README's 'Your robot' flow."""
+    """The installed `calib` (console entry and all) on the README's 'Your robot' flow."""
     from helpers import run_console_script
 
     urdf = example_robot(UR5)
