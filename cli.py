@@ -374,7 +374,7 @@ def ft_insitu(
 ) -> None:
     """Calibrate or validate a mounted FT sensor from the robot's own weight (model-based)."""
     from calib.dumper import parse_window
-    from calib.procedures.ft_insitu import InsituOptions, run_ft_insitu
+    from calib.procedures.ft_insitu import InsituOptions, InsituRequest, run_ft_insitu
 
     def action():
         options = InsituOptions(temperature=temperature, lam=lam, lambda_sweep=lambda_sweep, folds=folds,
@@ -384,12 +384,14 @@ def ft_insitu(
                                 exclude=tuple(parse_window(w, "--exclude") for w in exclude or ()),
                                 validate_window=parse_window(validate_window, "--validate-window"),
                                 max_gap_s=max_gap_s, window=parse_window(window))
-        return run_ft_insitu(log, prior, dumper=dumper, ports_path=ports, sensor=sensor, fixed_frame=fixed_frame,
-                             model=model, urdf=urdf, side=side, gravity=gravity, payloads_path=payloads,
-                             options=options, serial=serial, registers_path=amplifier_registers,
-                             validate_dumper=validate_dumper, validate_log=validate_log, out_dir=out,
-                             write_report=not no_report, write_firmware_on_fail=write_firmware_on_fail,
-                             sensor_frame=sensor_frame, bag=bag, wrench_topic=wrench_topic, joint_topic=joint_topic)
+        request = InsituRequest(log_path=log, prior_path=prior, dumper=dumper, bag=bag, ports_path=ports,
+                                wrench_topic=wrench_topic, joint_topic=joint_topic, sensor=sensor,
+                                sensor_frame=sensor_frame, fixed_frame=fixed_frame, model=model, urdf=urdf,
+                                side=side, gravity=gravity, payloads_path=payloads, serial=serial,
+                                registers_path=amplifier_registers, validate_dumper=validate_dumper,
+                                validate_log=validate_log, write_firmware_on_fail=write_firmware_on_fail,
+                                options=options)
+        return run_ft_insitu(request, out_dir=out, write_report=not no_report)
 
     _run(action)
 

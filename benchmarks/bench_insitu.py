@@ -57,7 +57,8 @@ def main() -> None:
         noise = insitu.noise_counts(counts, recording)
         scale = insitu.column_scale(counts, temperature, 20.0)
         rows = np.ones(len(counts), bool)
-        folds = insitu.blocked_folds(counts, temperature, 20.0, wrench, rows, scale, 5)
+        samples = insitu.Samples(counts, wrench, temperature, 20.0, None, recording)
+        folds = insitu.blocked_folds(samples, rows, scale, 5)
         for lam in [0.0, *np.logspace(3, 13, 21)]:
             insitu.cross_validated_sse(folds, lambda train: insitu.solve(train, prior.matrix, lam,
                                                                          noise_var_counts=noise**2))

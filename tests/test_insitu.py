@@ -104,10 +104,11 @@ def test_payload_adds_its_weight(load):
 
 
 def _fit(sim, tmp_path, **options):
-    from calib.procedures.ft_insitu import InsituOptions, run_ft_insitu
+    from calib.procedures.ft_insitu import InsituOptions, InsituRequest, run_ft_insitu
 
-    outcome = run_ft_insitu(sim / "log.csv", sim / "matrix_PRIOR.txt", payloads_path=sim / "payloads.yaml",
-                            options=InsituOptions(**options), out_dir=tmp_path / "out", write_report=False)
+    request = InsituRequest(log_path=sim / "log.csv", prior_path=sim / "matrix_PRIOR.txt",
+                            payloads_path=sim / "payloads.yaml", options=InsituOptions(**options))
+    outcome = run_ft_insitu(request, out_dir=tmp_path / "out", write_report=False)
     return outcome, json.loads((tmp_path / "out" / "result.json").read_text())
 
 
@@ -181,7 +182,8 @@ def test_blocked_folds_spread_through_the_log_and_buffer_the_judged_blocks():
     rows = np.ones(n, bool)
     rows[500:520] = False  # rows outside the fit are in no fold
     scale = insitu.column_scale(counts, None, 20.0)
-    folds = insitu.blocked_folds(counts, None, 20.0, wrench, rows, scale, n_folds=5, buffer_rows=7)
+    samples = insitu.Samples(counts, wrench, None, 20.0, None, np.zeros(n, int))
+    folds = insitu.blocked_folds(samples, rows, scale, n_folds=5, buffer_rows=7)
     assert set(folds.fold_of_row[~rows]) == {-1}
     for k in range(5):
         judged = np.flatnonzero(folds.fold_of_row == k)

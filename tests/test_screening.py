@@ -36,10 +36,11 @@ def _arm_log(tmp_path, seed, contact=None, rows=12000):
 
 
 def _calibrate(folder, out, **options):
-    from calib.procedures.ft_insitu import InsituOptions, run_ft_insitu
+    from calib.procedures.ft_insitu import InsituOptions, InsituRequest, run_ft_insitu
 
-    outcome = run_ft_insitu(folder / "log.csv", folder / "matrix_PRIOR.txt", payloads_path=folder / "payloads.yaml",
-                            options=InsituOptions(temperature=True, **options), out_dir=out, write_report=False)
+    request = InsituRequest(log_path=folder / "log.csv", prior_path=folder / "matrix_PRIOR.txt",
+                            payloads_path=folder / "payloads.yaml", options=InsituOptions(temperature=True, **options))
+    outcome = run_ft_insitu(request, out_dir=out, write_report=False)
     return outcome, json.loads((out / "result.json").read_text())
 
 
@@ -237,7 +238,7 @@ def test_validity_warns_where_the_log_does_not_determine_the_change():
 
 
 def test_the_terminal_lists_at_most_five_stretches():
-    from calib.procedures.ft_insitu import _interval_lines
+    from calib.procedures.insitu_outputs import _interval_lines
     from calib.screening import intervals
 
     mask = np.zeros(100, bool)
@@ -334,11 +335,12 @@ def test_a_barely_excited_direction_leans_on_the_prior_or_warns(run_cli, weakly_
 
 def test_firmware_files_written_on_fail_name_the_failed_checks(tmp_path):
     folder, _, _ = _arm_log(tmp_path, 4, rows=3000)
-    from calib.procedures.ft_insitu import InsituOptions, run_ft_insitu
+    from calib.procedures.ft_insitu import InsituOptions, InsituRequest, run_ft_insitu
 
-    outcome = run_ft_insitu(folder / "log.csv", folder / "matrix_PRIOR.txt", payloads_path=folder / "payloads.yaml",
-                            options=InsituOptions(tolerance_n=1e-3), serial="SN7", out_dir=tmp_path / "out",
-                            write_report=False, write_firmware_on_fail=True)
+    request = InsituRequest(log_path=folder / "log.csv", prior_path=folder / "matrix_PRIOR.txt",
+                            payloads_path=folder / "payloads.yaml", options=InsituOptions(tolerance_n=1e-3),
+                            serial="SN7", write_firmware_on_fail=True)
+    outcome = run_ft_insitu(request, out_dir=tmp_path / "out", write_report=False)
     assert outcome.exit_code == 1
     note = (tmp_path / "out" / "FAILED_CHECKS.txt").read_text()
     assert "written with --write-firmware-on-fail" in note and "prior + refitted offset RMS fx" not in note

@@ -39,8 +39,8 @@ class Outcome:
 def writes_output_folder(run):
     """Decorator of a procedure with an `out_dir` argument: the procedure writes into a
     staging folder that replaces `out_dir` only when it returns (see
-    :func:`calib.io.staged_output`). Every `Path` argument is an input that must not lie
-    inside `out_dir`. A `force` argument, when true, merges into a non-empty folder. A
+    :func:`calib.io.staged_output`). Every `Path` argument, and every path of an argument's
+    `input_paths`, is an input that must not lie inside `out_dir`. A `force` argument, when true, merges into a non-empty folder. A
     procedure with a true `write_report` argument draws its figures with the figure
     server the command line started (:func:`calib.drawing.figure_pool`), which is ended
     before the staging folder is cleaned up."""
@@ -57,6 +57,7 @@ def writes_output_folder(run):
         bound.apply_defaults()
         out_dir = Path(bound.arguments["out_dir"])
         inputs = [value for name, value in bound.arguments.items() if name != "out_dir" and isinstance(value, Path)]
+        inputs += [path for value in bound.arguments.values() for path in getattr(value, "input_paths", ())]
         merge = bool(bound.arguments.get("force", False))
         if "force" in signature.parameters and not merge and out_dir.is_dir() and any(out_dir.iterdir()):
             from ..errors import OutputError

@@ -61,7 +61,7 @@ def _demo_into(stage: Path, out_dir: Path, say: Callable[[str], None]) -> Outcom
     from ..report import INDEX_LINK, IndexEntry, render_index
     from .check_joints import run_check_joints
     from .fit_temperature import run_fit_temperature
-    from .ft_insitu import InsituOptions, run_ft_insitu
+    from .ft_insitu import InsituOptions, InsituRequest, run_ft_insitu
     from .ft_matrix import run_ft_matrix, run_truss_loads
 
     data = datasets_dir()
@@ -73,10 +73,10 @@ def _demo_into(stage: Path, out_dir: Path, say: Callable[[str], None]) -> Outcom
         ("fit-temperature", lambda: run_fit_temperature(data / "thermal" / "sweep.csv",
                                                         out_dir=stage / "fit-temperature")),
         ("check-joints", lambda: run_check_joints(data / "joints" / "sweeps.csv", out_dir=stage / "check-joints")),
-        ("ft-insitu", lambda: run_ft_insitu(insitu_data / "log.csv", insitu_data / "matrix_PRIOR.txt",
-                                            payloads_path=insitu_data / "payloads.yaml", serial="SN000",
-                                            options=InsituOptions(temperature=True, lambda_sweep=True),
-                                            out_dir=stage / "ft-insitu")),
+        ("ft-insitu", lambda: run_ft_insitu(InsituRequest(
+            log_path=insitu_data / "log.csv", prior_path=insitu_data / "matrix_PRIOR.txt",
+            payloads_path=insitu_data / "payloads.yaml", serial="SN000",
+            options=InsituOptions(temperature=True, lambda_sweep=True)), out_dir=stage / "ft-insitu")),
     ]
     truss_yaml = data / "ft" / "truss_icub_v3.yaml"
     staged_output(stage / "truss", [], lambda folder: run_truss_loads(truss_yaml, Path(folder) / "loads.csv"))

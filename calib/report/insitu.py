@@ -3,6 +3,7 @@ histograms, the force space covered, the choice of lambda."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
@@ -146,14 +147,42 @@ def insitu_lambda_figure(out_dir: Path, lambda_curve: Sequence[tuple[float, floa
 INSITU_COLORS = {"prior": LOAD_COLOR, "prior_offset": LOO_COLOR, "new": RESIDUAL_COLOR}
 
 
-def insitu_report(expected, predictions, use, payload, time_s, lambda_curve, lam, checks, inputs, parameters,
-                  identifiability, rms, out_dir: Path, passed: bool, *, title: str, extra_tables: Sequence[Table] = (),
-                  notes: Sequence[str] = (), outputs: Sequence[str] = (), lambda_unit: str = "counts²",
-                  shaded: Sequence[tuple[float, float, str]] = (), rms_label: str = "cross-validated") -> Path:
+@dataclass(frozen=True)
+class InsituPage:
+    """What the in-situ report shows: the verdict, the inputs and parameters, the log's
+    expected wrench and the models' predictions per row (N, N m), each row's use (0 fit,
+    1 held out, 2 excluded), its payload and time (s, or None), the fit (an
+    :class:`calib.insitu.InsituFit`: lambda, its curve, the RMS of the models shown), the
+    identifiability sentence, the stretches to shade (start s, end s, kind), the tables
+    and notes of the procedure, the output files, and the unit of lambda."""
+
+    title: str
+    passed: bool
+    checks: Sequence
+    inputs: Sequence
+    parameters: dict
+    expected: np.ndarray
+    predictions: dict
+    use: np.ndarray
+    payload: np.ndarray
+    time_s: np.ndarray | None
+    fit: object
+    identifiability: str
+    shaded: Sequence[tuple[float, float, str]] = ()
+    tables: Sequence[Table] = ()
+    notes: Sequence[str] = ()
+    outputs: Sequence[str] = ()
+    lambda_unit: str = "counts²"
+
+
+def insitu_report(page: InsituPage, out_dir: Path) -> Path:
     """The in-situ report. The figures get the log decimated to MAX_PLOTTED_POINTS rows and
     the error histograms as counts, so that a million-row log costs no more to draw than a
     small one (and little to hand to a figure worker)."""
     from ..insitu import MODEL_TITLES as titles
+    expected, predictions, use, payload, time_s = page.expected, page.predictions, page.use, page.payload, page.time_s
+    fit, shaded, lambda_unit, rms_label = page.fit, page.shaded, page.lambda_unit, page.fit.judged_on
+    lambda_curve, lam, rms = fit.lambda_curve, fit.lam, {name: fit.rms[name] for name in fit.shown}
     n = len(expected)
     keep = _decimation(n)
     x = time_s[keep] if time_s is not None else keep.astype(float)
@@ -183,11 +212,11 @@ def insitu_report(expected, predictions, use, payload, time_s, lambda_curve, lam
     tables = [Table("RMS error per component", ["component", titles["prior"], titles["prior_offset"], titles["new"]],
                     rows_table, f"{rms_label[0].upper() + rms_label[1:]} over the fitted rows: each block of the log "
                     "judged by a fit to the others (the prior as given: over the fitted rows)."),
-              *extra_tables]
+              *page.tables]
     doc = ReportDoc(
-        title=title, command="calib ft-insitu", passed=passed, inputs=inputs,
-        parameters=parameters, checks=checks, tables=tables, figures=figures,
-        notes=[*notes, identifiability],
-        outputs=[*outputs, *[f.filename for f in figures], "report.html"],
+        title=page.title, command="calib ft-insitu", passed=page.passed, inputs=page.inputs,
+        parameters=page.parameters, checks=page.checks, tables=tables, figures=figures,
+        notes=[*page.notes, page.identifiability],
+        outputs=[*page.outputs, *[f.filename for f in figures], "report.html"],
     )
     return render_report(doc, out_dir)

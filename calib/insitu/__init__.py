@@ -1,0 +1,72 @@
+"""In-situ calibration of a mounted FT sensor from the weight of what it carries.
+
+Model per wrench component i (docs/procedures.md, in-situ calibration):
+
+    f_i = C_i . v + b_i + k_i (T - T0),
+
+v the six raw channels (counts), b_i = -C_i . o the offset term (o the offset in counts)
+and k_i a temperature coefficient (optional). The expected wrenches f come from the arm
+model (:mod:`calib.dynamics`). The fit is a linear least squares regularised towards the
+prior (workbench) matrix, offset and temperature terms not penalised:
+
+    min  sum_rows |f_expected - f|^2 + lambda |C - C_prior|^2.
+
+It is solved from normal equations accumulated chunk by chunk (X^T X is p x p, p = 7 or
+8), so a log of millions of rows never becomes a giant regressor, with the columns scaled
+to order one for conditioning. The same sums over the held-out rows give the held-out
+error of any coefficients without a second pass over the data.
+
+The package: :mod:`.equations` (the normal equations and their solves), :mod:`.folds`
+(blocked cross-validation), :mod:`.fit` (the fit of one log and its choice of lambda),
+:mod:`.suspects` (the robust provisional fit that finds stretches the model cannot
+explain), :mod:`.validity` (excitation, probes beyond the log, identifiability) and
+:mod:`.verdict` (the checks). Every function is pure; the results are frozen
+dataclasses with a JSON-safe ``summary()``.
+"""
+
+from .equations import (
+    CHUNK_ROWS,
+    NormalEquations,
+    Samples,
+    accumulate,
+    accumulate_ranges,
+    check_rows,
+    coefficient_std,
+    column_scale,
+    noise_counts,
+    offset_counts,
+    predict,
+    prior_coefficients,
+    regressor,
+    solve,
+    unregularised_covariance,
+)
+from .fit import (
+    MODEL_TITLES,
+    MODELS,
+    FitSettings,
+    InsituFit,
+    Prior,
+    Validation,
+    choose_lambda,
+    evaluate,
+    fit_insitu,
+    per_axis,
+)
+from .folds import BlockedFolds, blocked_folds, cross_validated_sse, recordings
+from .suspects import find_suspects, robust_fit
+from .validity import (
+    PROBE_CHANGE_SHARE,
+    PROBE_Z,
+    VALIDITY_ADVICE,
+    WEAK_DIRECTION_RATIO,
+    Excitation,
+    Probe,
+    Validity,
+    excitation,
+    identifiability,
+    validity,
+    validity_probes,
+    weak_direction_moves,
+)
+from .verdict import verdict

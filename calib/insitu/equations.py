@@ -1,0 +1,264 @@
+"""Normal equations of the in-situ model, accumulated chunk by chunk, and their solves.
+
+See :mod:`calib.insitu` for the model and the objective."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import DataError
+
+CHUNK_ROWS = 65536
+
+
+@dataclass
+class NormalEquations:
+    """Running sums X^T X, X^T Y, Y^T Y (diagonal) and the row count, in scaled columns."""
+
+    xtx: np.ndarray
+    xty: np.ndarray
+    yty: np.ndarray
+    n: int
+    scale: np.ndarray
+
+    @classmethod
+    def empty(cls, scale: np.ndarray) -> "NormalEquations":
+        p = len(scale)
+        return cls(np.zeros((p, p)), np.zeros((p, 6)), np.zeros(6), 0, np.asarray(scale, dtype=float))
+
+    def add(self, x: np.ndarray, y: np.ndarray) -> None:
+        xs = x / self.scale
+        self.xtx += xs.T @ xs
+        self.xty += xs.T @ y
+        self.yty += np.einsum("ij,ij->j", y, y)
+        self.n += len(x)
+
+    def sse(self, beta: np.ndarray) -> np.ndarray:
+        """Sum of squared errors per component of coefficients `beta` (p x 6, unscaled)."""
+        bs = beta * self.scale[:, None]
+        return self.yty - 2 * np.einsum("pi,pi->i", bs, self.xty) + np.einsum("pi,pq,qi->i", bs, self.xtx, bs)
+
+    def rms(self, beta: np.ndarray) -> np.ndarray:
+        return np.sqrt(np.maximum(self.sse(beta), 0.0) / self.n) if self.n else np.full(6, np.nan)
+
+    def __add__(self, other: "NormalEquations") -> "NormalEquations":
+        return NormalEquations(self.xtx + other.xtx, self.xty + other.xty, self.yty + other.yty, self.n + other.n,
+                               self.scale)
+
+    def __sub__(self, other: "NormalEquations") -> "NormalEquations":
+        return NormalEquations(self.xtx - other.xtx, self.xty - other.xty, self.yty - other.yty, self.n - other.n,
+                               self.scale)
+
+
+def regressor(counts: np.ndarray, temperature_c: np.ndarray | None, t0_c: float) -> np.ndarray:
+    """Rows [v_0..v_5, 1, (T - T0)] (the last column only with a temperature)."""
+    columns = [np.asarray(counts, dtype=float), np.ones((len(counts), 1))]
+    if temperature_c is not None:
+        columns.append((np.asarray(temperature_c, dtype=float) - t0_c)[:, None])
+    return np.hstack(columns)
+
+
+def accumulate(counts, temperature_c, t0_c, wrench, rows: np.ndarray, scale: np.ndarray) -> NormalEquations:
+    """Normal equations of the selected rows (boolean mask), accumulated in chunks."""
+    equations = NormalEquations.empty(scale)
+    index = np.flatnonzero(rows)
+    for start in range(0, len(index), CHUNK_ROWS):
+        chunk = index[start : start + CHUNK_ROWS]
+        temperature = None if temperature_c is None else temperature_c[chunk]
+        equations.add(regressor(counts[chunk], temperature, t0_c), wrench[chunk])
+    return equations
+
+
+def accumulate_ranges(samples: Samples, index: np.ndarray, bounds: np.ndarray, scale: np.ndarray
+                      ) -> list[NormalEquations]:
+    """Normal equations of consecutive pieces of the rows `index` of `samples`: piece k
+    holds index[bounds[k]:bounds[k + 1]]. One pass over the data."""
+    counts, temperature_c, t0_c, wrench = samples.readings, samples.temperature_c, samples.t0_c, samples.expected
+    pieces = []
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        equations = NormalEquations.empty(scale)
+        for start in range(a, b, CHUNK_ROWS):
+            chunk = index[start : min(start + CHUNK_ROWS, b)]
+            temperature = None if temperature_c is None else temperature_c[chunk]
+            equations.add(regressor(counts[chunk], temperature, t0_c), wrench[chunk])
+        pieces.append(equations)
+    return pieces
+
+
+def column_scale(counts: np.ndarray, temperature_c: np.ndarray | None, t0_c: float) -> np.ndarray:
+    """RMS of each regressor column (1 where a column is all zeros), over at most about
+    100,000 regularly spaced rows: the scale only conditions the normal equations."""
+    step = max(1, len(counts) // 100_000)
+    rms = [np.sqrt(np.mean(np.asarray(counts[::step], dtype=float) ** 2, axis=0)), np.ones(1)]
+    if temperature_c is not None:
+        rms.append(np.atleast_1d(np.sqrt(np.mean((np.asarray(temperature_c[::step]) - t0_c) ** 2))))
+    scale = np.concatenate(rms)
+    return np.where(scale > 0, scale, 1.0)
+
+
+def predict(readings: np.ndarray, temperature_c: np.ndarray | None, t0_c: float, beta: np.ndarray) -> np.ndarray:
+    """f = C v + b [+ k (T - T0)] for every row (beta rows C^T, b, [k])."""
+    # einsum: OpenBLAS's gemm is several times slower for (n x 6) @ (6 x 6)
+    wrench = np.einsum("ij,jk->ik", np.asarray(readings, dtype=float), beta[:6])
+    wrench += beta[6]
+    if beta.shape[0] == 8 and temperature_c is not None:
+        wrench += (np.asarray(temperature_c, dtype=float) - t0_c)[:, None] * beta[7][None, :]
+    return wrench
+
+
+@dataclass(frozen=True)
+class Samples:
+    """The rows of one log as the fit sees them: six readings (raw counts, or a board's
+    wrench), the model's expected wrench (N, N m), the temperature (C, optional) and its
+    reference T0, the time (s, optional) and the recording of each row."""
+
+    readings: np.ndarray
+    expected: np.ndarray
+    temperature_c: np.ndarray | None
+    t0_c: float
+    time_s: np.ndarray | None
+    recording: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.readings)
+
+    def column_scale(self) -> np.ndarray:
+        return column_scale(self.readings, self.temperature_c, self.t0_c)
+
+    def equations(self, rows: np.ndarray, scale: np.ndarray) -> NormalEquations:
+        """Normal equations of the rows `rows` (boolean mask)."""
+        return accumulate(self.readings, self.temperature_c, self.t0_c, self.expected, rows, scale)
+
+    def predict(self, beta: np.ndarray) -> np.ndarray:
+        return predict(self.readings, self.temperature_c, self.t0_c, beta)
+
+
+def prior_coefficients(prior_matrix: np.ndarray, prior_offset_term: np.ndarray, p: int,
+                       prior_temperature: np.ndarray | None = None) -> np.ndarray:
+    """beta (p x 6) of the prior: C_prior, its offset term b (f = C v + b), and its
+    temperature coefficients when the model has them (zero otherwise)."""
+    beta = np.zeros((p, 6))
+    beta[:6] = np.asarray(prior_matrix).T
+    beta[6] = np.asarray(prior_offset_term, dtype=float)
+    if p > 7 and prior_temperature is not None:
+        beta[7] = prior_temperature
+    return beta
+
+
+def noise_counts(counts: np.ndarray, recording: np.ndarray) -> np.ndarray:
+    """Per-channel white-noise sigma (counts) from second differences within recordings.
+
+    For white noise, d2 = v[t+1] - 2 v[t] + v[t-1] has variance 6 sigma^2; a smooth
+    trajectory adds little to d2 when sampled fast (a log sampled slowly during fast
+    motion overestimates the noise: then pass --no-noise-correction).
+    """
+    counts = np.asarray(counts, dtype=float)
+    if len(counts) < 3:
+        return np.zeros(counts.shape[1])
+    same = (recording[2:] == recording[1:-1]) & (recording[1:-1] == recording[:-2])
+    d2 = (counts[2:] - 2 * counts[1:-1] + counts[:-2])[same]
+    if len(d2) == 0:
+        return np.zeros(counts.shape[1])
+    # A robust scale first (the median absolute deviation), then the variance of the
+    # differences within 5 of those scales: precise on integer counts, blind to jumps.
+    sample = d2[:: max(1, len(d2) // 200_000)]  # the threshold only needs a robust scale, not every row
+    robust = 1.4826 * np.median(np.abs(sample - np.median(sample, axis=0)), axis=0)
+    inside = np.abs(d2) <= 5 * np.maximum(robust, 1.0)
+    variance = np.array([np.mean(d2[inside[:, k], k] ** 2) if inside[:, k].any() else 0.0 for k in range(d2.shape[1])])
+    return np.sqrt(variance / 6.0)
+
+
+def _lhs(equations: NormalEquations, lam: float, noise_var_counts: np.ndarray | None) -> np.ndarray:
+    """X^T X + lambda-penalty - n Sigma_noise, in scaled columns.
+
+    Subtracting the noise covariance of the counts is the corrected least squares for
+    errors in the regressor: without it, per-row noise shrinks C by about
+    sigma^2 / var(v) along each direction (regression dilution).
+    """
+    s = equations.scale
+    p = len(s)
+    diagonal = np.zeros(p)
+    diagonal[:6] = lam / s[:6] ** 2
+    if noise_var_counts is not None:
+        diagonal[:6] -= equations.n * np.asarray(noise_var_counts) / s[:6] ** 2
+    return equations.xtx + np.diag(diagonal)
+
+
+def solve(equations: NormalEquations, prior_matrix: np.ndarray, lam: float, offset_only: bool = False,
+          noise_var_counts: np.ndarray | None = None) -> np.ndarray:
+    """Regularised least squares; returns beta (p x 6, unscaled): rows C^T, b, [k].
+
+    lambda (counts^2) weighs |C - C_prior|^2 against the squared wrench errors, per
+    component and in that component's unit, so one value serves forces and torques.
+    `offset_only` keeps C = C_prior (and k = 0) and fits only the offset term b.
+    `noise_var_counts` (6,) corrects for the noise of the counts (see :func:`_lhs`).
+    """
+    s = equations.scale
+    p = len(s)
+    prior_scaled = np.zeros((p, 6))
+    prior_scaled[:6] = np.asarray(prior_matrix).T * s[:6, None]
+    if offset_only:
+        free = np.array([6])
+        fixed = np.array([k for k in range(p) if k != 6])
+        rhs = equations.xty[free] - equations.xtx[np.ix_(free, fixed)] @ prior_scaled[fixed]
+        beta_scaled = prior_scaled.copy()
+        beta_scaled[free] = np.linalg.solve(equations.xtx[np.ix_(free, free)], rhs)
+    else:
+        penalty = np.zeros(p)
+        penalty[:6] = lam / s[:6] ** 2
+        rhs = equations.xty + penalty[:, None] * prior_scaled
+        beta_scaled = np.linalg.solve(_lhs(equations, lam, noise_var_counts), rhs)
+    return beta_scaled / s[:, None]
+
+
+def coefficient_std(equations: NormalEquations, beta: np.ndarray, lam: float,
+                    noise_var_counts: np.ndarray | None = None) -> np.ndarray:
+    """Standard errors (p x 6) of the unregularised part of the fit: sigma_i^2 (X^T X + L)^-1.
+
+    Exact for lambda = 0 (ordinary least squares with independent, equal-variance row
+    errors); with lambda > 0 it is the usual ridge approximation, smaller than the truth
+    where the prior dominates.
+    """
+    s = equations.scale
+    p = len(s)
+    inverse = np.linalg.inv(_lhs(equations, lam, noise_var_counts))
+    dof = max(equations.n - p, 1)
+    sigma2 = np.maximum(equations.sse(beta), 0.0) / dof
+    # a direction the noise correction leaves indefinite is not determined: infinite error
+    variance = np.where(np.diag(inverse)[:, None] > 0, np.outer(np.abs(np.diag(inverse)), sigma2), np.inf)
+    return np.sqrt(variance) / s[:, None]
+
+
+def check_rows(n_train: int, with_temperature: bool) -> None:
+    """Refuse a training set with fewer rows than unknowns per component."""
+    needed = 8 if with_temperature else 7
+    if n_train < needed:
+        raise DataError(f"only {n_train} training row(s): at least {needed} are needed for the "
+                        f"{needed} unknowns per component (6 matrix entries, offset{', temperature' if with_temperature else ''})")
+
+
+def offset_counts(beta: np.ndarray) -> np.ndarray:
+    """o = -C^-1 b from beta rows C^T and b."""
+    matrix = beta[:6].T
+    return np.linalg.solve(matrix, -beta[6])
+
+
+
+def unregularised_covariance(equations: NormalEquations, noise_var_counts: np.ndarray | None) -> np.ndarray:
+    """(X^T X - n Sigma_noise)^-1 in unscaled columns (p x p): times sigma_i^2, the
+    covariance of component i's coefficients as the data alone determine them.
+
+    Without a penalty, a direction the log barely excites has a huge variance here (not
+    the prior's small one); with the noise of the readings corrected for, a direction
+    excited less than the noise itself has none left to determine it (its eigenvalue is
+    zero or negative): its variance is taken as infinite (1e300).
+    """
+    s = equations.scale
+    eigenvalues, vectors = np.linalg.eigh(_lhs(equations, 0.0, noise_var_counts))
+    determined = eigenvalues > max(float(eigenvalues.max()), 0.0) * 1e-12
+    inverse_values = np.where(determined, 1.0 / np.where(determined, eigenvalues, 1.0), 1e300)
+    return ((vectors * inverse_values) @ vectors.T) / np.outer(s, s)
+
+

@@ -1,0 +1,97 @@
+"""Suspect stretches: a robust provisional fit, and the stretches its residual shows."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..screening import Shifts, detect_shifts, step_stretches
+from .equations import Samples, regressor, solve
+
+TUKEY_C = 4.685  # Tukey's biweight constant; rows beyond c robust scales get no weight at all
+ROBUST_MAX_ROWS = 50_000
+
+
+def robust_fit(samples: Samples, rows: np.ndarray, scale: np.ndarray, prior_matrix: np.ndarray, start: np.ndarray,
+               lam: float, iterations: int = 8) -> np.ndarray:
+    """beta (p x 6) by iteratively reweighted least squares on the rows `rows` of
+    `samples`, which a stretch the model cannot explain (a contact, a cable) does not bend.
+
+    A row's weight comes from its largest residual across the six components, each in
+    units of that component's robust scale (1.4826 MAD), so that a contact on one axis
+    takes the whole row out. Tukey's biweight: rows beyond c robust scales weigh nothing,
+    with c from 4 x TUKEY_C down to TUKEY_C over the first iterations, so that a poor
+    start (a stale prior) does not reject good rows. (Huber weights, tried first, let a
+    contact of 10 % of the log bend the fit: each row's influence is bounded, but a
+    thousand bounded influences in one direction are not.) At
+    most ROBUST_MAX_ROWS regularly spaced rows are used: the result only serves to
+    find such stretches (see :mod:`calib.screening`), the final fit is ordinary least
+    squares without them.
+    """
+    index = np.flatnonzero(rows)
+    index = index[:: max(1, len(index) // ROBUST_MAX_ROWS)]
+    temperature = None if samples.temperature_c is None else samples.temperature_c[index]
+    xs = regressor(samples.readings[index], temperature, samples.t0_c) / scale
+    y = np.asarray(samples.expected, dtype=float)[index]
+    p = len(scale)
+    prior_scaled = np.zeros((p, 6))
+    prior_scaled[:6] = np.asarray(prior_matrix).T * scale[:6, None]
+    penalty = np.zeros(p)
+    penalty[:6] = lam * len(index) / max(len(np.flatnonzero(rows)), 1) / scale[:6] ** 2
+    beta_scaled = np.asarray(start) * scale[:, None]
+    for iteration in range(iterations):
+        residual = y - xs @ beta_scaled
+        centre = np.median(residual, axis=0)
+        spread = 1.4826 * np.median(np.abs(residual - centre), axis=0)
+        z = np.max(np.abs(residual - centre) / np.maximum(spread, 1e-12), axis=1)
+        c = TUKEY_C * max(1.0, 4.0 / 2**iteration)
+        weight = np.where(z < c, (1 - (z / c) ** 2) ** 2, 0.0)
+        weighted = xs * weight[:, None]
+        try:
+            beta_scaled = np.linalg.solve(weighted.T @ xs + np.diag(penalty),
+                                          weighted.T @ y + penalty[:, None] * prior_scaled)
+        except np.linalg.LinAlgError:
+            break
+    return beta_scaled / scale[:, None]
+
+
+
+SUSPECT_ITERATIONS = 4
+
+
+def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray, prior_matrix: np.ndarray) -> Shifts:
+    """Suspect stretches of `samples` among the rows
+    `candidates`: a robust provisional fit (:func:`robust_fit`) to the rows `fit_rows`,
+    refitted without the stretches between opposite steps of its residual (what a long
+    contact that bent even that fit leaves, :func:`calib.screening.step_stretches`);
+    then the stretches where the residual of that fit stays shifted
+    (:func:`calib.screening.detect_shifts`), refitted without them until the set no
+    longer changes."""
+    if fit_rows.sum() < 8:
+        return Shifts(np.zeros(len(candidates), bool), (), np.zeros(6), 0)
+    scale = samples.column_scale()
+    equations = samples.equations(fit_rows, scale)
+    tiny = 1e-6 * equations.n * float(np.mean(scale[:6] ** 2))
+    start = solve(equations, prior_matrix, 0.0, offset_only=True)
+    if samples.temperature_c is not None and start.shape[0] > 7:
+        start[7] = 0.0
+    beta = robust_fit(samples, fit_rows, scale, prior_matrix, start, tiny)
+    residual = samples.expected - samples.predict(beta)
+    stepped = step_stretches(residual, samples.time_s, samples.recording, candidates)
+    if stepped.any():
+        beta = solve(samples.equations(fit_rows & ~stepped, scale), prior_matrix, tiny)
+    suspect = None
+    for _ in range(SUSPECT_ITERATIONS):
+        residual = samples.expected - samples.predict(beta)
+        shifts = detect_shifts(residual, samples.time_s, samples.recording, candidates)
+        if (suspect is not None and np.array_equal(shifts.mask, suspect)) or (
+                suspect is None and not stepped.any() and not shifts.mask.any()):
+            break  # stable, or a clean log whose robust fit is already the least-squares one
+        suspect = shifts.mask
+        rows = fit_rows & ~suspect
+        if rows.sum() < 8:
+            break
+        try:
+            beta = solve(samples.equations(rows, scale), prior_matrix, tiny)
+        except np.linalg.LinAlgError:
+            break
+    return shifts

@@ -1,0 +1,362 @@
+"""ft-insitu's outputs, from the typed results of one run (:class:`.ft_insitu.InsituRun`):
+the calibration files, result.json, samples.parquet, the report and the printed lines."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .. import AXES, AXIS_UNITS, CHANNELS, __version__
+from ..checks import exit_code, verdict_line
+from ..dynamics import MEASURED_LIMIT_MARGIN_DEG
+from ..firmware import firmware_files
+from ..insitu import MODEL_TITLES, VALIDITY_ADVICE, offset_counts, predict
+from ..io import describe_input, shown, write_json_atomic, write_text_atomic
+from ..wbd import SecondaryCalibration, format_secondary
+from . import Outcome, command_line
+from .insitu_screen import EXCLUDED, HOLDOUT, REASONS, USE_NAMES
+
+SCHEMA = "calib.ft-insitu/1"
+FAILED_NOTE = "FAILED_CHECKS.txt"
+SHOWN_INTERVALS = 5
+
+
+def calibration_names(kind: str, file_serial: str | None, sensor: str) -> list[str]:
+    """The names the calibration files may take (checked against the inputs before any work)."""
+    if kind == "counts":
+        return [f"matrix_{file_serial}.txt", f"calibrationData{file_serial}.dat", FAILED_NOTE]
+    return [f"wholebodydynamics_{sensor}.xml"]
+
+
+def calibration_files(run) -> tuple[dict, list[str]]:
+    """The files to flash (counts) or load (wholeBodyDynamics XML), under the rules of
+    ft-matrix; a file written despite a failed check says so (an XML comment, or
+    FAILED_CHECKS.txt beside firmware files, whose format has no comments)."""
+    failed = [c.name for c in run.checks if not c.passed]
+    options = run.request.options
+    if options.evaluate_only:
+        return {}, []
+    withhold = ("a validation check failed (pass --write-firmware-on-fail to write them anyway)"
+                if failed and not run.request.write_firmware_on_fail else None)
+    beta = run.fit.betas["new"]
+    files: dict[str, tuple[str, str]] = {}
+    if run.source.log.kind == "counts":
+        written = firmware_files(run.firmware_form, run.file_serial, run.board, withhold)
+        files.update(written.files)
+        if failed and files:
+            files[FAILED_NOTE] = ("These calibration files were written with --write-firmware-on-fail although "
+                                  "these checks failed:\n" + "".join(f"- {name}\n" for name in failed), "\n")
+        return files, list(written.withheld)
+    name = f"wholebodydynamics_{run.sensor}.xml"
+    if withhold:
+        return {}, [f"{name} not written: {withhold}"]
+    comments = [f"calib {__version__} ft-insitu: secondary calibration of {run.sensor}, "
+                "f = C2 f_board - o + k (T - T0)"]
+    if failed:
+        comments.append(f"WRITTEN DESPITE FAILED CHECKS (option write-firmware-on-fail): {'; '.join(failed)}")
+    comments += [f"VALIDITY WARNING: {w}; {VALIDITY_ADVICE}" for w in run.validity.warnings]
+    calibration = SecondaryCalibration(
+        matrix=beta[:6].T, offset=-beta[6],
+        temperature_coefficients=np.array(beta[7]) if options.temperature else None,
+        t0_c=options.t0_c if options.temperature else None)
+    files[name] = (format_secondary(run.sensor, calibration, comments), "\n")
+    return files, []
+
+
+def result_offset(kind: str, beta: np.ndarray) -> tuple[np.ndarray, str]:
+    """The offset as the calibration file states it, and what it means."""
+    if kind == "counts":
+        return offset_counts(beta), "raw-count offset o of f = C (v - o)"
+    return -beta[6], "FT_OFFSET o that wholeBodyDynamics subtracts: f = C2 f_board - o + k (T - T0)"
+
+
+def parameters(run) -> dict:
+    """The parameters of the run, as result.json and the report state them."""
+    request, options, log, model = run.request, run.request.options, run.source.log, run.sensor_model
+    return {
+        "model": model.label, "sensor": run.sensor, "fixed_frame": request.fixed_frame,
+        "gravity_m_per_s2": [float(g) for g in model.gravity_m_per_s2],
+        "free_side": model.free_side, "free_mass_kg": model.total_mass_kg,
+        "joints": list(model.joints), "readings": log.kind, "temperature": options.temperature,
+        "t0_c": options.t0_c if options.temperature else None, "folds": run.fit.folds,
+        "evaluate_only": options.evaluate_only,
+        "lambda_choice": "given" if options.lam is not None else ("cross-validation" if run.fit.lambda_curve else "none"),
+        "tolerance_n": options.tolerance_n, "tolerance_nm": options.tolerance_nm, "serial": run.file_serial,
+        "noise_correction": options.noise_correction, "prior": run.prior.description,
+        "allow_out_of_range": options.allow_out_of_range, "keep_suspect": options.keep_suspect,
+        "joint_limit_margin_deg": MEASURED_LIMIT_MARGIN_DEG, "exclude_s": [list(w) for w in options.exclude],
+        "validate_window_s": list(options.validate_window) if options.validate_window else None,
+        "max_gap_s": options.max_gap_s if log.time_s is not None and log.recording is not None else None,
+        "window_s": list(options.window) if options.window else None,
+        "sign_convention": "reading = the URDF sensor's measurement (child_to_parent) with one full-wrench contact at "
+                           "the fixed frame: the weight of the free side, sensor frame, torque about its origin",
+        "serial_from": run.serial_from,
+    }
+
+
+# the order of result.json's keys (a reader diffing two results sees them in this order)
+RESULT_KEYS = (
+    "schema", "version", "command_line", "inputs", "parameters", "pass", "n_rows", "n_train", "n_holdout",
+    "n_excluded", "n_recordings", "dropped", "excluded_intervals", "suspect_intervals", "joints_out_of_range",
+    "matrix", "matrix_std_error", "prior_matrix", "offset", "offset_meaning", "temperature_coefficients",
+    "temperature_coefficients_unit", "lambda", "lambda_insitu_ft_analysis", "lambda_curve", "holdout_rms",
+    "rms_meaning", "validation", "validity", "noise", "noise_unit", "singular_values", "excitation_lever_m",
+    "weak_directions", "identifiable", "identifiability", "full_scale", "q15", "overflow_verdicts", "checks",
+    "calibration_files", "calibration_withheld",
+)
+
+
+def result_document(run) -> dict:
+    """result.json: the typed results' summaries, and the offset and firmware form of the
+    judged model."""
+    log, fit, firmware = run.source.log, run.fit, run.firmware_form
+    offset, offset_meaning = result_offset(log.kind, fit.beta)
+    parts = {
+        "schema": SCHEMA, "version": __version__, "command_line": command_line(),
+        "inputs": [i.summary() for i in run.inputs], "parameters": parameters(run),
+        "pass": exit_code(run.checks) == 0, "n_rows": len(log.readings), **run.screen.summary(),
+        "dropped": dict(log.dropped), **fit.summary(), "prior_matrix": np.asarray(run.prior.matrix).tolist(),
+        "offset": offset.tolist(), "offset_meaning": offset_meaning,
+        "validation": [v.summary() for v in run.validations], "validity": run.validity.summary(),
+        "noise_unit": "counts" if log.kind == "counts" else "N, N m", "identifiability": run.identifiability,
+        "full_scale": None if firmware is None else firmware.full_scale.tolist(),
+        "q15": None if firmware is None else firmware.q.tolist(),
+        "overflow_verdicts": None if firmware is None else firmware.verdicts,
+        "checks": [c.summary() for c in run.checks],
+        "calibration_files": list(run.files), "calibration_withheld": run.withheld,
+    }
+    return {key: parts[key] for key in RESULT_KEYS}
+
+
+def hash_in_background(paths, roots):
+    """The inputs' names and SHA-256, computed by a thread while the command works (a
+    dumper log is a gigabyte: hashlib releases the GIL, so the second core hashes it)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="calib-hash")
+    future = pool.submit(lambda: [describe_input(path, input_label(path, roots)) for path in dict.fromkeys(paths)])
+    pool.shutdown(wait=False)
+    return future
+
+
+def input_label(path: Path, roots) -> str | None:
+    """A dumper file's name: its path inside its dumper folder (all are data.log)."""
+    for root, prefix in roots:
+        if root is not None and Path(path).is_relative_to(Path(root)):
+            return prefix + str(Path(path).relative_to(Path(root)))
+    return None
+
+
+def write_outputs(run) -> None:
+    """The calibration files, samples.parquet and result.json."""
+    for name, (text, newline) in run.files.items():
+        write_text_atomic(run.out_dir / name, text, newline=newline)
+    write_samples(run.out_dir / "samples.parquet", run)
+    write_json_atomic(run.out_dir / "result.json", result_document(run))
+
+
+def write_samples(path: Path, run) -> None:
+    """samples.parquet: one row per FT sample read (after --window), in time order.
+
+    time_s (as the intervals count them; NaN without time), log_row (the row index the
+    intervals' start_row/end_row count; null for a sample left out on reading: stale,
+    in a state gap), use (train, holdout, excluded), reason (why excluded; empty
+    otherwise), expected_* (the model; NaN without a posture), prior_* (the readings
+    through the prior matrix with its offset refitted: the "prior + offset" of the
+    verdict), new_* (the new calibration; not with --evaluate-only). N and N m.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    log, screen, fit, predictions = run.source.log, run.screen, run.fit, run.predictions
+    n = len(log.readings)
+    time_s = log.time_s if log.time_s is not None else np.full(n, np.nan)
+    lost = log.lost if log.lost is not None and len(log.lost.dropped_time_s) else None
+    names = list(REASONS)
+    if lost is None:
+        def merged(rows, dropped):
+            return rows
+        lost_reason = lost_predictions = None
+    else:  # both are in time order: the merged position of every row, without a sort
+        m = len(lost.dropped_time_s)
+        at = np.arange(n) + np.searchsorted(lost.dropped_time_s, time_s, side="right")
+        lost_at = np.arange(m) + np.searchsorted(time_s, lost.dropped_time_s, side="left")
+
+        def merged(rows, dropped):
+            out = np.empty(n + m, dtype=np.result_type(rows, dropped))
+            out[at], out[lost_at] = rows, dropped
+            return out
+        lost_names, lost_codes = np.unique(lost.dropped_reason.astype(str), return_inverse=True)
+        lost_reason = len(names) + lost_codes.astype(np.int32)
+        names += lost_names.tolist()
+        lost_predictions = {name: predict(lost.dropped_readings, None, run.request.options.t0_c, fit.betas[name])
+                            for name in predictions}
+    missing = 0 if lost is None else len(lost_at)
+    row = merged(np.arange(n, dtype=np.int64), np.full(missing, -1, dtype=np.int64))
+    columns = {
+        "time_s": pa.array(merged(time_s, None if lost is None else lost.dropped_time_s)),
+        "log_row": pa.array(row, mask=row < 0),
+        "use": pa.DictionaryArray.from_arrays(pa.array(merged(screen.use.astype(np.int8), np.full(
+            missing, EXCLUDED, dtype=np.int8))), pa.array(USE_NAMES)),
+        "reason": pa.DictionaryArray.from_arrays(pa.array(merged(screen.reason.astype(np.int32), lost_reason)),
+                                                 pa.array(names)),
+    }
+    models = [("expected", run.samples.expected, None if lost is None else np.full((missing, 6), np.nan))]
+    models += [(prefix, predictions[name], None if lost is None else lost_predictions[name])
+               for prefix, name in (("prior", "prior_offset"), ("new", "new")) if name in predictions]
+    for prefix, values, dropped in models:
+        for k, axis in enumerate(AXES):
+            columns[f"{prefix}_{axis}"] = pa.array(merged(values[:, k], None if dropped is None else dropped[:, k]))
+    table = pa.table(columns).replace_schema_metadata(
+        {"calib": f"calib {__version__} ft-insitu samples; forces N, torques N m"})
+    # dictionaries only for the two text columns: attempting them on floats costs half the write
+    pq.write_table(table, path, compression="zstd", use_dictionary=["use", "reason"])
+
+
+def title(run) -> str:
+    return (f"FT sensor {run.sensor} in situ ({run.sensor_model.label})"
+            + (" (evaluation)" if run.request.options.evaluate_only else ""))
+
+
+def write_report(run) -> Path:
+    """report.html and its figures."""
+    from ..report import InsituPage, Table, insitu_report
+
+    log, prior, screen = run.source.log, run.prior, run.screen
+    reading_kind = ("raw counts" if log.kind == "counts"
+                    else "wrench readings: the wholeBodyDynamics secondary calibration")
+    notes = [f"Model f = C v + b + k (T - T0) ({reading_kind}), least squares regularised towards the prior "
+             f"({prior.description}). Expected wrench: {run.sensor} of {run.sensor_model.label} held at "
+             f"{run.request.fixed_frame}, free side {run.sensor_model.free_side} "
+             f"({run.sensor_model.total_mass_kg:.4g} kg)."]
+    notes += [f"Calibration files: {text}" for text in run.withheld] + list(screen.notes)
+    notes += [f"Validity warning: {warning}; {VALIDITY_ADVICE}." for warning in run.validity.warnings]
+    shaded = [(i.start_s, i.end_s, "excluded") for i in screen.excluded_intervals if i.start_s is not None]
+    shaded += [(i.start_s, i.end_s, "suspect") for i in screen.suspect_intervals if i.start_s is not None]
+    page = InsituPage(
+        title=title(run), passed=exit_code(run.checks) == 0, checks=run.checks, inputs=run.inputs,
+        parameters=parameters(run), expected=run.samples.expected, predictions=run.predictions, use=screen.use,
+        payload=log.payload, time_s=log.time_s, fit=run.fit, identifiability=run.identifiability, shaded=shaded,
+        tables=[Table(*t) for t in _report_tables(run) + _screen_tables(run)], notes=notes,
+        outputs=["result.json", "samples.parquet", *run.files],
+        lambda_unit="counts²" if log.kind == "counts" else "N²")
+    return insitu_report(page, run.out_dir)
+
+
+def _screen_tables(run) -> list:
+    screen, options, probes = run.screen, run.request.options, run.validity.probes
+    tables = []
+    kept = {"excluded": options.allow_out_of_range, "suspect": options.keep_suspect}
+    stretches = [*(("excluded", i) for i in screen.excluded_intervals),
+                 *(("suspect", i) for i in screen.suspect_intervals)]
+    if stretches:
+        tables.append(("Stretches the model cannot explain",
+                       ["start [s]", "end [s]", "samples", "reason", "shift", "fit"],
+                       [[i.start_s, i.end_s, i.samples, i.reason,
+                         ", ".join(f"{a} {v:+.3g}" for a, v in (i.shift or {}).items() if v is not None),
+                         "kept (option)" if kept[kind] and "by hand" not in i.reason else "left out"]
+                        for kind, i in sorted(stretches, key=lambda item: item[1].start_row)],
+                       "Shifts: the median residual inside the stretch minus the rest of the log's (N, N m). Left-out "
+                       "stretches lose 0.1 s more on each side (the transients), except those excluded by hand."))
+    if screen.excursions:
+        tables.append(("Joints past their URDF limits", ["joint", "samples", "largest excess [deg]", "limits [deg]"],
+                       [[e.joint, e.samples, e.largest_excess_deg, f"{e.lower_deg:.1f}..{e.upper_deg:.1f}"]
+                        for e in screen.excursions]))
+    for validation in run.validations:
+        tables.append((f"RMS on {validation.name} ({validation.rows} samples)",
+                       ["component", *[MODEL_TITLES[m] for m in validation.rms]],
+                       [[f"{axis} [{AXIS_UNITS[k]}]", *[float(v[k]) for v in validation.rms.values()]]
+                        for k, axis in enumerate(AXES)]))
+    if probes:
+        tables.append(("Validity beyond the log: probe loads on one axis at 3x the log's largest",
+                       ["probe", "load", "change |new - prior| [%]", "largest change / std error", "along weak [%]",
+                        "warning"],
+                       [[p.axis, p.load, 100 * p.relative_change,
+                         float(np.max(np.abs(p.change) / np.maximum(p.std_error, 1e-300))), 100 * p.weak_share,
+                         p.warning or ""] for p in probes],
+                       "Change of the new calibration's output from the prior's for the reading the prior maps to "
+                       "the probe load; a warning when it exceeds 10 % and the log does not determine it."))
+    return tables
+
+
+def _report_tables(run) -> list:
+    """Tables of the in-situ report: the new terms and their change from the prior (not
+    with --evaluate-only, which fits only the offset), the offset, the firmware form
+    (counts input) and what was dropped on reading."""
+    log, prior, options, beta, firmware = run.source.log, run.prior, run.request.options, run.fit.beta, run.firmware_form
+    offset, offset_meaning = result_offset(log.kind, beta)
+    matrix = beta[:6].T
+    columns = list(CHANNELS) if log.kind == "counts" else [f"{a} (board)" for a in AXES]
+    tables = []
+    if not options.evaluate_only:
+        rows = [[f"{axis} [{AXIS_UNITS[k]}{'/count' if log.kind == 'counts' else '/(' + AXIS_UNITS[k] + ')'}]",
+                 *matrix[k]] for k, axis in enumerate(AXES)]
+        tables.append(("New matrix" + (" C (N or N m per count)" if log.kind == "counts" else " C2 (secondary)"),
+                       ["component", *columns], rows))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            change = (matrix - prior.matrix) / np.abs(prior.matrix).max(axis=1, keepdims=True)
+        tables.append(("Change from the prior, relative to each row's largest prior entry", ["component", *columns],
+                       [[axis, *change[k]] for k, axis in enumerate(AXES)],
+                       "(new - prior) / max_j |prior_ij|: 0.1 is a 10 % change of the row's scale."))
+    temperature = beta[7] if options.temperature else None
+    tables.append(("Offset" + (" and temperature coefficients" if options.temperature else ""),
+                   ["component", f"offset [{'counts' if log.kind == 'counts' else 'N or N m'}]",
+                    "temperature coefficient [N/C or N m/C]"],
+                   [[axis, offset[k], None if temperature is None else temperature[k]] for k, axis in enumerate(AXES)],
+                   offset_meaning))
+    if firmware is not None:
+        tables.append(("Firmware matrix (Q1.15 integers), full scales and overflow verdicts",
+                       ["component", *CHANNELS, "FS", "overflow"],
+                       [[axis, *[int(v) for v in firmware.q[k]], int(firmware.full_scale[k]),
+                         firmware.verdicts[k]] for k, axis in enumerate(AXES)]))
+    if log.dropped:
+        tables.append(("What was dropped on reading", ["reason", "samples"],
+                       [[reason, count] for reason, count in log.dropped.items()]))
+    return tables
+
+
+def outcome(run) -> Outcome:
+    """What the command prints, and its exit code."""
+    log, screen, fit, options = run.source.log, run.screen, run.fit, run.request.options
+    n = len(log.readings)
+    lines = [f"model {run.sensor_model.label}: {run.sensor} held at {run.request.fixed_frame}, free mass "
+             f"{run.sensor_model.total_mass_kg:.4g} kg",
+             f"{n} rows: {int(screen.fit_rows.sum())} fitted, {int((screen.use == HOLDOUT).sum())} held out, "
+             f"{int((screen.use == EXCLUDED).sum())} excluded (the stretches below, with 0.1 s on each side of those "
+             f"not excluded by hand); {int(screen.recording.max() + 1)} recordings"
+             + ("" if options.evaluate_only or fit.lam is None else f", lambda {fit.lam:.4g}")]
+    dropped = {k: v for k, v in log.dropped.items() if v}
+    if dropped:
+        lines.append("dropped on reading: " + ", ".join(f"{v} {k}" for k, v in dropped.items()))
+    lines += _interval_lines("excluded", screen.excluded_intervals)
+    lines += _interval_lines("suspect" + (" (kept: --keep-suspect)" if options.keep_suspect else ", excluded"),
+                             screen.suspect_intervals)
+    titles = dict(MODEL_TITLES, new="fresh fit (the yardstick)" if options.evaluate_only else MODEL_TITLES["new"])
+    lines.append(f"{'RMS, ' + fit.judged_on + ' (N, N m)':<29}" + " ".join(f"{a:>9}" for a in AXES))
+    for name in fit.rms:
+        lines.append(f"  {titles[name]:<27}" + " ".join(f"{v:>9.4g}" for v in fit.rms[name]))
+    for validation in run.validations:
+        lines.append(f"RMS on {shown(validation.name)} ({validation.rows} samples):")
+        for name in validation.rms:
+            lines.append(f"  {titles[name]:<27}" + " ".join(f"{v:>9.4g}" for v in validation.rms[name]))
+    lines.append(run.identifiability)
+    lines.extend(f"note: {note}" for note in screen.notes)
+    lines.extend(f"warning: {warning}; {VALIDITY_ADVICE}" for warning in run.validity.warnings)
+    lines.append(verdict_line(run.checks))
+    lines.extend(f"note: {text}" for text in [*run.withheld, *([run.serial_from] if run.serial_from else [])])
+    out_dir = run.out_dir
+    lines.append(f"wrote {out_dir / 'result.json'}, {out_dir / 'samples.parquet'}"
+                 + "".join(f", {out_dir / name}" for name in run.files) + (f", {run.report}" if run.report else ""))
+    return Outcome(exit_code=exit_code(run.checks), lines=tuple(lines), out_dir=out_dir, report=run.report,
+                   title=title(run),
+                   summary=f"{n} rows; {fit.judged_on} RMS force/torque, {MODEL_TITLES[fit.judged]}: "
+                           f"{max(fit.rms[fit.judged][:3]):.3g} N / {max(fit.rms[fit.judged][3:]):.3g} N m")
+
+
+def _interval_lines(kind: str, found) -> list[str]:
+    """One line per interval, at most SHOWN_INTERVALS, then a count."""
+    lines = [f"{kind}: {shown(i.describe(), 200)}" for i in found[:SHOWN_INTERVALS]]
+    if len(found) > SHOWN_INTERVALS:
+        lines.append(f"{kind}: and {len(found) - SHOWN_INTERVALS} more stretches (result.json, report)")
+    return lines
