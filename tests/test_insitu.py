@@ -152,6 +152,90 @@ def test_lambda_zero_is_ordinary_least_squares():
     np.testing.assert_allclose(beta, reference, rtol=1e-8, atol=1e-12)
 
 
+def _offset_log(seed=5, n=20000, offset_counts=3e4, offset_n=1e4, sigma_n=1e-3):
+    """Readings with large offsets (counts about `offset_counts`, wrenches about
+    `offset_n` N) that vary by about 100 counts and 1 N, a known matrix and offset term,
+    and white wrench noise `sigma_n` (N)."""
+    rng = np.random.default_rng(seed)
+    counts = offset_counts + rng.normal(0, 100, (n, 6))
+    matrix = 0.01 * np.eye(6) + rng.normal(0, 1e-4, (6, 6))
+    offset_term = offset_n - counts.mean(axis=0) @ matrix.T
+    wrench = counts @ matrix.T + offset_term + rng.normal(0, sigma_n, (n, 6))
+    return counts, wrench, matrix, offset_term
+
+
+def test_the_residual_sum_of_squares_keeps_its_digits_with_large_offsets():
+    """Sums about zero would cancel 14 of 16 digits here (wrench^2 about 1e8 N^2 per row
+    against a residual of 1e-6 N^2): accumulated about a reference row, the RMS of the
+    true coefficients matches the RMS of the residuals computed row by row to 1e-6, and
+    the solve recovers the matrix and offset within their noise."""
+    counts, wrench, matrix, offset_term = _offset_log()
+    n = len(counts)
+    scale = insitu.deviation_scale(counts, None, 20.0)
+    equations = insitu.accumulate(counts, None, 20.0, wrench, np.ones(n, bool), scale)
+    truth = np.vstack([matrix.T, offset_term])
+    direct = np.sqrt(np.mean((wrench - counts @ matrix.T - offset_term) ** 2, axis=0))
+    np.testing.assert_allclose(equations.rms(truth), direct, rtol=1e-6)
+    beta = insitu.solve(equations, np.eye(6) * 0.01, 0.0)
+    # standard errors: 1e-3 N / (sqrt(n) 100 counts) = 7e-8 per count on C; b through C v_mean
+    np.testing.assert_allclose(beta[:6].T, matrix, atol=1e-6)
+    np.testing.assert_allclose(beta[6], offset_term, atol=0.05)
+    np.testing.assert_allclose(equations.rms(beta), direct, rtol=1e-3)  # the fit is as good as the truth
+
+
+def test_a_noise_correction_that_leaves_the_system_indefinite_fails_loudly():
+    """Channel 5 varies by 0.5 counts while its noise is said to be 2 counts: the
+    corrected system X^T X - n Sigma is indefinite and the Cholesky solve refuses it
+    (a plain solve would return a saddle point); with a penalty larger than the
+    correction it is positive definite again and channel 5's column stays the prior's."""
+    rng = np.random.default_rng(8)
+    n = 5000
+    counts = rng.normal(0, 100, (n, 6))
+    counts[:, 5] = rng.normal(0, 0.5, n)
+    prior = 0.01 * np.eye(6)
+    wrench = counts @ prior.T + rng.normal(0, 0.01, (n, 6))
+    scale = insitu.deviation_scale(counts, None, 20.0)
+    equations = insitu.accumulate(counts, None, 20.0, wrench, np.ones(n, bool), scale)
+    noise_var = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 4.0])
+    with pytest.raises(np.linalg.LinAlgError):
+        insitu.solve(equations, prior, 0.0, noise_var_counts=noise_var)
+    beta = insitu.solve(equations, prior, 1e4 * n * 4.0, noise_var_counts=noise_var)
+    # the penalty outweighs the over-correction 1e4:1, so the column is the prior's to 1e-4 relative
+    np.testing.assert_allclose(beta[5], prior[:, 5], atol=1e-5)
+
+
+def test_the_reported_condition_number_is_that_of_the_system_solved():
+    """The fit's condition number is the 2-norm condition of the penalised, noise-corrected
+    system in its scaled columns about the reference row, built here row by row; it is
+    the log's (offsets of 3e4 counts change it by under 1 %), unlike that of the raw
+    normal equations X^T X (which the offsets make about 1e6 times larger)."""
+    rng = np.random.default_rng(9)
+    n, lam = 5000, 1e3
+    t = np.arange(n) * 0.01
+    # smooth readings (sines of distinct periods) with 0.5 counts of white noise: the
+    # noise estimate from second differences sees the noise, not the motion
+    counts = 3e4 + 100 * np.sin(2 * np.pi * np.outer(t, [0.11, 0.17, 0.23, 0.31, 0.37, 0.43]) + rng.uniform(0, 6, 6))
+    counts += rng.normal(0, 0.5, counts.shape)
+    matrix = 0.01 * np.eye(6) + rng.normal(0, 1e-4, (6, 6))
+    wrench = counts @ matrix.T + rng.normal(0, 1e-3, (n, 6))
+
+    def fitted(c):
+        samples = insitu.Samples(c, wrench, None, 20.0, t, np.zeros(n, int))
+        return insitu.fit_insitu(samples, np.ones(n, bool), insitu.Prior(matrix, np.zeros(6), None, "truth"),
+                                 insitu.FitSettings(lam=lam, folds=0))
+
+    fit = fitted(counts)
+    assert 0.3 < fit.noise.mean() < 0.7  # the correction is part of the system
+    x_ref, _ = insitu.reference_row(counts, None, 20.0, wrench)
+    x = (insitu.regressor(counts, None, 20.0) - x_ref) / fit.scale
+    penalty = np.zeros(7)
+    penalty[:6] = (lam - n * fit.noise**2) / fit.scale[:6] ** 2
+    assert fit.condition == pytest.approx(np.linalg.cond(x.T @ x + np.diag(penalty)), rel=1e-6)
+    assert fitted(counts - 3e4).condition == pytest.approx(fit.condition, rel=0.01)
+    raw = insitu.regressor(counts, None, 20.0)
+    assert np.linalg.cond(raw.T @ raw) > 1e6 * fit.condition
+
+
 def test_lambda_to_infinity_returns_the_prior():
     counts, temperature, wrench, equations = _equations()
     prior = np.random.default_rng(1).normal(0, 0.01, (6, 6))

@@ -309,18 +309,24 @@ def weakly_excited(tmp_path_factory):
 
 
 def test_a_barely_excited_direction_leans_on_the_prior_or_warns(run_cli, weakly_excited, tmp_path):
+    from helpers import assert_refused
+
     result = run_cli("ft-insitu", weakly_excited, "--out", tmp_path / "a", "--no-report")
     assert result.exit_code == 0, result.output
     assert "along those the result leans on the prior" in result.stdout and "moved by 0 %, 0 %, 0 %" in result.stdout
     assert "tx/L..tz/L are torques divided by the log's lever arm L = " in result.stdout
     assert "warning:" not in result.stdout
     assert "VALIDITY" not in (tmp_path / "a" / "wholebodydynamics_r_arm_ft.xml").read_text()
-    # lambda 0 lets noise move the matrix along the barely excited directions: the fit
-    # loses to prior + offset (FAIL), the validity probes warn, and a file written anyway says both
-    forced = run_cli("ft-insitu", weakly_excited, "--lambda", "0", "--write-firmware-on-fail", "--out", tmp_path / "b",
-                     "--no-report")
+    # with the noise correction, lambda 0 leaves the barely excited directions with less
+    # excitation than noise: the system is not positive definite, and the run says what to do
+    refused = run_cli("ft-insitu", weakly_excited, "--lambda", "0", "--out", tmp_path / "c", "--no-report")
+    assert_refused(refused, "not positive definite", "--lambda", "--no-noise-correction")
+    # without it, lambda 0 lets noise move the matrix along the barely excited directions: the
+    # validity probes warn; failed by a tolerance and written anyway, the file says both
+    forced = run_cli("ft-insitu", weakly_excited, "--lambda", "0", "--no-noise-correction", "--tolerance-n", "1e-3",
+                     "--write-firmware-on-fail", "--out", tmp_path / "b", "--no-report")
     assert forced.exit_code == 1
-    assert "leans on the prior" not in forced.stdout and "not determined by the log" in forced.stdout
+    assert "leans on the prior" not in forced.stdout and "the calibration moved along it by" in forced.stdout
     assert "warning: a load of" in forced.stdout and "check it before use under other loads" in forced.stdout
     document = json.loads((tmp_path / "b" / "result.json").read_text())
     assert document["validity"]["warnings"] and document["validity"]["advice"]

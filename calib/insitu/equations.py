@@ -15,41 +15,93 @@ CHUNK_ROWS = 65536
 
 @dataclass
 class NormalEquations:
-    """Running sums X^T X, X^T Y, Y^T Y (diagonal) and the row count, in scaled columns."""
+    """Running sums X'^T X', X'^T Y', Y'^T Y' (diagonal) and the row count, in scaled
+    columns, of the rows taken about a reference row: X' = (X - x_ref) / scale (x_ref is
+    zero in the constant column) and Y' = Y - y_ref.
+
+    The model is the same about any reference: y - y_ref = C (v - v_ref) + k (T - T_ref)
+    + b', with b' = b + C v_ref + k (T_ref - T0) - y_ref, so only the offset term moves
+    (:meth:`shifted`). About a row of the data, the sums hold the data's variation rather
+    than its offsets, and the residual sum of squares, a small difference of large sums,
+    keeps its digits: with sensor offsets of 10^4 counts and 10^2 N, sums about zero
+    lose about 8 of the 16 digits before the first difference is taken.
+    """
 
     xtx: np.ndarray
     xty: np.ndarray
     yty: np.ndarray
     n: int
     scale: np.ndarray
+    x_ref: np.ndarray
+    y_ref: np.ndarray
 
     @classmethod
-    def empty(cls, scale: np.ndarray) -> "NormalEquations":
+    def empty(cls, scale: np.ndarray, x_ref: np.ndarray | None = None, y_ref: np.ndarray | None = None
+              ) -> "NormalEquations":
         p = len(scale)
-        return cls(np.zeros((p, p)), np.zeros((p, 6)), np.zeros(6), 0, np.asarray(scale, dtype=float))
+        return cls(np.zeros((p, p)), np.zeros((p, 6)), np.zeros(6), 0, np.asarray(scale, dtype=float),
+                   np.zeros(p) if x_ref is None else np.asarray(x_ref, dtype=float),
+                   np.zeros(6) if y_ref is None else np.asarray(y_ref, dtype=float))
 
     def add(self, x: np.ndarray, y: np.ndarray) -> None:
-        xs = x / self.scale
+        xs = (x - self.x_ref) / self.scale
+        y = y - self.y_ref
         self.xtx += xs.T @ xs
         self.xty += xs.T @ y
         self.yty += np.einsum("ij,ij->j", y, y)
         self.n += len(x)
 
+    def shifted(self, beta: np.ndarray) -> np.ndarray:
+        """Coefficients (p x 6) about the reference row: the offset term b' (see above)."""
+        out = np.array(beta, dtype=float)
+        out[6] = beta[6] + self.x_ref @ beta - self.y_ref
+        return out
+
+    def unshifted(self, beta_shifted: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`shifted`."""
+        out = np.array(beta_shifted, dtype=float)
+        out[6] = beta_shifted[6] - self.x_ref @ beta_shifted + self.y_ref
+        return out
+
     def sse(self, beta: np.ndarray) -> np.ndarray:
         """Sum of squared errors per component of coefficients `beta` (p x 6, unscaled)."""
-        bs = beta * self.scale[:, None]
+        bs = self.shifted(beta) * self.scale[:, None]
         return self.yty - 2 * np.einsum("pi,pi->i", bs, self.xty) + np.einsum("pi,pq,qi->i", bs, self.xtx, bs)
 
     def rms(self, beta: np.ndarray) -> np.ndarray:
         return np.sqrt(np.maximum(self.sse(beta), 0.0) / self.n) if self.n else np.full(6, np.nan)
 
+    def _same_basis(self, other: "NormalEquations") -> None:
+        if not (np.array_equal(self.scale, other.scale) and np.array_equal(self.x_ref, other.x_ref)
+                and np.array_equal(self.y_ref, other.y_ref)):
+            raise ValueError("normal equations about different references or scales cannot be combined")
+
     def __add__(self, other: "NormalEquations") -> "NormalEquations":
+        self._same_basis(other)
         return NormalEquations(self.xtx + other.xtx, self.xty + other.xty, self.yty + other.yty, self.n + other.n,
-                               self.scale)
+                               self.scale, self.x_ref, self.y_ref)
 
     def __sub__(self, other: "NormalEquations") -> "NormalEquations":
+        self._same_basis(other)
         return NormalEquations(self.xtx - other.xtx, self.xty - other.xty, self.yty - other.yty, self.n - other.n,
-                               self.scale)
+                               self.scale, self.x_ref, self.y_ref)
+
+
+REFERENCE_ROWS = 1000  # the reference row is the mean of at most this many regularly spaced rows
+
+
+def reference_row(counts, temperature_c, t0_c: float, wrench) -> tuple[np.ndarray, np.ndarray]:
+    """The row the normal equations are accumulated about: the mean regressor (zero in the
+    constant column) and mean wrench of at most REFERENCE_ROWS regularly spaced rows of
+    the whole log, so that every set of normal equations of one log shares it."""
+    p = 7 + (temperature_c is not None)
+    if not len(counts):
+        return np.zeros(p), np.zeros(6)
+    step = max(1, len(counts) // REFERENCE_ROWS)
+    temperature = None if temperature_c is None else temperature_c[::step]
+    x_ref = np.nan_to_num(np.mean(regressor(counts[::step], temperature, t0_c), axis=0))
+    x_ref[6] = 0.0
+    return x_ref, np.nan_to_num(np.mean(np.asarray(wrench[::step], dtype=float), axis=0))
 
 
 def regressor(counts: np.ndarray, temperature_c: np.ndarray | None, t0_c: float) -> np.ndarray:
@@ -61,8 +113,9 @@ def regressor(counts: np.ndarray, temperature_c: np.ndarray | None, t0_c: float)
 
 
 def accumulate(counts, temperature_c, t0_c, wrench, rows: np.ndarray, scale: np.ndarray) -> NormalEquations:
-    """Normal equations of the selected rows (boolean mask), accumulated in chunks."""
-    equations = NormalEquations.empty(scale)
+    """Normal equations of the selected rows (boolean mask), accumulated in chunks about
+    the log's reference row (:func:`reference_row`)."""
+    equations = NormalEquations.empty(scale, *reference_row(counts, temperature_c, t0_c, wrench))
     index = np.flatnonzero(rows)
     for start in range(0, len(index), CHUNK_ROWS):
         chunk = index[start : start + CHUNK_ROWS]
@@ -76,9 +129,10 @@ def accumulate_ranges(samples: Samples, index: np.ndarray, bounds: np.ndarray, s
     """Normal equations of consecutive pieces of the rows `index` of `samples`: piece k
     holds index[bounds[k]:bounds[k + 1]]. One pass over the data."""
     counts, temperature_c, t0_c, wrench = samples.readings, samples.temperature_c, samples.t0_c, samples.expected
+    reference = reference_row(counts, temperature_c, t0_c, wrench)
     pieces = []
     for a, b in zip(bounds[:-1], bounds[1:]):
-        equations = NormalEquations.empty(scale)
+        equations = NormalEquations.empty(scale, *reference)
         for start in range(a, b, CHUNK_ROWS):
             chunk = index[start : min(start + CHUNK_ROWS, b)]
             temperature = None if temperature_c is None else temperature_c[chunk]
@@ -95,6 +149,21 @@ def column_scale(counts: np.ndarray, temperature_c: np.ndarray | None, t0_c: flo
     if temperature_c is not None:
         rms.append(np.atleast_1d(np.sqrt(np.mean((np.asarray(temperature_c[::step]) - t0_c) ** 2))))
     scale = np.concatenate(rms)
+    return np.where(scale > 0, scale, 1.0)
+
+
+def deviation_scale(counts: np.ndarray, temperature_c: np.ndarray | None, t0_c: float) -> np.ndarray:
+    """RMS of each regressor column about the reference row (:func:`reference_row`; 1 for
+    the constant column and for a column that never changes), over at most about 100,000
+    regularly spaced rows: the columns of the normal equations are then of order one
+    whatever the sensor's offsets, and their condition number is that of the log's
+    excitation, not of its offsets."""
+    step = max(1, len(counts) // 100_000)
+    temperature = None if temperature_c is None else np.asarray(temperature_c)[::step]
+    x_ref, _ = reference_row(counts, temperature_c, t0_c, np.zeros((len(counts), 6)))
+    deviation = regressor(np.asarray(counts)[::step], temperature, t0_c) - x_ref
+    scale = np.sqrt(np.mean(deviation**2, axis=0))
+    scale[6] = 1.0
     return np.where(scale > 0, scale, 1.0)
 
 
@@ -194,7 +263,13 @@ def solve(equations: NormalEquations, prior_matrix: np.ndarray, lam: float, offs
     component and in that component's unit, so one value serves forces and torques.
     `offset_only` keeps C = C_prior (and k = 0) and fits only the offset term b.
     `noise_var_counts` (6,) corrects for the noise of the counts (see :func:`_lhs`).
+    The system is solved by Cholesky factorisation: one that is not positive definite
+    (lambda = 0 on a log that leaves a direction undetermined, or a noise correction
+    larger than what the log excites along some direction) raises LinAlgError instead
+    of returning a saddle point.
     """
+    from scipy.linalg import cho_factor, cho_solve
+
     s = equations.scale
     p = len(s)
     prior_scaled = np.zeros((p, 6))
@@ -209,8 +284,14 @@ def solve(equations: NormalEquations, prior_matrix: np.ndarray, lam: float, offs
         penalty = np.zeros(p)
         penalty[:6] = lam / s[:6] ** 2
         rhs = equations.xty + penalty[:, None] * prior_scaled
-        beta_scaled = np.linalg.solve(_lhs(equations, lam, noise_var_counts), rhs)
-    return beta_scaled / s[:, None]
+        beta_scaled = cho_solve(cho_factor(_lhs(equations, lam, noise_var_counts)), rhs)
+    return equations.unshifted(beta_scaled / s[:, None])
+
+
+def condition_number(equations: NormalEquations, lam: float, noise_var_counts: np.ndarray | None = None) -> float:
+    """The 2-norm condition number of the system :func:`solve` factorises (scaled
+    columns, about the reference row, with the penalty and the noise correction)."""
+    return float(np.linalg.cond(_lhs(equations, lam, noise_var_counts)))
 
 
 def coefficient_std(equations: NormalEquations, beta: np.ndarray, lam: float,

@@ -9,7 +9,17 @@ import numpy as np
 
 from .. import AXES, progress
 from ..errors import DataError
-from .equations import NormalEquations, Samples, check_rows, coefficient_std, noise_counts, prior_coefficients, solve
+from .equations import (
+    NormalEquations,
+    Samples,
+    check_rows,
+    coefficient_std,
+    condition_number,
+    deviation_scale,
+    noise_counts,
+    prior_coefficients,
+    solve,
+)
 from .folds import BlockedFolds, blocked_folds, cross_validated_sse
 from .validity import Excitation, excitation
 
@@ -64,6 +74,7 @@ class InsituFit:
     excitation: Excitation
     judged: str  # the model the result reports: "new", or "prior_offset" (evaluate_only)
     matrix_std: np.ndarray | None  # (6 x 6) standard errors of the new matrix (None: evaluate_only)
+    condition: float  # condition number of the system solved for the new calibration
 
     @property
     def evaluate_only(self) -> bool:
@@ -95,6 +106,7 @@ class InsituFit:
             "rms_meaning": (f"{self.judged_on} RMS over the fit rows ({self.folds} folds of contiguous blocks spread "
                             "through the log); prior: the prior as given over the fit rows"),
             "noise": self.noise.tolist(),
+            "condition_number": self.condition,
             **self.excitation.summary(),
         }
 
@@ -104,7 +116,7 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
     the rows `rows`, judged by blocked cross-validation over the whole log (in-sample
     with folds 0 or fewer than 20 rows per fold)."""
     check_rows(int(rows.sum()), samples.temperature_c is not None)
-    scale = samples.column_scale()
+    scale = deviation_scale(samples.readings, samples.temperature_c, samples.t0_c)
     equations = samples.equations(rows, scale)
     noise = noise_counts(samples.readings[rows], samples.recording[rows])
     noise_var = noise**2 if settings.noise_correction else None
@@ -118,12 +130,17 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
     def fitter(lam):
         return lambda train: solve(train, prior.matrix, lam, noise_var_counts=noise_var)
 
-    lam, curve = choose_lambda(folds, equations, fitter, settings.lam)
+    grid_unit = equations.n * float(np.mean(samples.column_scale()[:6] ** 2))
+    lam, curve = choose_lambda(folds, fitter, settings.lam, grid_unit)
     try:
         betas["new"] = solve(equations, prior.matrix, lam, noise_var_counts=noise_var)
     except np.linalg.LinAlgError:
-        raise DataError("the log does not determine the matrix and lambda = 0 leaves it singular; "
-                        "pass --lambda > 0 or --lambda-sweep so that the prior fills the gaps") from None
+        raise DataError(f"the system of the fit is not positive definite at lambda = {lam:.3g}: the log does not "
+                        "determine the matrix along some direction"
+                        + (", or excites it less than the readings' noise that the fit corrects for" if noise_var
+                           is not None else "")
+                        + "; pass a larger --lambda (or --lambda-sweep) so that the prior fills the gaps"
+                        + (", or --no-noise-correction" if noise_var is not None else "")) from None
     rms = {"prior": equations.rms(betas["prior"])}
     if folds is not None:
         offset_fit = lambda train: solve(train, prior.matrix, 0.0, offset_only=True)  # noqa: E731
@@ -136,7 +153,7 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
     return InsituFit(betas, lam, curve, rms, "cross-validated" if folds is not None else "in-sample", equations,
                      scale, noise, noise_var, folds.n_folds if folds is not None else 0,
                      excitation(samples.expected[rows]), "prior_offset" if settings.evaluate_only else "new",
-                     matrix_std)
+                     matrix_std, condition_number(equations, lam, noise_var))
 
 
 def buffer_rows(time_s: np.ndarray | None, rows: np.ndarray) -> int:
@@ -148,17 +165,17 @@ def buffer_rows(time_s: np.ndarray | None, rows: np.ndarray) -> int:
     return int(np.clip(round(BLOCK_BUFFER_S / float(np.median(steps))), 1, 10_000)) if steps.size else 50
 
 
-def choose_lambda(folds: BlockedFolds | None, equations: NormalEquations, fitter, given: float | None
-                  ) -> tuple[float, list]:
+def choose_lambda(folds: BlockedFolds | None, fitter, given: float | None, grid_unit: float) -> tuple[float, list]:
     """`given` when given; else the lambda of the smallest cross-validated error (among
     scores within 1e-9 of it, the smallest lambda: the one that leans least on the
-    prior), over a grid of 21 values from 1e-8 to 1e2 times n mean(scale^2) and zero;
-    0 without folds. The curve: per lambda, the mean over the axes of the
-    cross-validated SSE divided by its smallest value over the grid."""
+    prior), over zero and a grid of 21 values from 1e-8 to 1e2 times `grid_unit` (n
+    times the mean square reading, counts^2 or N^2); 0 without folds. A lambda at which
+    a fold's system is not positive definite is no candidate. The curve: per lambda,
+    the mean over the axes of the cross-validated SSE divided by its smallest value over
+    the grid."""
     if given is not None or folds is None:
         return (given if given is not None else 0.0), []
-    reference = equations.n * float(np.mean(equations.scale[:6] ** 2))
-    grid = [0.0] + list(reference * np.logspace(-8, 2, 21))
+    grid = [0.0] + list(grid_unit * np.logspace(-8, 2, 21))
     sse = {}
     for candidate in progress.track(grid, "Choosing lambda by cross-validation"):
         values = cross_validated_sse(folds, fitter(candidate))

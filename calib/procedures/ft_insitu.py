@@ -297,18 +297,6 @@ def read_bag_log(bag: Path, sensor_model, wrench_topic: str | None, joint_topic:
                      lost=aligned)
 
 
-
-@dataclass(frozen=True)
-class Prior:
-    """What the fit is regularised towards, and how the prior as given is evaluated."""
-
-    matrix: np.ndarray
-    offset_term: np.ndarray  # b of f = C v + b
-    temperature: np.ndarray | None
-    description: str
-    firmware: object | None = None
-
-
 def _prior(log: InsituLog, prior_path: Path | None, sensor: str) -> tuple[Prior, object]:
     """What the fit is regularised towards, and the firmware file it was read from (counts)."""
     from ..wbd import read_secondary

@@ -101,7 +101,7 @@ RESULT_KEYS = (
     "n_excluded", "n_recordings", "dropped", "excluded_intervals", "suspect_intervals", "joints_out_of_range",
     "matrix", "matrix_std_error", "prior_matrix", "offset", "offset_meaning", "temperature_coefficients",
     "temperature_coefficients_unit", "lambda", "lambda_insitu_ft_analysis", "lambda_curve", "holdout_rms",
-    "rms_meaning", "validation", "validity", "noise", "noise_unit", "singular_values", "excitation_lever_m",
+    "rms_meaning", "validation", "validity", "noise", "noise_unit", "condition_number", "singular_values", "excitation_lever_m",
     "weak_directions", "identifiable", "identifiability", "full_scale", "q15", "overflow_verdicts", "checks",
     "calibration_files", "calibration_withheld",
 )
