@@ -236,6 +236,42 @@ def test_the_reported_condition_number_is_that_of_the_system_solved():
     assert np.linalg.cond(raw.T @ raw) > 1e6 * fit.condition
 
 
+def _coverage(correlation_s: float, seeds: int = 100, seconds: float = 1200.0, dt_s: float = 0.1) -> float:
+    """Share of the 36 matrix entries whose 95 % interval (1.96 reported standard errors)
+    holds the truth, over `seeds` logs: slow smooth postures (readings as sums of sines of
+    periods from 20 to 200 s) and wrench errors of 0.05 N, white or AR(1) with
+    correlation time `correlation_s` (the slow model error of a real log)."""
+    n = int(seconds / dt_s)
+    t = np.arange(n) * dt_s
+    covered = []
+    for seed in range(seeds):
+        rng = np.random.default_rng(seed)
+        periods = rng.uniform(20, 200, (3, 6))
+        readings = sum(100 * np.sin(2 * np.pi * t[:, None] / periods[k] + rng.uniform(0, 6, 6)) for k in range(3))
+        truth = 0.01 * np.eye(6) + rng.normal(0, 1e-3, (6, 6))
+        white = rng.normal(0, 0.05, (n, 6))
+        if correlation_s > 0:  # AR(1): e_t = rho e_(t-1) + sqrt(1 - rho^2) w_t, stationary with the same variance
+            rho = np.exp(-dt_s / correlation_s)
+            from scipy.signal import lfilter
+
+            white = lfilter([np.sqrt(1 - rho**2)], [1, -rho], white, axis=0)
+        wrench = readings @ truth.T + 2.0 + white
+        samples = insitu.Samples(readings, wrench, None, 20.0, t, np.zeros(n, int))
+        fit = insitu.fit_insitu(samples, np.ones(n, bool), insitu.Prior(np.eye(6) * 0.01, np.zeros(6), None, "p"),
+                                insitu.FitSettings(lam=0.0, folds=0, noise_correction=False))
+        covered.append(np.abs(fit.beta[:6].T - truth) <= 1.96 * fit.matrix_std)
+    return float(np.mean(covered))
+
+
+@pytest.mark.parametrize("correlation_s", [0.0, 1.0])
+def test_the_95_percent_intervals_of_the_matrix_cover_the_truth_with_correlated_errors(correlation_s):
+    """On white errors and on AR(1) errors correlated over 1 s (where the errors of
+    independent rows, sigma^2 (X^T X)^-1, cover about a third of the entries at 10 Hz and
+    less at higher rates), the reported standard errors give 95 +- 3 % coverage
+    over 100 logs of 20 minutes x 36 entries."""
+    assert _coverage(correlation_s) == pytest.approx(0.95, abs=0.03)
+
+
 def test_lambda_to_infinity_returns_the_prior():
     counts, temperature, wrench, equations = _equations()
     prior = np.random.default_rng(1).normal(0, 0.01, (6, 6))

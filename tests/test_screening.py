@@ -226,12 +226,11 @@ def test_validity_warns_where_the_log_does_not_determine_the_change():
     true[5, 5] = 1.4
     expected = readings @ true.T + rng.normal(0, 0.05, (n, 6))
     rows = np.ones(n, bool)
-    scale = insitu.column_scale(readings, None, 20.0)
-    equations = insitu.accumulate(readings, None, 20.0, expected, rows, scale)
-    beta = insitu.solve(equations, np.eye(6), 0.0)
-    excitation = insitu.excitation(expected)
-    assert excitation.weak.sum() == 1
-    probes = {p.axis: p for p in insitu.validity_probes(expected, beta, np.eye(6), equations, None, excitation)}
+    samples = insitu.Samples(readings, expected, None, 20.0, None, np.zeros(n, int))
+    fit = insitu.fit_insitu(samples, rows, insitu.Prior(np.eye(6), np.zeros(6), None, "identity"),
+                            insitu.FitSettings(lam=0.0, folds=0, noise_correction=False))
+    assert fit.excitation.weak.sum() == 1
+    probes = {p.axis: p for p in insitu.validity(fit, expected, np.eye(6)).probes}
     assert probes["tz"].warning is not None and probes["tz"].weak_share > 0.9
     assert all(probes[a].warning is None for a in ("fx", "fy", "fz", "tx", "ty"))
     assert np.all(np.abs(probes["fx"].change) < 3 * probes["fx"].std_error + 1e-9)  # no change that is not noise

@@ -19,7 +19,8 @@ error of any coefficients without a second pass over the data.
 The package: :mod:`.equations` (the normal equations and their solves), :mod:`.folds`
 (blocked cross-validation), :mod:`.fit` (the fit of one log and its choice of lambda),
 :mod:`.suspects` (the robust provisional fit that finds stretches the model cannot
-explain), :mod:`.validity` (excitation, probes beyond the log, identifiability) and
+explain), :mod:`.uncertainty` (standard errors that hold under correlated residuals),
+:mod:`.validity` (excitation, probes beyond the log, identifiability) and
 :mod:`.verdict` (the checks). Every function is pure; the results are frozen
 dataclasses with a JSON-safe ``summary()``.
 """
@@ -31,7 +32,6 @@ from .equations import (
     accumulate,
     accumulate_ranges,
     check_rows,
-    coefficient_std,
     column_scale,
     condition_number,
     deviation_scale,
@@ -42,7 +42,6 @@ from .equations import (
     prior_coefficients,
     regressor,
     solve,
-    unregularised_covariance,
 )
 from .fit import (
     MODEL_TITLES,
@@ -72,6 +71,7 @@ from .validity import (
     validity_probes,
     weak_direction_moves,
 )
+from .uncertainty import block_covariance, error_blocks, inverse_system, matrix_std
 from .verdict import verdict
 
 __all__ = [
@@ -81,7 +81,6 @@ __all__ = [
     "accumulate",
     "accumulate_ranges",
     "check_rows",
-    "coefficient_std",
     "column_scale",
     "condition_number",
     "deviation_scale",
@@ -92,7 +91,6 @@ __all__ = [
     "prior_coefficients",
     "regressor",
     "solve",
-    "unregularised_covariance",
     "MODEL_TITLES",
     "MODELS",
     "FitSettings",
@@ -121,5 +119,9 @@ __all__ = [
     "recordings",
     "find_suspects",
     "robust_fit",
+    "block_covariance",
+    "error_blocks",
+    "inverse_system",
+    "matrix_std",
     "verdict",
 ]

@@ -294,24 +294,6 @@ def condition_number(equations: NormalEquations, lam: float, noise_var_counts: n
     return float(np.linalg.cond(_lhs(equations, lam, noise_var_counts)))
 
 
-def coefficient_std(equations: NormalEquations, beta: np.ndarray, lam: float,
-                    noise_var_counts: np.ndarray | None = None) -> np.ndarray:
-    """Standard errors (p x 6) of the unregularised part of the fit: sigma_i^2 (X^T X + L)^-1.
-
-    Exact for lambda = 0 (ordinary least squares with independent, equal-variance row
-    errors); with lambda > 0 it is the usual ridge approximation, smaller than the truth
-    where the prior dominates.
-    """
-    s = equations.scale
-    p = len(s)
-    inverse = np.linalg.inv(_lhs(equations, lam, noise_var_counts))
-    dof = max(equations.n - p, 1)
-    sigma2 = np.maximum(equations.sse(beta), 0.0) / dof
-    # a direction the noise correction leaves indefinite is not determined: infinite error
-    variance = np.where(np.diag(inverse)[:, None] > 0, np.outer(np.abs(np.diag(inverse)), sigma2), np.inf)
-    return np.sqrt(variance) / s[:, None]
-
-
 def check_rows(n_train: int, with_temperature: bool) -> None:
     """Refuse a training set with fewer rows than unknowns per component."""
     needed = 8 if with_temperature else 7
@@ -324,22 +306,3 @@ def offset_counts(beta: np.ndarray) -> np.ndarray:
     """o = -C^-1 b from beta rows C^T and b."""
     matrix = beta[:6].T
     return np.linalg.solve(matrix, -beta[6])
-
-
-
-def unregularised_covariance(equations: NormalEquations, noise_var_counts: np.ndarray | None) -> np.ndarray:
-    """(X^T X - n Sigma_noise)^-1 in unscaled columns (p x p): times sigma_i^2, the
-    covariance of component i's coefficients as the data alone determine them.
-
-    Without a penalty, a direction the log barely excites has a huge variance here (not
-    the prior's small one); with the noise of the readings corrected for, a direction
-    excited less than the noise itself has none left to determine it (its eigenvalue is
-    zero or negative): its variance is taken as infinite (1e300).
-    """
-    s = equations.scale
-    eigenvalues, vectors = np.linalg.eigh(_lhs(equations, 0.0, noise_var_counts))
-    determined = eigenvalues > max(float(eigenvalues.max()), 0.0) * 1e-12
-    inverse_values = np.where(determined, 1.0 / np.where(determined, eigenvalues, 1.0), 1e300)
-    return ((vectors * inverse_values) @ vectors.T) / np.outer(s, s)
-
-

@@ -13,7 +13,6 @@ from .equations import (
     NormalEquations,
     Samples,
     check_rows,
-    coefficient_std,
     condition_number,
     deviation_scale,
     noise_counts,
@@ -21,6 +20,7 @@ from .equations import (
     solve,
 )
 from .folds import BlockedFolds, blocked_folds, cross_validated_sse
+from .uncertainty import block_covariance, error_blocks, inverse_system, matrix_std
 from .validity import Excitation, excitation
 
 MODELS = ("prior", "prior_offset", "new")
@@ -74,6 +74,7 @@ class InsituFit:
     excitation: Excitation
     judged: str  # the model the result reports: "new", or "prior_offset" (evaluate_only)
     matrix_std: np.ndarray | None  # (6 x 6) standard errors of the new matrix (None: evaluate_only)
+    data_covariance: np.ndarray | None  # (6, p, p) unregularised block covariance of the new fit's coefficients
     condition: float  # condition number of the system solved for the new calibration
 
     @property
@@ -148,12 +149,15 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
         rms["new"] = np.sqrt(cross_validated_sse(folds, fitter(lam)) / equations.n)
     else:
         rms["prior_offset"], rms["new"] = equations.rms(betas["prior_offset"]), equations.rms(betas["new"])
-    matrix_std = (None if settings.evaluate_only
-                  else coefficient_std(equations, betas["new"], lam or 0.0, noise_var)[:6].T)
+    std = data_covariance = None
+    if not settings.evaluate_only:
+        blocks = error_blocks(samples, rows, scale)
+        std = matrix_std(block_covariance(blocks, betas["new"], inverse_system(equations, lam, noise_var)))
+        data_covariance = block_covariance(blocks, betas["new"], inverse_system(equations, 0.0, noise_var, pseudo=True))
     return InsituFit(betas, lam, curve, rms, "cross-validated" if folds is not None else "in-sample", equations,
                      scale, noise, noise_var, folds.n_folds if folds is not None else 0,
                      excitation(samples.expected[rows]), "prior_offset" if settings.evaluate_only else "new",
-                     matrix_std, condition_number(equations, lam, noise_var))
+                     std, data_covariance, condition_number(equations, lam, noise_var))
 
 
 def buffer_rows(time_s: np.ndarray | None, rows: np.ndarray) -> int:

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import AXES
-from .equations import CHUNK_ROWS, NormalEquations, unregularised_covariance
+from .equations import CHUNK_ROWS
+from .uncertainty import along
 
 WEAK_DIRECTION_RATIO = 0.05  # a wrench direction excited below 5 % of the strongest is "barely excited"
 
@@ -85,23 +86,22 @@ class Probe:
                 "relative_change": self.relative_change, "weak_share": self.weak_share, "warning": self.warning}
 
 
-def validity_probes(expected: np.ndarray, new_beta: np.ndarray, prior_matrix: np.ndarray,
-                    equations: NormalEquations, noise_var_counts, excitation_: Excitation) -> list[Probe]:
+def validity_probes(expected: np.ndarray, new_beta: np.ndarray, prior_matrix: np.ndarray, covariance: np.ndarray,
+                    excitation_: Excitation) -> list[Probe]:
     """What the new calibration changes beyond the log, per axis.
 
     For a probe load w = a e_k (a = 3 x the largest |expected| of axis k in the log), the
     reading that the prior maps to w is v = C_prior^-1 w, and the new calibration outputs
     C_new v for it: the change is (C_new - C_prior) v (offsets excluded: they are fitted
-    and do not extrapolate). Its standard error per component i is
-    sigma_i sqrt(v^T Cov_i v) from the unregularised covariance. A probe gets a warning
+    and do not extrapolate). Its standard error per component i is sqrt(v^T Cov_i v),
+    `covariance` (6, p, p) the unregularised block covariance of the coefficients
+    (:mod:`.uncertainty`: what the data alone determine, with the residuals' correlation).
+    A probe gets a warning
     when the change exceeds 10 % of the probe while the log does not determine it:
     within two standard errors of zero on every component that moved by more than 10 %,
     or with the probe lying mostly along directions the log barely excites.
     """
     new_matrix = new_beta[:6].T
-    covariance = unregularised_covariance(equations, noise_var_counts)[:6, :6]
-    dof = max(equations.n - len(equations.scale), 1)
-    sigma2 = np.maximum(equations.sse(new_beta), 0.0) / dof
     lever = excitation_.lever_m
     weights = np.array([1, 1, 1, 1 / lever, 1 / lever, 1 / lever])
     weak_directions = excitation_.directions[excitation_.weak]
@@ -117,7 +117,7 @@ def validity_probes(expected: np.ndarray, new_beta: np.ndarray, prior_matrix: np
         except np.linalg.LinAlgError:
             continue
         change = (new_matrix - prior_matrix) @ v
-        std = np.sqrt(sigma2 * max(float(v @ covariance @ v), 0.0))
+        std = along(covariance, v)
         relative = float(np.linalg.norm(change * weights) / np.linalg.norm(w * weights))
         unit = w * weights / np.linalg.norm(w * weights)
         weak_share = float(np.sum((weak_directions @ unit) ** 2)) if len(weak_directions) else 0.0
@@ -134,15 +134,13 @@ def validity_probes(expected: np.ndarray, new_beta: np.ndarray, prior_matrix: np
     return probes
 
 
-def weak_direction_moves(new_beta: np.ndarray, prior_matrix: np.ndarray, equations: NormalEquations,
-                         noise_var_counts, excitation_: Excitation) -> list[tuple[float, float]]:
+def weak_direction_moves(new_beta: np.ndarray, prior_matrix: np.ndarray, covariance: np.ndarray,
+                         excitation_: Excitation) -> list[tuple[float, float]]:
     """How much the calibration moved along each barely excited wrench direction d (in
     (f, tau / L) space), and how many standard errors: (|(C_new - C_prior) C_prior^-1 d|
     / |d| in that space, the largest |change_i| / std_error_i over the components)."""
     lever = excitation_.lever_m
     weights = np.array([1, 1, 1, 1 / lever, 1 / lever, 1 / lever])
-    covariance = unregularised_covariance(equations, noise_var_counts)[:6, :6]
-    sigma2 = np.maximum(equations.sse(new_beta), 0.0) / max(equations.n - len(equations.scale), 1)
     moves = []
     for d in excitation_.directions[excitation_.weak]:
         try:
@@ -151,7 +149,7 @@ def weak_direction_moves(new_beta: np.ndarray, prior_matrix: np.ndarray, equatio
             moves.append((float("nan"), float("nan")))
             continue
         change = (new_beta[:6].T - prior_matrix) @ v
-        std = np.sqrt(sigma2 * max(float(v @ covariance @ v), 0.0))
+        std = along(covariance, v)
         with np.errstate(divide="ignore", invalid="ignore"):
             z = float(np.nanmax(np.where(std > 0, np.abs(change) / std, np.inf)))
         moves.append((float(np.linalg.norm(change * weights) / np.linalg.norm(d)), z))
@@ -187,8 +185,8 @@ def validity(fit, expected: np.ndarray, prior_matrix: np.ndarray) -> Validity:
     expected_range = {axis: [float(expected[:, k].min()), float(expected[:, k].max())] for k, axis in enumerate(AXES)}
     if fit.evaluate_only:
         return Validity(expected_range, ())
-    return Validity(expected_range, tuple(validity_probes(expected, fit.betas["new"], prior_matrix, fit.equations,
-                                                          fit.noise_var, fit.excitation)))
+    return Validity(expected_range, tuple(validity_probes(expected, fit.betas["new"], prior_matrix,
+                                                          fit.data_covariance, fit.excitation)))
 
 
 def identifiability(fit, prior) -> str:
@@ -202,7 +200,7 @@ def identifiability(fit, prior) -> str:
     named = "; ".join(excitation_.weak_wrench_directions)
     if fit.evaluate_only:
         return f"the log barely excites {named} ({lever}): there the prior is hardly tested"
-    moves = weak_direction_moves(fit.betas["new"], prior.matrix, fit.equations, fit.noise_var, excitation_)
+    moves = weak_direction_moves(fit.betas["new"], prior.matrix, fit.data_covariance, excitation_)
     moved = ", ".join(f"{100 * m:.0f} %" for m, _ in moves)
     if all(m < PROBE_CHANGE_SHARE for m, _ in moves):
         return (f"the log barely excites {named} ({lever}): along those the result leans on the prior "
