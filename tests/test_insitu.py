@@ -104,10 +104,11 @@ def test_payload_adds_its_weight(load):
 
 
 def _fit(sim, tmp_path, **options):
-    from calib.procedures.ft_insitu import InsituOptions, run_ft_insitu
+    from calib.procedures.ft_insitu import InsituOptions, InsituRequest, run_ft_insitu
 
-    outcome = run_ft_insitu(sim / "log.csv", sim / "matrix_PRIOR.txt", payloads_path=sim / "payloads.yaml",
-                            options=InsituOptions(**options), out_dir=tmp_path / "out", write_report=False)
+    request = InsituRequest(log_path=sim / "log.csv", prior_path=sim / "matrix_PRIOR.txt",
+                            payloads_path=sim / "payloads.yaml", options=InsituOptions(**options))
+    outcome = run_ft_insitu(request, out_dir=tmp_path / "out", write_report=False)
     return outcome, json.loads((tmp_path / "out" / "result.json").read_text())
 
 
@@ -151,6 +152,126 @@ def test_lambda_zero_is_ordinary_least_squares():
     np.testing.assert_allclose(beta, reference, rtol=1e-8, atol=1e-12)
 
 
+def _offset_log(seed=5, n=20000, offset_counts=3e4, offset_n=1e4, sigma_n=1e-3):
+    """Readings with large offsets (counts about `offset_counts`, wrenches about
+    `offset_n` N) that vary by about 100 counts and 1 N, a known matrix and offset term,
+    and white wrench noise `sigma_n` (N)."""
+    rng = np.random.default_rng(seed)
+    counts = offset_counts + rng.normal(0, 100, (n, 6))
+    matrix = 0.01 * np.eye(6) + rng.normal(0, 1e-4, (6, 6))
+    offset_term = offset_n - counts.mean(axis=0) @ matrix.T
+    wrench = counts @ matrix.T + offset_term + rng.normal(0, sigma_n, (n, 6))
+    return counts, wrench, matrix, offset_term
+
+
+def test_the_residual_sum_of_squares_keeps_its_digits_with_large_offsets():
+    """Sums about zero would cancel 14 of 16 digits here (wrench^2 about 1e8 N^2 per row
+    against a residual of 1e-6 N^2): accumulated about a reference row, the RMS of the
+    true coefficients matches the RMS of the residuals computed row by row to 1e-6, and
+    the solve recovers the matrix and offset within their noise."""
+    counts, wrench, matrix, offset_term = _offset_log()
+    n = len(counts)
+    scale = insitu.deviation_scale(counts, None, 20.0)
+    equations = insitu.accumulate(counts, None, 20.0, wrench, np.ones(n, bool), scale)
+    truth = np.vstack([matrix.T, offset_term])
+    direct = np.sqrt(np.mean((wrench - counts @ matrix.T - offset_term) ** 2, axis=0))
+    np.testing.assert_allclose(equations.rms(truth), direct, rtol=1e-6)
+    beta = insitu.solve(equations, np.eye(6) * 0.01, 0.0)
+    # standard errors: 1e-3 N / (sqrt(n) 100 counts) = 7e-8 per count on C; b through C v_mean
+    np.testing.assert_allclose(beta[:6].T, matrix, atol=1e-6)
+    np.testing.assert_allclose(beta[6], offset_term, atol=0.05)
+    np.testing.assert_allclose(equations.rms(beta), direct, rtol=1e-3)  # the fit is as good as the truth
+
+
+def test_a_noise_correction_that_leaves_the_system_indefinite_fails_loudly():
+    """Channel 5 varies by 0.5 counts while its noise is said to be 2 counts: the
+    corrected system X^T X - n Sigma is indefinite and the Cholesky solve refuses it
+    (a plain solve would return a saddle point); with a penalty larger than the
+    correction it is positive definite again and channel 5's column stays the prior's."""
+    rng = np.random.default_rng(8)
+    n = 5000
+    counts = rng.normal(0, 100, (n, 6))
+    counts[:, 5] = rng.normal(0, 0.5, n)
+    prior = 0.01 * np.eye(6)
+    wrench = counts @ prior.T + rng.normal(0, 0.01, (n, 6))
+    scale = insitu.deviation_scale(counts, None, 20.0)
+    equations = insitu.accumulate(counts, None, 20.0, wrench, np.ones(n, bool), scale)
+    noise_var = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 4.0])
+    with pytest.raises(np.linalg.LinAlgError):
+        insitu.solve(equations, prior, 0.0, noise_var_counts=noise_var)
+    beta = insitu.solve(equations, prior, 1e4 * n * 4.0, noise_var_counts=noise_var)
+    # the penalty outweighs the over-correction 1e4:1, so the column is the prior's to 1e-4 relative
+    np.testing.assert_allclose(beta[5], prior[:, 5], atol=1e-5)
+
+
+def test_the_reported_condition_number_is_that_of_the_system_solved():
+    """The fit's condition number is the 2-norm condition of the penalised, noise-corrected
+    system in its scaled columns about the reference row, built here row by row; it is
+    the log's (offsets of 3e4 counts change it by under 1 %), unlike that of the raw
+    normal equations X^T X (which the offsets make about 1e6 times larger)."""
+    rng = np.random.default_rng(9)
+    n, lam = 5000, 1e3
+    t = np.arange(n) * 0.01
+    # smooth readings (sines of distinct periods) with 0.5 counts of white noise: the
+    # noise estimate from second differences sees the noise, not the motion
+    counts = 3e4 + 100 * np.sin(2 * np.pi * np.outer(t, [0.11, 0.17, 0.23, 0.31, 0.37, 0.43]) + rng.uniform(0, 6, 6))
+    counts += rng.normal(0, 0.5, counts.shape)
+    matrix = 0.01 * np.eye(6) + rng.normal(0, 1e-4, (6, 6))
+    wrench = counts @ matrix.T + rng.normal(0, 1e-3, (n, 6))
+
+    def fitted(c):
+        samples = insitu.Samples(c, wrench, None, 20.0, t, np.zeros(n, int))
+        return insitu.fit_insitu(samples, np.ones(n, bool), insitu.Prior(matrix, np.zeros(6), None, "truth"),
+                                 insitu.FitSettings(lam=lam, folds=0))
+
+    fit = fitted(counts)
+    assert 0.3 < fit.noise.mean() < 0.7  # the correction is part of the system
+    x_ref, _ = insitu.reference_row(counts, None, 20.0, wrench)
+    x = (insitu.regressor(counts, None, 20.0) - x_ref) / fit.scale
+    penalty = np.zeros(7)
+    penalty[:6] = (lam - n * fit.noise**2) / fit.scale[:6] ** 2
+    assert fit.condition == pytest.approx(np.linalg.cond(x.T @ x + np.diag(penalty)), rel=1e-6)
+    assert fitted(counts - 3e4).condition == pytest.approx(fit.condition, rel=0.01)
+    raw = insitu.regressor(counts, None, 20.0)
+    assert np.linalg.cond(raw.T @ raw) > 1e6 * fit.condition
+
+
+def _coverage(correlation_s: float, seeds: int = 100, seconds: float = 1200.0, dt_s: float = 0.1) -> float:
+    """Share of the 36 matrix entries whose 95 % interval (1.96 reported standard errors)
+    holds the truth, over `seeds` logs: slow smooth postures (readings as sums of sines of
+    periods from 20 to 200 s) and wrench errors of 0.05 N, white or AR(1) with
+    correlation time `correlation_s` (the slow model error of a real log)."""
+    n = int(seconds / dt_s)
+    t = np.arange(n) * dt_s
+    covered = []
+    for seed in range(seeds):
+        rng = np.random.default_rng(seed)
+        periods = rng.uniform(20, 200, (3, 6))
+        readings = sum(100 * np.sin(2 * np.pi * t[:, None] / periods[k] + rng.uniform(0, 6, 6)) for k in range(3))
+        truth = 0.01 * np.eye(6) + rng.normal(0, 1e-3, (6, 6))
+        white = rng.normal(0, 0.05, (n, 6))
+        if correlation_s > 0:  # AR(1): e_t = rho e_(t-1) + sqrt(1 - rho^2) w_t, stationary with the same variance
+            rho = np.exp(-dt_s / correlation_s)
+            from scipy.signal import lfilter
+
+            white = lfilter([np.sqrt(1 - rho**2)], [1, -rho], white, axis=0)
+        wrench = readings @ truth.T + 2.0 + white
+        samples = insitu.Samples(readings, wrench, None, 20.0, t, np.zeros(n, int))
+        fit = insitu.fit_insitu(samples, np.ones(n, bool), insitu.Prior(np.eye(6) * 0.01, np.zeros(6), None, "p"),
+                                insitu.FitSettings(lam=0.0, folds=0, noise_correction=False))
+        covered.append(np.abs(fit.beta[:6].T - truth) <= 1.96 * fit.matrix_std)
+    return float(np.mean(covered))
+
+
+@pytest.mark.parametrize("correlation_s", [0.0, 1.0])
+def test_the_95_percent_intervals_of_the_matrix_cover_the_truth_with_correlated_errors(correlation_s):
+    """On white errors and on AR(1) errors correlated over 1 s (where the errors of
+    independent rows, sigma^2 (X^T X)^-1, cover about a third of the entries at 10 Hz and
+    less at higher rates), the reported standard errors give 95 +- 3 % coverage
+    over 100 logs of 20 minutes x 36 entries."""
+    assert _coverage(correlation_s) == pytest.approx(0.95, abs=0.03)
+
+
 def test_lambda_to_infinity_returns_the_prior():
     counts, temperature, wrench, equations = _equations()
     prior = np.random.default_rng(1).normal(0, 0.01, (6, 6))
@@ -181,7 +302,8 @@ def test_blocked_folds_spread_through_the_log_and_buffer_the_judged_blocks():
     rows = np.ones(n, bool)
     rows[500:520] = False  # rows outside the fit are in no fold
     scale = insitu.column_scale(counts, None, 20.0)
-    folds = insitu.blocked_folds(counts, None, 20.0, wrench, rows, scale, n_folds=5, buffer_rows=7)
+    samples = insitu.Samples(counts, wrench, None, 20.0, None, np.zeros(n, int))
+    folds = insitu.blocked_folds(samples, rows, scale, n_folds=5, buffer_rows=7)
     assert set(folds.fold_of_row[~rows]) == {-1}
     for k in range(5):
         judged = np.flatnonzero(folds.fold_of_row == k)

@@ -36,10 +36,11 @@ def _arm_log(tmp_path, seed, contact=None, rows=12000):
 
 
 def _calibrate(folder, out, **options):
-    from calib.procedures.ft_insitu import InsituOptions, run_ft_insitu
+    from calib.procedures.ft_insitu import InsituOptions, InsituRequest, run_ft_insitu
 
-    outcome = run_ft_insitu(folder / "log.csv", folder / "matrix_PRIOR.txt", payloads_path=folder / "payloads.yaml",
-                            options=InsituOptions(temperature=True, **options), out_dir=out, write_report=False)
+    request = InsituRequest(log_path=folder / "log.csv", prior_path=folder / "matrix_PRIOR.txt",
+                            payloads_path=folder / "payloads.yaml", options=InsituOptions(temperature=True, **options))
+    outcome = run_ft_insitu(request, out_dir=out, write_report=False)
     return outcome, json.loads((out / "result.json").read_text())
 
 
@@ -225,19 +226,18 @@ def test_validity_warns_where_the_log_does_not_determine_the_change():
     true[5, 5] = 1.4
     expected = readings @ true.T + rng.normal(0, 0.05, (n, 6))
     rows = np.ones(n, bool)
-    scale = insitu.column_scale(readings, None, 20.0)
-    equations = insitu.accumulate(readings, None, 20.0, expected, rows, scale)
-    beta = insitu.solve(equations, np.eye(6), 0.0)
-    excitation = insitu.excitation(expected)
-    assert excitation.weak.sum() == 1
-    probes = {p.axis: p for p in insitu.validity_probes(expected, beta, np.eye(6), equations, None, excitation)}
+    samples = insitu.Samples(readings, expected, None, 20.0, None, np.zeros(n, int))
+    fit = insitu.fit_insitu(samples, rows, insitu.Prior(np.eye(6), np.zeros(6), None, "identity"),
+                            insitu.FitSettings(lam=0.0, folds=0, noise_correction=False))
+    assert fit.excitation.weak.sum() == 1
+    probes = {p.axis: p for p in insitu.validity(fit, expected, np.eye(6)).probes}
     assert probes["tz"].warning is not None and probes["tz"].weak_share > 0.9
     assert all(probes[a].warning is None for a in ("fx", "fy", "fz", "tx", "ty"))
     assert np.all(np.abs(probes["fx"].change) < 3 * probes["fx"].std_error + 1e-9)  # no change that is not noise
 
 
 def test_the_terminal_lists_at_most_five_stretches():
-    from calib.procedures.ft_insitu import _interval_lines
+    from calib.procedures.insitu_outputs import _interval_lines
     from calib.screening import intervals
 
     mask = np.zeros(100, bool)
@@ -308,18 +308,24 @@ def weakly_excited(tmp_path_factory):
 
 
 def test_a_barely_excited_direction_leans_on_the_prior_or_warns(run_cli, weakly_excited, tmp_path):
+    from helpers import assert_refused
+
     result = run_cli("ft-insitu", weakly_excited, "--out", tmp_path / "a", "--no-report")
     assert result.exit_code == 0, result.output
     assert "along those the result leans on the prior" in result.stdout and "moved by 0 %, 0 %, 0 %" in result.stdout
     assert "tx/L..tz/L are torques divided by the log's lever arm L = " in result.stdout
     assert "warning:" not in result.stdout
     assert "VALIDITY" not in (tmp_path / "a" / "wholebodydynamics_r_arm_ft.xml").read_text()
-    # lambda 0 lets noise move the matrix along the barely excited directions: the fit
-    # loses to prior + offset (FAIL), the validity probes warn, and a file written anyway says both
-    forced = run_cli("ft-insitu", weakly_excited, "--lambda", "0", "--write-firmware-on-fail", "--out", tmp_path / "b",
-                     "--no-report")
+    # with the noise correction, lambda 0 leaves the barely excited directions with less
+    # excitation than noise: the system is not positive definite, and the run says what to do
+    refused = run_cli("ft-insitu", weakly_excited, "--lambda", "0", "--out", tmp_path / "c", "--no-report")
+    assert_refused(refused, "not positive definite", "--lambda", "--no-noise-correction")
+    # without it, lambda 0 lets noise move the matrix along the barely excited directions: the
+    # validity probes warn; failed by a tolerance and written anyway, the file says both
+    forced = run_cli("ft-insitu", weakly_excited, "--lambda", "0", "--no-noise-correction", "--tolerance-n", "1e-3",
+                     "--write-firmware-on-fail", "--out", tmp_path / "b", "--no-report")
     assert forced.exit_code == 1
-    assert "leans on the prior" not in forced.stdout and "not determined by the log" in forced.stdout
+    assert "leans on the prior" not in forced.stdout and "the calibration moved along it by" in forced.stdout
     assert "warning: a load of" in forced.stdout and "check it before use under other loads" in forced.stdout
     document = json.loads((tmp_path / "b" / "result.json").read_text())
     assert document["validity"]["warnings"] and document["validity"]["advice"]
@@ -334,11 +340,12 @@ def test_a_barely_excited_direction_leans_on_the_prior_or_warns(run_cli, weakly_
 
 def test_firmware_files_written_on_fail_name_the_failed_checks(tmp_path):
     folder, _, _ = _arm_log(tmp_path, 4, rows=3000)
-    from calib.procedures.ft_insitu import InsituOptions, run_ft_insitu
+    from calib.procedures.ft_insitu import InsituOptions, InsituRequest, run_ft_insitu
 
-    outcome = run_ft_insitu(folder / "log.csv", folder / "matrix_PRIOR.txt", payloads_path=folder / "payloads.yaml",
-                            options=InsituOptions(tolerance_n=1e-3), serial="SN7", out_dir=tmp_path / "out",
-                            write_report=False, write_firmware_on_fail=True)
+    request = InsituRequest(log_path=folder / "log.csv", prior_path=folder / "matrix_PRIOR.txt",
+                            payloads_path=folder / "payloads.yaml", options=InsituOptions(tolerance_n=1e-3),
+                            serial="SN7", write_firmware_on_fail=True)
+    outcome = run_ft_insitu(request, out_dir=tmp_path / "out", write_report=False)
     assert outcome.exit_code == 1
     note = (tmp_path / "out" / "FAILED_CHECKS.txt").read_text()
     assert "written with --write-firmware-on-fail" in note and "prior + refitted offset RMS fx" not in note
