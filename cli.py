@@ -373,7 +373,7 @@ def ft_insitu(
     no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html."),
 ) -> None:
     """Calibrate or validate a mounted FT sensor from the robot's own weight (model-based)."""
-    from calib.dumper import parse_window
+    from calib.procedures.robot_options import parse_window
     from calib.procedures.ft_insitu import InsituOptions, run_ft_insitu
 
     def action():

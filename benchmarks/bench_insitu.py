@@ -27,7 +27,8 @@ from _measure import measure
 
 def main() -> None:
     from calib import insitu
-    from calib.dynamics import ARM_JOINTS, load_ft_sensor
+    from calib.robot import load_ft_sensor
+    from calib.robot.icub import ARM_JOINTS
     from calib.firmware import format_matrix_txt
     from calib.io import write_csv_atomic
     from calib.synth import simulate_insitu_log

@@ -52,7 +52,7 @@ def write_bag(path: Path, seconds: float, storage: str) -> dict:
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from calib.dynamics import load_ft_sensor
+    from calib.robot import load_ft_sensor
 
     typestore = get_typestore(Stores.ROS2_HUMBLE)
     types = typestore.types

@@ -6,7 +6,7 @@ Model per wrench component i (docs/procedures.md, in-situ calibration):
 
 v the six raw channels (counts), b_i = -C_i . o the offset term (o the offset in counts)
 and k_i a temperature coefficient (optional). The expected wrenches f come from the arm
-model (:mod:`calib.dynamics`). The fit is a linear least squares regularised towards the
+model (:mod:`calib.robot`). The fit is a linear least squares regularised towards the
 prior (workbench) matrix, offset and temperature terms not penalised:
 
     min  sum_rows |f_expected - f|^2 + lambda |C - C_prior|^2.

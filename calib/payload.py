@@ -14,8 +14,9 @@ come. A driver that publishes the opposite wrench (what the sensor applies to th
 is read with ``flip_sign`` (every reading negated).
 
 Samples taken while the robot moves carry accelerations (the tool's inertia adds m a to
-the force), so only static stretches are used: runs in which every joint (or the sensor's
-orientation) moves slower than a threshold for a minimum time, each averaged to one pose.
+the force), so only static stretches are used (:mod:`calib.sources.static`): runs in
+which every joint (or the sensor's orientation) moves slower than a threshold for a
+minimum time, each averaged to one pose.
 """
 
 from __future__ import annotations
@@ -24,13 +25,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import DataError, OptionError
+from .errors import DataError
 
 # The gravity directions must span three dimensions: the smallest singular value of the
 # poses' unit gravity directions (k x 3) over the largest below this means they lie near
 # a plane (or a line). 0.1 is a spread of about 6 degrees out of the best plane (RMS).
 MIN_DIRECTION_SPREAD = 0.1
 MIN_POSES = 3
+
+
+class NonPositiveMass(DataError):
+    """The fit found a mass of zero or less: the readings look like minus the tool's wrench
+    (a driver publishing the wrench on the tool, not on the sensor), or the sensor frame
+    or the gravity is wrong. The command words what to try."""
+
+    def __init__(self, mass_kg: float):
+        self.mass_kg = mass_kg
+        super().__init__(f"the fitted mass is {mass_kg:.4g} kg, not positive: the readings look like minus the tool's "
+                         "wrench (a driver publishing the wrench on the tool, not on the sensor)")
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -58,91 +70,6 @@ def regressor(gravity_s: np.ndarray) -> np.ndarray:
 def predicted_wrench(params: np.ndarray, gravity_s: np.ndarray) -> np.ndarray:
     """The model's readings (k x 6) for parameters p (10) and gravity (k x 3)."""
     return (regressor(gravity_s) @ np.asarray(params, dtype=float)).reshape(-1, 6)
-
-
-# --------------------------------------------------------------------------------------
-# static stretches
-
-
-@dataclass(frozen=True)
-class Stretches:
-    """Static stretches of a motion stream: sample index ranges [start, end) and times."""
-
-    start: np.ndarray
-    end: np.ndarray
-    start_s: np.ndarray
-    end_s: np.ndarray
-
-
-def motion_speed(time_s: np.ndarray, motion: np.ndarray, window_s: float) -> np.ndarray:
-    """Largest speed of any motion coordinate (units per second) at each sample, from the
-    difference over a window of `window_s` centred on it (a derivative over a window, not
-    sample to sample: encoder quantisation at 1 kHz would read as speed)."""
-    t = np.asarray(time_s, dtype=float)
-    if len(t) < 2:
-        return np.zeros(len(t))
-    lo = np.clip(np.searchsorted(t, t - window_s / 2, side="left"), 0, len(t) - 1)
-    hi = np.clip(np.searchsorted(t, t + window_s / 2, side="right") - 1, 0, len(t) - 1)
-    span = t[hi] - t[lo]
-    speed = np.zeros(len(t))
-    valid = span > 0
-    for column in range(motion.shape[1]):  # one column at a time: memory of a few vectors
-        x = motion[:, column]
-        speed[valid] = np.maximum(speed[valid], np.abs(x[hi[valid]] - x[lo[valid]]) / span[valid])
-    return speed
-
-
-def static_stretches(time_s: np.ndarray, motion: np.ndarray, *, speed_threshold: float, min_duration_s: float,
-                     settle_s: float, max_gap_s: float, window_s: float = 0.2) -> Stretches:
-    """Runs of samples slower than `speed_threshold` (motion units per second) lasting at
-    least `min_duration_s` after dropping their first `settle_s` (the vibration after a
-    stop); a gap longer than `max_gap_s` in the stream ends a run."""
-    t = np.asarray(time_s, dtype=float)
-    still = motion_speed(t, motion, window_s) < speed_threshold
-    gap_after = np.zeros(len(t), dtype=bool)
-    gap_after[:-1] = np.diff(t) > max_gap_s
-    # a run ends at a gap: mark the boundary by splitting run ids at gaps
-    edges = np.diff(np.concatenate([[0], still.astype(np.int8), [0]]))
-    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    gap_index = np.flatnonzero(gap_after) + 1  # a gap lies before these samples
-    run_starts, run_ends = [], []
-    for a, b in zip(starts, ends):
-        cuts = gap_index[(gap_index > a) & (gap_index < b)]
-        bounds = [a, *cuts.tolist(), b]
-        for s0, s1 in zip(bounds[:-1], bounds[1:]):
-            first = int(np.searchsorted(t, t[s0] + settle_s, side="left"))
-            if first < s1 and t[s1 - 1] - t[first] >= min_duration_s:
-                run_starts.append(first)
-                run_ends.append(int(s1))
-    start, end = np.array(run_starts, dtype=int), np.array(run_ends, dtype=int)
-    return Stretches(start=start, end=end, start_s=t[start] if len(start) else np.zeros(0),
-                     end_s=t[end - 1] if len(end) else np.zeros(0))
-
-
-def segment_means(values: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
-    """Mean of values[start:end] for each segment (segments x columns)."""
-    values = np.asarray(values, dtype=float)
-    if len(start) == 0:
-        return np.zeros((0, values.shape[1]))
-    cumulative = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(values, axis=0)])
-    sums = cumulative[end] - cumulative[start]
-    return sums / (end - start)[:, None]
-
-
-def average_wrench(wrench_time_s: np.ndarray, wrench: np.ndarray, start_s: np.ndarray,
-                   end_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean, standard deviation and count of the wrench samples stamped inside each
-    stretch [start_s, end_s] (the wrench stream has its own stamps)."""
-    lo = np.searchsorted(wrench_time_s, start_s, side="left")
-    hi = np.searchsorted(wrench_time_s, end_s, side="right")
-    counts = hi - lo
-    mean = np.full((len(lo), 6), np.nan)
-    std = np.full((len(lo), 6), np.nan)
-    for k in np.flatnonzero(counts > 0):  # a few hundred stretches: slices, no copy of the stream
-        block = wrench[lo[k]: hi[k]]
-        mean[k] = block.mean(axis=0)
-        std[k] = block.std(axis=0)
-    return mean, std, counts
 
 
 # --------------------------------------------------------------------------------------
@@ -201,7 +128,7 @@ def check_directions(gravity_s: np.ndarray, where: str = "the static poses") -> 
                         "poses (hold each still for the minimum time)")
     norms = np.linalg.norm(g, axis=1)
     if np.any(norms == 0):
-        raise DataError(f"{where}: a pose has zero gravity; check --gravity")
+        raise DataError(f"{where}: a pose has zero gravity (the gravity vector given is zero)")
     unit = g / norms[:, None]
     _, singular, vt = np.linalg.svd(unit, full_matrices=False)
     spread = float(singular[2] / singular[0])
@@ -228,9 +155,7 @@ def _derived(params: np.ndarray, covariance: np.ndarray) -> tuple[np.ndarray, di
     """Centre of mass c = (m c) / m and every standard error, by the delta method."""
     mass = params[0]
     if not mass > 0:
-        raise DataError(f"the fitted mass is {mass:.4g} kg, not positive: the readings look like minus the tool's "
-                        "wrench (a driver publishing the wrench on the tool, not on the sensor); pass --flip-sign, "
-                        "or check --sensor-frame and --gravity")
+        raise NonPositiveMass(float(mass))
     com = params[1:4] / mass
     jacobian = np.zeros((3, 10))
     jacobian[:, 0] = -params[1:4] / mass**2
@@ -356,10 +281,8 @@ def plan_poses(candidates_gravity_s: np.ndarray, n: int, noise_n: float = 0.1, n
     decouple, so the choice does not depend on the noise levels; the predicted standard
     errors (noise per averaged pose: `noise_n` N, `noise_nm` N m) do."""
     g = np.atleast_2d(np.asarray(candidates_gravity_s, dtype=float))
-    if n < MIN_POSES:
-        raise OptionError(f"--plan {n}: at least {MIN_POSES} poses are needed")
-    if n > len(g):
-        raise OptionError(f"--plan {n}: the candidates file has only {len(g)} postures")
+    if not MIN_POSES <= n <= len(g):
+        raise ValueError(f"plan_poses: {n} poses asked of {len(g)} candidates; from {MIN_POSES} to the candidates")
     blocks = np.stack([information_matrix(row[None, :], noise_n, noise_nm) for row in g])  # k x 10 x 10
     ridge = 1e-9 * np.trace(blocks.sum(axis=0)) / 10 * np.eye(10)
 

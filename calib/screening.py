@@ -25,8 +25,6 @@ import numpy as np
 
 from . import AXES, AXIS_UNITS
 
-FAR_OUTSIDE_DEG = 30.0  # further than this past a limit is not an encoder offset or an overshoot
-FAR_OUTSIDE_SHARE = 0.5  # ... and on more than this share of the samples: wrong unit, order or model
 GUARD_S = 0.1  # the transients into and out of a stretch the model cannot explain are left out too
 
 
@@ -118,9 +116,9 @@ class JointExcursion:
                               for i in self.intervals]}
 
 
-def joint_angles(joints, lower_rad, upper_rad, q_rad, time_s, margin_deg: float
+def joint_angles(joints, lower_rad, upper_rad, q_rad, time_s, margin_deg: float, revolute=None
                  ) -> tuple[str | None, np.ndarray, list[JointExcursion]]:
-    """Screen measured joint angles against the URDF limits, in one pass.
+    """ft-insitu's policy on the joint-limit screen (:func:`calib.sources.limits.screen_limits`).
 
     Returns the evidence that the angles cannot be degrees of these joints in this order
     (or None), the samples with a joint past its limits by more than `margin_deg`, and
@@ -131,35 +129,25 @@ def joint_angles(joints, lower_rad, upper_rad, q_rad, time_s, margin_deg: float
     FAR_OUTSIDE_DEG past its limits on more than half of the samples (wrong unit, joint
     order or model).
     """
-    lower, upper = np.rad2deg(lower_rad), np.rad2deg(upper_rad)
-    n = len(q_rad)
-    if not np.size(q_rad):
-        return None, np.zeros(n, dtype=bool), []
-    q_rad = np.asarray(q_rad, dtype=float)
-    low, high = np.rad2deg(q_rad.min(axis=0)), np.rad2deg(q_rad.max(axis=0))  # one pass each
-    largest = float(np.maximum(np.abs(low), np.abs(high)).max())
-    ranges = upper - lower
+    from .sources.limits import FAR_OUTSIDE_DEG, screen_limits
+
+    screen = screen_limits(joints, lower_rad, upper_rad, q_rad, revolute, margin_deg)
     evidence = None
-    if largest <= np.pi + 1e-9 and float((high - low).max()) > 0.5 and float(ranges.max()) > 20:
-        evidence = (f"every angle is within +-3.15 (largest {largest:.3g}) while the URDF ranges span up to "
-                    f"{ranges.max():.0f} deg: these look like radians; angles are in degrees")
-    outside_any = np.zeros(n, dtype=bool)
+    if screen.rows and screen.log_looks_like_radians():
+        evidence = (f"every angle is within +-3.15 (largest {screen.largest_angle_deg:.3g}) while the URDF ranges "
+                    f"span up to {screen.largest_range_deg:.0f} deg: these look like radians; angles are in degrees")
+    far = screen.far_outside()
+    if evidence is None and far is not None:
+        evidence = (f"joint {far.joint} is more than {FAR_OUTSIDE_DEG:g} deg past its URDF limits "
+                    f"({far.lower:.1f}..{far.upper:.1f} deg) on {100 * far.far_share():.0f} % of the samples (median "
+                    f"{np.median(np.rad2deg(np.asarray(q_rad)[:, far.column])):.4g} deg): check the units, the joint "
+                    "order and the model")
     excursions = []
-    # only the joints whose extremes pass a limit need a look at every sample
-    for k in np.flatnonzero((low < lower - margin_deg - 1e-6) | (high > upper + margin_deg + 1e-6)):
-        q_deg = np.rad2deg(q_rad[:, k])
-        excess = np.maximum(lower[k] - q_deg, q_deg - upper[k])  # > 0 outside
-        share = np.count_nonzero(excess > FAR_OUTSIDE_DEG) / n
-        if evidence is None and share > FAR_OUTSIDE_SHARE:
-            evidence = (f"joint {joints[k]} is more than {FAR_OUTSIDE_DEG:g} deg past its URDF limits "
-                        f"({lower[k]:.1f}..{upper[k]:.1f} deg) on {100 * share:.0f} % of the samples (median "
-                        f"{np.median(q_deg):.4g} deg): check the units, the joint order and the model")
-        outside = excess > margin_deg + 1e-6
-        outside_any |= outside
-        reason = f"{joints[k]} past its URDF limits ({lower[k]:.1f}..{upper[k]:.1f} deg)"
-        excursions.append(JointExcursion(joints[k], int(outside.sum()), float(excess[outside].max()),
-                                         float(lower[k]), float(upper[k]), tuple(intervals(outside, time_s, reason))))
-    return evidence, outside_any, excursions
+    for e in screen.excursions:
+        reason = f"{e.joint} past its URDF limits ({e.lower:.1f}..{e.upper:.1f} {e.unit})"
+        excursions.append(JointExcursion(e.joint, e.samples, e.largest_excess, e.lower, e.upper,
+                                         tuple(intervals(e.outside, time_s, reason))))
+    return evidence, screen.outside, excursions
 
 
 # ---------------------------------------------------------------------------------------

@@ -324,13 +324,13 @@ def simulate_joint_sweeps(
     """
     import pandas as pd
 
-    from .dynamics import load_arm
+    from .robot.model import load_robot
 
     truth = DEFAULT_JOINT_TRUTH if truth is None else truth
     rng = np.random.default_rng(seed)
-    nominal = load_arm(model_name, side=side)
+    nominal = load_robot(model_name, side=side)
     payloads = [("elbow", payload[0], payload[1])] if payload else []
-    loaded = load_arm(model_name, side=side, payloads=payloads)
+    loaded = load_robot(model_name, side=side, payloads=payloads)
     joints = nominal.joints
     rows = []
     for k, joint in enumerate(joints[:4]):
@@ -411,7 +411,8 @@ def simulate_insitu_log(
     """
     import pandas as pd
 
-    from .dynamics import ARM_JOINTS, SIDES, load_ft_sensor
+    from .robot.ft_sensor import load_ft_sensor
+    from .robot.icub import ARM_JOINTS, SIDES
     from .firmware import quantize
 
     payloads = INSITU_PAYLOADS if payloads is None else payloads
@@ -541,8 +542,8 @@ def simulate_dumper_log(
     """
     from pathlib import Path
 
-    from .dumper import PortMap
-    from .dynamics import load_ft_sensor
+    from .sources.dumper import PortMap
+    from .robot.ft_sensor import load_ft_sensor
 
     root = Path(root)
     port_map = port_map or PortMap()
@@ -666,12 +667,13 @@ def simulate_arm_static_dumper(
     the arm model. Returns the truth (postures held, gain, offset)."""
     from pathlib import Path
 
-    from .dumper import PortMap
-    from .dynamics import ARM_JOINTS, load_arm
+    from .sources.dumper import PortMap
+    from .robot.icub import ARM_JOINTS
+    from .robot.model import load_robot
 
     root = Path(root)
     rng = np.random.default_rng(seed)
-    arm = load_arm(model_name, side=side)
+    arm = load_robot(model_name, side=side)
     n_arm = len(arm.joints)
     span = arm.upper_rad - arm.lower_rad
     held = arm.lower_rad + (0.15 + 0.7 * rng.uniform(size=(postures, n_arm))) * span

@@ -11,7 +11,7 @@ import pytest
 
 from helpers import PANDA, TALOS, UR5, assert_refused, example_robot
 
-from calib.dynamics import load_arm
+from calib.robot import load_robot
 
 
 def _pinocchio_gravity(urdf, values: dict[str, float]) -> dict[str, float]:
@@ -29,7 +29,7 @@ def _pinocchio_gravity(urdf, values: dict[str, float]) -> dict[str, float]:
 @pytest.mark.parametrize("robot", [UR5, PANDA, TALOS])
 def test_gravity_of_every_actuated_joint_agrees_with_pinocchio_full_model(robot):
     urdf = example_robot(robot)
-    arm = load_arm(urdf=urdf)
+    arm = load_robot(urdf=urdf)
     assert not arm.icub
     rng = np.random.default_rng(3)
     lower = np.where(np.isfinite(arm.lower_rad), arm.lower_rad, -np.pi)
@@ -86,7 +86,7 @@ def test_icub_short_names_and_urdf_names_are_aliases(run_cli):
 
 def _ur5_sweeps(tmp_path, gain=1.0, offset=0.0, noise=0.01, seed=0):
     urdf = example_robot(UR5)
-    arm = load_arm(urdf=urdf)
+    arm = load_robot(urdf=urdf)
     rng = np.random.default_rng(seed)
     rows = []
     for joint in ("shoulder_lift_joint", "elbow_joint", "wrist_1_joint"):
@@ -147,7 +147,7 @@ def test_continuous_and_prismatic_joints_against_a_closed_form(tmp_path):
     tau_turn = -g (m_a x_a(q) + m_b x_b(q)), x in the base frame; f_slide = -m_b g.axis."""
     urdf = tmp_path / "wheel_arm.urdf"
     urdf.write_text(CONTINUOUS_URDF)
-    arm = load_arm(urdf=urdf)
+    arm = load_robot(urdf=urdf)
     assert arm.joints == ("turn", "slide") and arm.unit("slide") == "m" and arm.unit("turn") == "deg"
     g = 9.81
     for angle_deg, slide in ((0.0, 0.0), (30.0, 0.1), (-120.0, -0.05), (200.0, 0.15)):

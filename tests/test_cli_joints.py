@@ -196,9 +196,10 @@ def test_out_of_range_postures_are_refused_unless_allowed(run_cli, sweeps, tmp_p
     allowed = _check(run_cli, tmp_path, frame, "--allow-out-of-range", "--no-report")
     assert allowed.exit_code in (0, 1), allowed.output
     # measured angles may pass a limit by up to MEASURED_LIMIT_MARGIN_DEG (encoder zero, overshoot)
-    from calib.dynamics import MEASURED_LIMIT_MARGIN_DEG, load_arm
+    from calib.robot import load_robot
+    from calib.sources.limits import MEASURED_LIMIT_MARGIN_DEG
 
-    arm = load_arm()
+    arm = load_robot()
     upper_deg = float(np.rad2deg(arm.upper_rad[list(arm.joints).index("elbow")]))
     frame["q_elbow"] = frame["q_elbow"].astype(float)
     frame.loc[0, "q_elbow"] = upper_deg + 0.9 * MEASURED_LIMIT_MARGIN_DEG

@@ -55,7 +55,8 @@ def _idyntree_expected(urdf: str, fixed: str, q_by_name: list[dict[str, float]])
 @pytest.mark.parametrize("robot", ROBOTS)
 @pytest.mark.parametrize("fixed", FIXED_FRAMES)
 def test_every_ft_sensor_agrees_with_idyntree(robot, fixed):
-    from calib.dynamics import ft_sensor_names, load_ft_sensor
+    from calib.robot import load_ft_sensor
+    from calib.robot.urdf import ft_sensor_names
 
     sensors = ft_sensor_names(robot)
     assert set(sensors) == {"l_arm_ft", "r_arm_ft", "l_leg_ft", "r_leg_ft", "l_foot_ft", "r_foot_ft"}
@@ -94,7 +95,7 @@ def _copy_sample(root):
 
 
 def test_the_real_sample_lines_are_read_exactly(tmp_path):
-    from calib.dumper import read_analog, read_state
+    from calib.sources.dumper import read_analog, read_state
 
     root = _copy_sample(tmp_path / "dump")
     ft = read_analog(root / "icub/right_leg/analog:o/data.log")
@@ -163,16 +164,16 @@ def test_a_standing_robot_recovers_the_free_legs_secondary_matrix(run_cli, stand
 
 def test_the_xml_offset_has_the_sign_wholebodydynamics_applies(run_cli, standing, tmp_path):
     """f = C2 f_board - o on the log's own samples gives the model's wrench."""
-    from calib.dumper import PortMap, read_dumper
-    from calib.dynamics import load_ft_sensor
+    from calib.sources.dumper import PortMap, read_dumper_log
+    from calib.robot import load_ft_sensor
     from calib.wbd import read_secondary
 
     root, truth = standing
     out = tmp_path / "out"
     assert _fit(run_cli, root, out, "--folds", "0").exit_code == 0
     model = load_ft_sensor("iCubGenova04", sensor="r_leg_ft", fixed_frame="l_sole")
-    aligned = read_dumper(root, "r_leg_ft", model.joints, PortMap())
-    expected = model.expected_wrench(np.deg2rad(aligned.q_deg))
+    aligned = read_dumper_log(root, model.joints, model.revolute, PortMap(), "r_leg_ft")
+    expected = model.expected_wrench(aligned.position)
     applied = read_secondary(out / "wholebodydynamics_r_leg_ft.xml", "r_leg_ft").apply(aligned.readings)
     rms = np.sqrt(np.mean((applied - expected) ** 2, axis=0))
     document = json.loads((out / "result.json").read_text())
@@ -273,13 +274,13 @@ def test_a_port_map_covers_another_layout(run_cli, standing, tmp_path):
 
 
 def test_csv_wrench_input_fits_the_secondary_matrix(run_cli, standing, tmp_path):
-    from calib.dumper import PortMap, read_dumper
-    from calib.dynamics import load_ft_sensor
+    from calib.sources.dumper import PortMap, read_dumper_log
+    from calib.robot import load_ft_sensor
 
     root, truth = standing
     model = load_ft_sensor("iCubGenova04", sensor="r_leg_ft", fixed_frame="l_sole")
-    aligned = read_dumper(root, "r_leg_ft", model.joints, PortMap())
-    frame = pd.DataFrame(aligned.q_deg, columns=[f"q_{j}" for j in model.joints])
+    aligned = read_dumper_log(root, model.joints, model.revolute, PortMap(), "r_leg_ft")
+    frame = pd.DataFrame(model.from_si(aligned.position), columns=[f"q_{j}" for j in model.joints])
     for k, axis in enumerate(("fx", "fy", "fz", "tx", "ty", "tz")):
         frame[axis] = aligned.readings[:, k]
     frame["time_s"] = aligned.time_s
@@ -355,7 +356,7 @@ def test_a_real_style_wholebodydynamics_configuration_is_read(tmp_path):
 
 def test_an_extra_reading_is_not_taken_for_a_sender_time(tmp_path):
     """Seven readings per line (a port that adds one) must not be read as --txTime lines."""
-    from calib.dumper import read_analog
+    from calib.sources.dumper import read_analog
     from calib.errors import InputFileError
 
     path = tmp_path / "data.log"

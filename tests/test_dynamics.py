@@ -7,13 +7,14 @@ import functools
 import numpy as np
 import pytest
 
-from calib.coupling import PULLEY_RATIO, shoulder_coupling
-from calib.dynamics import ARM_JOINTS, load_arm, model_path
+from calib.robot.icub import PULLEY_RATIO, shoulder_coupling
+from calib.robot import load_robot
+from calib.robot.icub import ARM_JOINTS, model_path
 
 
 @pytest.fixture(scope="module")
 def arm():
-    return load_arm("iCubGenova04", side="right")
+    return load_robot("iCubGenova04", side="right")
 
 
 @functools.lru_cache(maxsize=None)
@@ -45,7 +46,7 @@ def _idyntree_gravity(urdf: str, joint_values: dict[str, float]) -> dict[str, fl
 
 @pytest.mark.parametrize("side", ["right", "left"])
 def test_gravity_agrees_with_idyntree_at_100_random_postures(side):
-    arm = load_arm("iCubGenova04", side=side)
+    arm = load_robot("iCubGenova04", side=side)
     rng = np.random.default_rng(42)
     q = rng.uniform(arm.lower_rad, arm.upper_rad, size=(100, len(arm.joints)))
     torque = arm.gravity_torques(q)
@@ -85,7 +86,7 @@ def test_two_link_arm_matches_the_closed_form(tmp_path):
     m1, c1, m2, c2, l1, g = 1.15, 0.075, 1.25, 0.065, 0.15, 9.81
     path = tmp_path / "two_link.urdf"
     path.write_text(TWO_LINK_URDF.format(m1=m1, c1=c1, m2=m2, c2=c2, l1=l1))
-    arm = load_arm(urdf=path)
+    arm = load_robot(urdf=path)
     assert arm.joints == ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow")
     rng = np.random.default_rng(1)
     q1, q2 = rng.uniform(-3, 3, 50), rng.uniform(-3, 3, 50)
@@ -96,7 +97,7 @@ def test_two_link_arm_matches_the_closed_form(tmp_path):
     np.testing.assert_allclose(torque[:, 0], g1, atol=1e-12)
     np.testing.assert_allclose(torque[:, 3], g2, atol=1e-12)
     # Gravity along x instead: the same arm, rotated; here z is horizontal so roll sees nothing.
-    sideways = load_arm(urdf=path, gravity=(0.0, 0.0, 0.0))
+    sideways = load_robot(urdf=path, gravity=(0.0, 0.0, 0.0))
     np.testing.assert_allclose(sideways.gravity_torques(q), 0.0, atol=1e-15)
 
 
@@ -104,8 +105,8 @@ def test_payload_adds_its_weight_torque(tmp_path):
     m1, c1, m2, c2, l1 = 1.0, 0.1, 1.0, 0.1, 0.2
     path = tmp_path / "two_link.urdf"
     path.write_text(TWO_LINK_URDF.format(m1=m1, c1=c1, m2=m2, c2=c2, l1=l1))
-    bare = load_arm(urdf=path)
-    loaded = load_arm(urdf=path, payloads=[("elbow", 0.5, (0.3, 0.0, 0.0))])
+    bare = load_robot(urdf=path)
+    loaded = load_robot(urdf=path, payloads=[("elbow", 0.5, (0.3, 0.0, 0.0))])
     q = np.array([[0.0, 0.0, 0.0, 0.0]])  # horizontal arm
     extra = loaded.gravity_torques(q) - bare.gravity_torques(q)
     np.testing.assert_allclose(extra[0, [0, 3]], [-9.81 * 0.5 * (0.2 + 0.3), -9.81 * 0.5 * 0.3], atol=1e-12)

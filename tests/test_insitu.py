@@ -10,13 +10,14 @@ import pytest
 
 from helpers import assert_refused, write_csv
 from calib import insitu
-from calib.dynamics import batch_joint_placements, load_arm, load_ft_sensor
+from calib.robot import load_ft_sensor, load_robot
+from calib.robot.kinematics import batch_joint_placements
 from calib.firmware import format_matrix_txt
 
 
 @pytest.fixture(scope="module")
 def arm():
-    return load_arm()
+    return load_robot()
 
 
 @pytest.fixture(scope="module")
@@ -312,7 +313,7 @@ def test_samples_past_the_joint_limits_are_left_out_and_reported(run_cli, sim, t
     """Measured angles may pass a URDF limit by up to MEASURED_LIMIT_MARGIN_DEG (encoder
     zeros, overshoot); beyond it the sample is outside the model: left out of the fit
     and reported per joint (count, largest excess, intervals), unless --allow-out-of-range."""
-    from calib.dynamics import MEASURED_LIMIT_MARGIN_DEG
+    from calib.sources.limits import MEASURED_LIMIT_MARGIN_DEG
     from calib.screening import GUARD_S
 
     k = list(load.joints).index("r_shoulder_pitch")

@@ -96,7 +96,7 @@ def test_plan_beats_random_choices_and_predicts_the_spread():
 
 
 def _simulate(robot: str, frame: str, seed: int = 0, **kwargs):
-    from calib.dynamics import load_ft_sensor
+    from calib.robot import load_ft_sensor
     from calib.synth import simulate_payload_log
 
     urdf = example_robot(robot)
@@ -155,7 +155,7 @@ def test_panda_log_subtracts_the_hand_beyond_the_sensor(run_cli, tmp_path):
 @pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
 @pytest.mark.parametrize("robot, frame", [(UR5, "tool0"), (PANDA, "panda_link8")])
 def test_bags_in_both_storages(run_cli, tmp_path, storage, robot, frame):
-    from calib.rosbag import write_bag
+    from calib.sources.bag import write_bag
 
     urdf, sensor, log = _simulate(robot, frame, seed=2, hold_s=2.0, move_s=1.0)
     origin = 1_750_000_000_000_000_000
@@ -311,7 +311,7 @@ def test_the_readme_flow_simulate_then_identify(run_cli, tmp_path, storage):
 def test_icub_dumper_log_the_forearm_subtracted(run_cli, tmp_path):
     """An iCub arm sensor's far side (forearm, hand) is in the URDF; a 0.5 kg load is not:
     payload finds the load and the board's offset from a yarpdatadumper log."""
-    from calib.dynamics import load_ft_sensor
+    from calib.robot import load_ft_sensor
     from calib.synth import simulate_dumper_log
 
     model = load_ft_sensor(sensor="r_arm_ft", fixed_frame="root_link")
@@ -357,7 +357,7 @@ def test_gravity_option_sets_another_gravity(run_cli, tmp_path):
 
 
 def test_joint_stream_gap_ends_a_stretch_and_stale_wrench_samples_are_dropped(run_cli, tmp_path):
-    from calib.rosbag import write_bag
+    from calib.sources.bag import write_bag
 
     urdf, sensor, log = _simulate(UR5, "tool0", seed=13, hold_s=4.0, move_s=1.0, n_poses=8)
     origin = 1_750_000_000_000_000_000

@@ -94,7 +94,7 @@ def test_truss_reader_refuses_or_reads_any_yaml(tmp_path_factory, document):
     st.just("29013 x (0.1 0.2 0.3 0.4 0.5 0.6) [ok]"), st.just("garbage"), st.just(""), st.just("1 2 (nan 1 1 1 1 1) [ok]"),
     st.text(max_size=30)), min_size=1, max_size=12))
 def test_state_reader_refuses_or_reads(tmp_path_factory, lines):
-    from calib.dumper import read_state
+    from calib.sources.dumper import read_state
 
     path = _write(tmp_path_factory, "data.log", "\n".join(lines).encode("utf-8", "surrogatepass"))
     try:
@@ -342,7 +342,7 @@ def test_insitu_options_accept_only_meaningful_values(folds, lam, tol, t0, gap):
 @given(text=st.one_of(st.text(max_size=40), st.lists(any_float, min_size=0, max_size=4).map(
     lambda v: ",".join(repr(x) for x in v))))
 def test_gravity_option_is_three_bounded_numbers_or_refused(text):
-    from calib.dynamics import parse_gravity
+    from calib.procedures.robot_options import parse_gravity
 
     try:
         gravity = parse_gravity(text)

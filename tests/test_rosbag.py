@@ -10,7 +10,7 @@ import pytest
 from helpers import assert_refused
 
 from calib.errors import DataError, OptionError
-from calib.rosbag import JOINT_STATE, WRENCH, read_bag, write_bag
+from calib.sources.bag import JOINT_STATE, WRENCH, read_bag, write_bag
 
 ORIGIN = 1_760_000_000_123_456_789
 
@@ -114,10 +114,10 @@ def test_check_joints_from_a_ur5_bag_effort_as_the_measured_torque(run_cli, tmp_
 
     from helpers import UR5, example_robot
 
-    from calib.dynamics import load_arm
+    from calib.robot import load_robot
 
     urdf = example_robot(UR5)
-    arm = load_arm(urdf=urdf)
+    arm = load_robot(urdf=urdf)
     rng = np.random.default_rng(8)
     postures = rng.uniform(-2.5, 2.5, size=(15, 6))
     rate, hold, move = 100, 2.0, 1.0
@@ -148,7 +148,7 @@ def test_ft_insitu_reads_a_bag_aligning_the_streams_by_stamp(run_cli, tmp_path):
 
     from helpers import UR5, example_robot
 
-    from calib.dynamics import load_ft_sensor
+    from calib.robot import load_ft_sensor
 
     urdf = example_robot(UR5)
     sensor = load_ft_sensor(urdf=urdf, sensor=None, fixed_frame=None, sensor_frame="wrist_2_link")

@@ -289,7 +289,8 @@ def weakly_excited(tmp_path_factory):
     """Wrench readings (fx..tz) of the arm with the elbow and wrist fixed and no payload:
     the distal centre of mass never moves in the sensor frame, so three wrench
     directions are barely excited; the true secondary matrix is the identity."""
-    from calib.dynamics import ARM_JOINTS, load_ft_sensor
+    from calib.robot import load_ft_sensor
+    from calib.robot.icub import ARM_JOINTS
     from calib.synth import simulate_insitu_log
 
     log, _, _, _ = simulate_insitu_log(seed=2, rows=4000, payloads={})

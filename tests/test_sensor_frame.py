@@ -8,7 +8,7 @@ import pytest
 
 from helpers import TALOS, UR5, example_robot
 
-from calib.dynamics import load_ft_sensor, require_carried_load
+from calib.robot import load_ft_sensor, require_carried_load
 from calib.errors import DataError, OptionError
 
 

@@ -4,14 +4,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Callable
 
 import numpy as np
 
-from .. import __version__
+from .. import __version__, progress
 from ..checks import Check, exit_code, verdict_line
-from ..dynamics import (MAIN_JOINTS, MEASURED_LIMIT_MARGIN_DEG, ArmModel, arm_postures_rad, check_postures,
-                        load_arm_from_options, parse_joint_list, posture_column)
+from ..robot.icub import MAIN_JOINTS
+from ..robot.model import RobotModel
+from ..sources.limits import MEASURED_LIMIT_MARGIN_DEG, screen_limits
+from ..sources.log import RobotLog
+from ..sources.static import StaticOptions, find_static, joint_motion, segment_means
+from ..sources.sweeps import read_sweeps
+from ..sources.table import joint_column, postures as table_postures
 from ..errors import DataError, InputFileError, OptionError
 from ..io import (
     shown,
@@ -30,13 +35,12 @@ from ..io import (
 )
 from ..joints import JointCheck, check_joint
 from . import Outcome, command_line, writes_output_folder
+from .robot_options import load_robot_from_options, parse_joint_list
 
 SCHEMA = "calib.check-joints/1"
-REQUIRED = ["joint", *[f"q_{j}" for j in MAIN_JOINTS], "tau_measured_nm"]
-MAX_JOINT_TORQUE_NM = 1e5  # far above any robot joint; beyond it the column is not in N m
 
 
-def parse_posture(text: str, arm: ArmModel) -> dict[str, float]:
+def parse_posture(text: str, arm: RobotModel) -> dict[str, float]:
     """'shoulder_pitch=-30,elbow=45' -> {joint name: degrees (metres for a prismatic joint)};
     names are the model's (an iCub's short names or URDF names, any URDF's joint names)."""
     posture: dict[str, float] = {}
@@ -58,6 +62,43 @@ def parse_posture(text: str, arm: ArmModel) -> dict[str, float]:
     return posture
 
 
+def check_postures(arm: RobotModel, q_si: np.ndarray, where: str, row_name=lambda row: f"row {row + 1}",
+                   allow_out_of_range: bool = False, margin_deg: float = 0.0, columns=None) -> list[str]:
+    """Refuse postures (of the joints `columns`, default all; rad, m) outside the URDF
+    limits widened by `margin_deg` (none for a prismatic joint), unless
+    `allow_out_of_range`; returns a note when every angle is small enough to be radians.
+
+    `where` names the input ("sweeps file X", "--q"); `row_name(row)` labels a row. Typed
+    postures use margin 0; measured ones MEASURED_LIMIT_MARGIN_DEG."""
+    columns = list(range(len(arm.joints))) if columns is None else list(columns)
+    q_si = np.atleast_2d(np.asarray(q_si, dtype=float))
+    screen = screen_limits([arm.joints[k] for k in columns], arm.lower_rad[columns], arm.upper_rad[columns], q_si,
+                           arm.revolute[columns], margin_deg)
+    notes = []
+    if screen.angles_look_like_radians():
+        notes.append(f"{where}: every angle is within +-3.15, so these look like radians; angles are in degrees")
+    if allow_out_of_range:
+        return notes
+    angles = [e for e in screen.excursions if e.unit == "deg"]
+    if angles:
+        rows, which = np.nonzero(np.column_stack([e.outside for e in angles]))
+        listed = ", ".join(f"{row_name(int(r))} {angles[c].joint} = {np.rad2deg(q_si[r, angles[c].column]):.6g} deg"
+                           for r, c in zip(rows[:4], which[:4]))
+        more = f" and {len(rows) - 4} more" if len(rows) > 4 else ""
+        limits = "; ".join(f"{e.joint} {e.lower:.6g}..{e.upper:.6g}" for e in angles)
+        hint = " (they look like radians: angles are in degrees)" if notes else ""
+        beyond = f" by more than {margin_deg:g} deg" if margin_deg else ""
+        raise DataError(f"{where}: posture(s) outside the URDF joint limits{beyond}: {listed}{more} (limits in deg: "
+                        f"{limits}){hint}; check the units and the joint order, or pass --allow-out-of-range to "
+                        "use them")
+    for e in screen.excursions:  # prismatic joints, metres
+        row = int(np.flatnonzero(e.outside)[0])
+        raise DataError(f"{where}: {row_name(row)} {e.joint} = {q_si[row, e.column]:.4g} m is outside the URDF "
+                        f"limits {e.lower:.4g}..{e.upper:.4g} m (a prismatic joint's position is in metres); pass "
+                        "--allow-out-of-range to use it")
+    return notes
+
+
 def run_gravity(
     *, q: str | None = None, postures: Path | None = None, out: Path | None = None, model: str | None = None,
     urdf: Path | None = None, side: str = "right", gravity: str | None = None, as_json: bool = False,
@@ -69,7 +110,7 @@ def run_gravity(
         raise OptionError("give either --q NAME=DEG,... or --postures FILE")
     if postures is not None and out is None:
         raise OptionError("--postures needs --out FILE for the torques")
-    arm = load_arm_from_options(model, urdf, side, gravity)
+    arm = load_robot_from_options(model, urdf, side, gravity)
     if q is not None:
         posture = parse_posture(q, arm)
         degrees = np.array([[posture.get(j, 0.0) for j in arm.joints]])
@@ -99,7 +140,7 @@ def run_gravity(
     if unknown:
         raise InputFileError(f"postures file {postures}: column {unknown[0]} names no joint of {arm.title}; "
                              f"use q_ followed by one of {', '.join(arm.joints)}")
-    if not any(posture_column(frame.columns, arm, j) for j in arm.joints):
+    if not any(joint_column(frame.columns, j, arm.aliases) for j in arm.joints):
         raise InputFileError(f"postures file {postures}: no q_<joint> column; expected some of "
                              + ", ".join(f"q_{j}" for j in arm.joints))
     numeric_columns(frame, postures, "postures", [c for c in frame.columns if c.startswith("q_")])  # refuse bad values
@@ -108,8 +149,8 @@ def run_gravity(
         # Chunked so that memory holds the input table plus one chunk of work, not a copy of it all.
         for start in range(0, len(frame), CSV_CHUNK_ROWS):
             chunk = frame.iloc[start : start + CSV_CHUNK_ROWS]
-            _, q_rad = arm_postures_rad(chunk, postures, "postures", arm)
-            present = [k for k, j in enumerate(arm.joints) if posture_column(chunk.columns, arm, j)]
+            _, q_rad = table_postures(chunk, postures, "postures", arm, arm.aliases)
+            present = [k for k, j in enumerate(arm.joints) if joint_column(chunk.columns, j, arm.aliases)]
             check_postures(arm, q_rad[:, present], f"postures file {postures}",
                            lambda row: row_label(postures, start + row), allow_out_of_range, columns=present)
             torque = arm.gravity_torques(q_rad)
@@ -119,99 +160,54 @@ def run_gravity(
     return Outcome(exit_code=0, lines=(f"wrote {out} ({len(frame)} postures, {arm.title})",))
 
 
-def read_sweeps(path: Path, arm: ArmModel):
-    """(frame, joint names, postures deg, postures rad, measured N m, direction or None).
-
-    An iCub's sweeps need the main arm joints' columns; any other robot's name its joints
-    by their URDF names (q_<joint>, degrees; metres for a prismatic joint), absent ones 0."""
-    required = REQUIRED if arm.icub else ["joint", "tau_measured_nm"]
-    frame = read_table(path, "sweeps", required, text_columns=["joint"])
-    if not any(posture_column(frame.columns, arm, j) for j in arm.joints):
-        raise InputFileError(f"sweeps file {path}: no q_<joint> column of {arm.title}; expected some of "
-                             + ", ".join(f"q_{j}" for j in arm.joints))
-    names = frame["joint"].astype(str).to_numpy()
-    resolved = np.array([arm.resolve(name) or "" for name in names], dtype=object)
-    bad = np.flatnonzero(resolved == "")
-    if bad.size:
-        row = int(bad[0])
-        raise InputFileError(f"sweeps file {path}, {row_label(path, row)}, column joint: unknown joint "
-                             f"'{shown(names[row])}'; use one of {', '.join(arm.joints)}")
-    names = resolved
-    degrees, q_rad = arm_postures_rad(frame, path, "sweeps", arm)
-    measured = numeric_columns(frame, path, "sweeps", ["tau_measured_nm"])[:, 0]
-    huge = np.flatnonzero(np.abs(measured) > MAX_JOINT_TORQUE_NM)
-    if huge.size:
-        row = int(huge[0])
-        raise InputFileError(f"sweeps file {path}, {row_label(path, row)}, column tau_measured_nm: {measured[row]:.6g} "
-                             f"N m is not a torque a joint sensor reads (|value| above {MAX_JOINT_TORQUE_NM:g} N m); "
-                             "check the column's unit")
-    direction = None
-    if "direction" in frame.columns:
-        direction = numeric_columns(frame, path, "sweeps", ["direction"])[:, 0]
-        bad = np.flatnonzero(~np.isin(direction, [1.0, -1.0]))
-        if bad.size:
-            row = int(bad[0])
-            raise InputFileError(f"sweeps file {path}, {row_label(path, row)}, column direction: "
-                                 f"{direction[row]:g}; use +1 or -1 (the way the joint moved to reach the posture)")
-    return frame, names, degrees, q_rad, measured, direction
-
-
-def read_dumper_sweeps(root: Path, arm: ArmModel, ports_path: Path | None, speed_threshold_deg_s: float,
-                       min_duration_s: float):
-    """Static postures of the arm from a dumper log, as sweeps: one row per posture and
-    main joint, the torque group as the measured torque."""
-    from ..dumper import read_arm_state, read_port_map
-
-    port_map = read_port_map(ports_path)
-    part = port_map.parts.get(f"{arm.side}_arm", ())
-    columns = []
-    for joint in arm.joints:
-        full = arm.full_name(joint)
-        if full not in part:
-            raise DataError(f"joint {full} is in no port of the port map (part {arm.side}_arm)")
-        columns.append(part.index(full))
-    stream = read_arm_state(root, arm.side, port_map, max(columns) + 1)
-    return _static_sweeps(arm, stream, columns, speed_threshold_deg_s, min_duration_s)
-
-
-def read_bag_sweeps(bag: Path, arm: ArmModel, joint_topic: str | None, speed_threshold_deg_s: float,
-                    min_duration_s: float):
-    """Static postures from a ROS 2 bag's JointState (joints by their URDF names), its
-    effort as the measured torque: the same sweeps as from a dumper log."""
-    from ..rosbag import joint_state_stream
-
-    stream = joint_state_stream(Path(bag), [arm.full_name(j) for j in arm.joints], joint_topic, arm.revolute)
-    return _static_sweeps(arm, stream, list(range(len(arm.joints))), speed_threshold_deg_s, min_duration_s)
-
-
-def _static_sweeps(arm: ArmModel, stream, columns: list[int], speed_threshold_deg_s: float, min_duration_s: float):
-    """One sweeps row per static posture and checked joint (an iCub's main joints, any
-    other robot's every joint)."""
-    from ..dumper import static_postures
-
-    static = static_postures(stream, speed_threshold_deg_s, min_duration_s)
-    degrees_all = static.q_deg[:, columns]
-    torque_all = static.torque_nm[:, columns]
+def _static_samples(log: RobotLog, arm: RobotModel, static: StaticOptions) -> _Samples:
+    """One sweeps row per static posture of a joint-state log and checked joint (an
+    iCub's main joints, any other robot's every joint), the effort as the measured torque."""
+    if log.effort is None or np.isnan(log.effort).any():
+        column = 0 if log.effort is None else int(np.flatnonzero(np.isnan(log.effort).any(axis=0))[0])
+        raise DataError(f"{log.where}: joint {log.joints[column]} has no effort in some samples; check-joints "
+                        "compares the effort (the measured torque) with the model")
+    with progress.step("Finding the static postures"):
+        stretches = find_static(log.time_s, joint_motion(log.position, arm.revolute), static)
+    if not len(stretches.start):
+        raise DataError(f"{log.where}: no static segment (every joint slower than {static.speed_deg_s:g} deg/s for "
+                        f"at least {static.min_s:g} s after {static.settle_s:g} s of settling); lower --static-min-s "
+                        "or raise --static-speed-deg-s")
+    q_si = segment_means(log.position, stretches.start, stretches.end)
+    torque = segment_means(log.effort, stretches.start, stretches.end)
     main = [k for k, j in enumerate(arm.joints) if j in MAIN_JOINTS or not arm.icub]
-    names = np.repeat(np.array([arm.joints[k] for k in main], dtype=object)[None, :], len(degrees_all), 0).T.ravel()
-    degrees = np.tile(degrees_all, (len(main), 1))
-    measured = np.concatenate([torque_all[:, k] for k in main])
-    return stream.path, static, names, degrees, arm.to_si(degrees), measured, None
+    names = np.repeat(np.array([arm.joints[k] for k in main], dtype=object)[None, :], len(q_si), 0).T.ravel()
+    q_si = np.tile(q_si, (len(main), 1))
+    measured = np.concatenate([torque[:, k] for k in main])
+    postures = len(stretches.start)
+    return _Samples(log.where, log, names, arm.from_si(q_si), q_si, measured, None, len(names), postures,
+                    lambda row: f"static posture {row % postures + 1}")
 
 
 @dataclass(frozen=True)
 class _Samples:
-    """The samples to judge, one row each: the swept joint's name, every joint's angle
-    (deg and rad), the measured torque (N m), the direction of motion (+1/-1, or None)."""
+    """The samples to judge, one row each: the swept joint's name, every joint's position
+    as files show it (`q_shown`: deg; m for a prismatic joint) and in SI (rad, m), the
+    measured torque (N m), the direction of motion (+1/-1, or None); for a log, the
+    number of static postures it held."""
 
-    path: Path
-    static: Any  # the dumper's static segments, or None for a sweeps file
+    where: str
+    log: RobotLog | None  # the joint-state log the static postures come from; None for a sweeps file
     names: np.ndarray
-    degrees: np.ndarray
-    q_rad: np.ndarray
+    q_shown: np.ndarray
+    q_si: np.ndarray
     measured: np.ndarray
     direction: np.ndarray | None
     n_samples: int
+    postures: int | None = None
+    row_name: Callable[[int], str] = lambda row: f"row {row + 1}"
+
+
+def _check_static_options(static: StaticOptions) -> None:
+    if not (np.isfinite(static.speed_deg_s) and static.speed_deg_s > 0):
+        raise OptionError("--static-speed-deg-s must be a positive number")
+    if not (np.isfinite(static.min_s) and static.min_s > 0):
+        raise OptionError("--static-min-s must be a positive number of seconds")
 
 
 @writes_output_folder
@@ -244,28 +240,30 @@ def run_check_joints(
         raise OptionError("--tolerance-nm must be a positive number")
     if not (np.isfinite(max_gain_error_pct) and 0 < max_gain_error_pct <= 100):
         raise OptionError("--max-gain-error must be a percentage in (0, 100]")
+    static = StaticOptions(speed_deg_s=static_speed_deg_s, min_s=static_min_s)
+    _check_static_options(static)
     given = [Path(p) for p in (sweeps_path, ports_path) if p]
     prepare_output_dir(out_dir, given, ("result.json", "report.html"))
-    arm = load_arm_from_options(model, urdf, side, gravity)
+    arm = load_robot_from_options(model, urdf, side, gravity)
     chosen = _chosen_joints(arm, joints)
-    samples = _read_samples(sweeps_path, dumper, ports_path, arm, static_speed_deg_s, static_min_s, bag, joint_topic)
-    angle_notes = check_postures(arm, samples.q_rad, f"sweeps file {samples.path}",
-                                 lambda row: row_label(samples.path, row), allow_out_of_range,
+    samples = _read_samples(sweeps_path, dumper, ports_path, arm, static, bag, joint_topic)
+    angle_notes = check_postures(arm, samples.q_si, samples.where, samples.row_name, allow_out_of_range,
                                  margin_deg=MEASURED_LIMIT_MARGIN_DEG)
     results = _check_every_joint(arm, samples, tolerance_nm, max_gain_error_pct, chosen)
     checks = _checks(results, tolerance_nm, max_gain_error_pct)
     code = exit_code(checks)
-    inputs = [describe_input(p) for p in dict.fromkeys([samples.path, *given])]
-    source = "bag static segments" if bag is not None else "dumper static segments"
+    inputs = (samples.log.inputs() if samples.log is not None else [describe_input(Path(sweeps_path))])
+    inputs += [describe_input(p) for p in given if p != Path(sweeps_path or "")]
     parameters = {"model": arm.label, "side": side if arm.icub else None,
                   "gravity_m_per_s2": [float(g) for g in arm.gravity_m_per_s2],
                   "tolerance_nm": tolerance_nm, "max_gain_error_pct": max_gain_error_pct,
                   "allow_out_of_range": allow_out_of_range,
                   "other_joints": "held at 0 unless given in the file (an iCub's wrist joints)",
-                  "input": source if samples.static is not None else "sweeps file"}
-    if samples.static is not None:
+                  "input": "sweeps file" if samples.log is None else
+                           ("bag static segments" if bag is not None else "dumper static segments")}
+    if samples.postures is not None:
         parameters.update({"static_speed_deg_s": static_speed_deg_s, "static_min_s": static_min_s,
-                           "static_postures": int(len(samples.static.q_deg))})
+                           "static_postures": samples.postures})
     document = {"schema": SCHEMA, "version": __version__, "command_line": command_line(),
                 "inputs": [i.summary() for i in inputs], "parameters": parameters, "pass": code == 0,
                 "joints": [r.summary() for r in results], "checks": [c.summary() for c in checks]}
@@ -285,7 +283,7 @@ def run_check_joints(
                            + (f"failed: {', '.join(failing)}" if failing else "all within tolerance"))
 
 
-def _chosen_joints(arm: ArmModel, joints: str | None) -> set[str] | None:
+def _chosen_joints(arm: RobotModel, joints: str | None) -> set[str] | None:
     """The joints of --joints, by the model's names (None: every joint in the sweeps)."""
     chosen = parse_joint_list(joints)
     if chosen is None:
@@ -296,38 +294,44 @@ def _chosen_joints(arm: ArmModel, joints: str | None) -> set[str] | None:
     return {arm.resolve(name) for name in chosen}
 
 
-def _read_samples(sweeps_path: Path | None, dumper: Path | None, ports_path: Path | None, arm: ArmModel,
-                  static_speed_deg_s: float, static_min_s: float, bag: Path | None = None,
-                  joint_topic: str | None = None) -> _Samples:
+def _read_samples(sweeps_path: Path | None, dumper: Path | None, ports_path: Path | None, arm: RobotModel,
+                  static: StaticOptions, bag: Path | None = None, joint_topic: str | None = None) -> _Samples:
     """The samples of a sweeps file, or of the static postures of a dumper log or a bag."""
-    if dumper is not None or bag is not None:
-        source, static, names, degrees, q_rad, measured, direction = (
-            read_dumper_sweeps(Path(dumper), arm, ports_path, static_speed_deg_s, static_min_s) if dumper is not None
-            else read_bag_sweeps(Path(bag), arm, joint_topic, static_speed_deg_s, static_min_s))
-        return _Samples(source, static, names, degrees, q_rad, measured, direction, len(names))
-    sweeps_path = Path(sweeps_path)
-    frame, names, degrees, q_rad, measured, direction = read_sweeps(sweeps_path, arm)
-    return _Samples(sweeps_path, None, names, degrees, q_rad, measured, direction, len(frame))
+    from ..sources.bag import BagRequest, read_bag_log
+    from ..sources.dumper import read_dumper_states, read_port_map
+
+    urdf_names = [arm.full_name(j) for j in arm.joints]
+    if dumper is not None:
+        log = read_dumper_states(Path(dumper), urdf_names, arm.revolute, read_port_map(ports_path))
+    elif bag is not None:
+        log = read_bag_log(Path(bag), urdf_names, BagRequest(joint_topic=joint_topic, wrench=False,
+                                                             fields=("position", "velocity", "effort")))
+    else:
+        sweeps_path = Path(sweeps_path)
+        sweeps = read_sweeps(sweeps_path, arm)
+        return _Samples(f"sweeps file {sweeps_path}", None, sweeps.names, sweeps.q_shown, sweeps.q_si, sweeps.measured,
+                        sweeps.direction, len(sweeps.names), row_name=lambda row: row_label(sweeps_path, row))
+    return _static_samples(log, arm, static)
 
 
-def _check_every_joint(arm: ArmModel, samples: _Samples, tolerance_nm: float, max_gain_error_pct: float,
+def _check_every_joint(arm: RobotModel, samples: _Samples, tolerance_nm: float, max_gain_error_pct: float,
                        chosen: set[str] | None = None) -> list[JointCheck]:
     """Each swept joint's sensor (of `chosen` only, when given) against the model's
     gravity torque at its samples."""
-    expected_all = arm.gravity_torques(samples.q_rad)
+    expected_all = arm.gravity_torques(samples.q_si)
     results: list[JointCheck] = []
     for k, joint in enumerate(arm.joints):
         rows = samples.names == joint
         if not rows.any() or (chosen is not None and joint not in chosen):
             continue
         results.append(check_joint(
-            joint, samples.degrees[rows, k], samples.measured[rows], expected_all[rows, k],
-            postures_deg=samples.degrees[rows],
+            joint, samples.q_shown[rows, k], samples.measured[rows], expected_all[rows, k],
+            postures_deg=samples.q_shown[rows],
             direction=None if samples.direction is None else samples.direction[rows], tolerance_nm=tolerance_nm,
             max_gain_error_pct=max_gain_error_pct,
         ))
     if not results:
-        raise DataError(f"sweeps file {samples.path}: no row of the joint(s) {', '.join(sorted(chosen or ()))} "
+        raise DataError(f"{samples.where}: no row of the joint(s) {', '.join(sorted(chosen or ()))} "
                         "given by --joints")
     return results
 
@@ -348,7 +352,7 @@ def _held_postures(results: list[JointCheck], samples: _Samples, joints) -> dict
     held = {}
     for r in results:
         rows = samples.names == r.name
-        held[r.name] = {other: (float(samples.degrees[rows, k].min()), float(samples.degrees[rows, k].max()))
+        held[r.name] = {other: (float(samples.q_shown[rows, k].min()), float(samples.q_shown[rows, k].max()))
                         for k, other in enumerate(joints)}
     return held
 
@@ -357,7 +361,7 @@ def _summary_lines(results: list[JointCheck], checks: list[Check], title: str, s
                    tolerance_nm: float) -> list[str]:
     width = max([15, *(len(r.name) for r in results)])  # URDF joint names are longer than the iCub's
     lines = [f"{title}, {samples.n_samples} samples"
-             + (f" from {len(samples.static.q_deg)} static postures" if samples.static is not None else "")
+             + (f" from {samples.postures} static postures" if samples.postures is not None else "")
              + f"; tolerance {tolerance_nm:g} N m RMS",
              f"{'joint':<{width}} {'n':>4} {'RMS err':>8} {'max err':>8} {'R2':>7} {'gain':>14} {'offset N m':>16} "
              f"{'RMS corr.':>9} {'hyst.':>7}  result"]
@@ -372,7 +376,7 @@ def _summary_lines(results: list[JointCheck], checks: list[Check], title: str, s
 
 
 def run_shoulder_coupling(r: float | None = None, as_json: bool = False) -> Outcome:
-    from ..coupling import PULLEY_RATIO, shoulder_coupling
+    from ..robot.icub import PULLEY_RATIO, shoulder_coupling
 
     coupling = shoulder_coupling(PULLEY_RATIO if r is None else r)
     if as_json:

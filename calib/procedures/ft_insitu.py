@@ -10,7 +10,11 @@ import numpy as np
 from .. import AXES, AXIS_UNITS, CHANNELS, __version__, progress
 from ..checks import Check, exit_code, verdict_line
 from ..errors import DataError, InputFileError, OptionError
-from ..dynamics import ARM_JOINTS, MEASURED_LIMIT_MARGIN_DEG, SIDES
+from ..robot.icub import SIDES, arm_short_names
+from ..sources.align import AlignOptions
+from ..sources.limits import MEASURED_LIMIT_MARGIN_DEG
+from ..sources.log import RobotLog, one_payload
+from ..sources.table import TableRequest, read_table_log
 from ..firmware import (
     board_source,
     check_serial,
@@ -21,15 +25,11 @@ from ..firmware import (
     read_firmware_file,
 )
 from ..insitu import MODEL_TITLES
-from ..ft import ADC_MAX, ADC_MIN
 from ..io import (
     csv_text,
     prepare_output_dir,
     describe_input,
-    numeric_columns,
-    read_table,
     read_yaml,
-    row_label,
     shown,
     write_json_atomic,
     write_text_atomic,
@@ -122,7 +122,8 @@ def read_payloads(path: Path | None, load) -> dict[str, list]:
 
 @dataclass
 class InsituLog:
-    """Aligned rows of one log: postures (rad, the sensor model's joints), six readings
+    """ft-insitu's view of a :class:`calib.sources.log.RobotLog`: aligned rows of postures
+    (`q_rad`: rad, m for a prismatic joint; the sensor model's joints), six readings
     (raw counts, or wrenches already multiplied by the board's matrix), optional
     temperature, payload labels, time, recordings and what was dropped on reading."""
 
@@ -135,117 +136,38 @@ class InsituLog:
     recording: np.ndarray | None = None
     dropped: dict = field(default_factory=dict)
     paths: tuple = ()
-    lost: object = None  # dumper: the AlignedLog whose dropped_* are the samples left out on reading
+    lost: object = None  # dumper, bag: the samples left out on reading (calib.sources.align.Lost)
 
 
-def _posture_columns(frame, path: Path, sensor_model, side: str) -> np.ndarray:
-    """q_<joint> (URDF name) for every joint the sensor model needs; the --side arm's
-    joints may also be given by their short names (q_shoulder_pitch)."""
-    prefix = f"{SIDES[side]}_"
-    columns = []
-    for joint in sensor_model.joints:
-        names = [f"q_{joint}"]
-        if joint.startswith(prefix) and joint[len(prefix):] in ARM_JOINTS:
-            names.append(f"q_{joint[len(prefix):]}")
-        found = next((n for n in names if n in frame.columns), None)
-        if found is None:
-            raise InputFileError(
-                f"log file {path}: missing column {names[0]} (degrees): joint {joint} is needed for the "
-                f"{sensor_model.sensor} reading with the robot held at {sensor_model.fixed_frame}; write 0 if it did "
-                "not move")
-        columns.append(found)
-    return sensor_model.to_si(numeric_columns(frame, path, "log", columns))  # deg (m for a prismatic joint)
+def _insitu_log(log: RobotLog) -> InsituLog:
+    payload = log.payload if log.payload is not None else one_payload(log.rows, NO_PAYLOAD)
+    return InsituLog(q_rad=log.position, readings=log.readings, kind=log.kind, temperature_c=log.temperature_c,
+                     payload=payload, time_s=log.time_s, recording=log.recording, dropped=log.dropped,
+                     paths=log.paths, lost=log.lost)
 
 
-def read_log(path: Path, sensor_model, side: str, payloads: dict[str, list], options: InsituOptions) -> InsituLog:
-    """A CSV/Parquet log: q_<joint> (deg), ch0..ch5 (counts) or fx..tz (wrench), optional
-    temperature_c, payload, time_s."""
-    frame = read_table(path, "log", [], text_columns=["payload"])
-    has_counts = all(c in frame.columns for c in CHANNELS)
-    has_wrench = all(a in frame.columns for a in AXES)
-    for names in (CHANNELS, AXES):
-        partial = [c for c in names if c not in frame.columns]
-        if 0 < len(partial) < 6 and not (has_counts or has_wrench):
-            raise InputFileError(f"log file {path}: missing column(s) {', '.join(partial)}; the readings are "
-                                 f"{', '.join(names)}")
-    if has_counts == has_wrench:
-        raise InputFileError(f"log file {path}: give either the raw channels ch0..ch5 or the wrench fx..tz "
-                             f"({'both' if has_counts else 'neither'} found)")
-    if options.temperature and "temperature_c" not in frame.columns:
-        raise InputFileError(f"log file {path}: missing column(s) temperature_c, which --temperature needs")
-    q_rad = _posture_columns(frame, path, sensor_model, side)
-    if has_counts:
-        readings = numeric_columns(frame, path, "log", CHANNELS)
-        outside = (readings < ADC_MIN) | (readings > ADC_MAX)
-        if outside.any():
-            row, col = (int(v[0]) for v in np.nonzero(outside))
-            raise InputFileError(f"log file {path}, {row_label(path, row)}, column {CHANNELS[col]}: "
-                                 f"{readings[row, col]:g} is not a signed 16-bit ADC count")
-        if not options.allow_saturated:
-            rails = (readings <= ADC_MIN) | (readings >= ADC_MAX)
-            if rails.any():
-                rows, cols = np.nonzero(rails)
-                listed = ", ".join(f"{row_label(path, int(r))} {CHANNELS[c]}" for r, c in zip(rows[:4], cols[:4]))
-                more = f" and {len(rows) - 4} more" if len(rows) > 4 else ""
-                raise DataError(f"log file {path}: saturated samples at {ADC_MIN} or {ADC_MAX}: {listed}{more}; "
-                                "pass --allow-saturated to use them anyway")
-    else:
-        readings = numeric_columns(frame, path, "log", AXES)
-    temperature = numeric_columns(frame, path, "log", ["temperature_c"])[:, 0] if options.temperature else None
-    time_s = numeric_columns(frame, path, "log", ["time_s"])[:, 0] if "time_s" in frame.columns else None
-    if "payload" in frame.columns:
-        labels = frame["payload"].astype(str).to_numpy()
-        unknown = np.flatnonzero(~np.isin(labels, list(payloads)))
-        if unknown.size:
-            row = int(unknown[0])
-            known = ", ".join(sorted(payloads))
-            raise InputFileError(f"log file {path}, {row_label(path, row)}, column payload: unknown payload "
-                                 f"'{shown(labels[row])}'; define it in --payloads (known: {shown(known)})")
-    else:
-        labels = np.full(len(frame), NO_PAYLOAD, dtype=object)
-    return InsituLog(q_rad=q_rad, readings=readings, kind="counts" if has_counts else "wrench",
-                     temperature_c=temperature, payload=labels, time_s=time_s, paths=(Path(path),))
+def _open_log(log_path, dumper, bag, topics, ports_path, sensor_model, side, payloads,
+              options: InsituOptions) -> RobotLog:
+    """The log of the one input given, read by its container's reader."""
+    from ..sources.bag import BagRequest, read_bag_log
+    from ..sources.dumper import read_dumper_log, read_port_map
 
-
-def read_dumper_log(root: Path, sensor_model, ports_path: Path | None, options: InsituOptions) -> InsituLog:
-    """A yarpdatadumper folder: the sensor's analog:o (wrenches) and the state ports of
-    the parts holding the joints the model needs, aligned to the FT samples."""
-    from ..dumper import read_dumper, read_port_map
-
-    if options.temperature:
-        raise OptionError("--temperature needs a temperature for every sample; a dumper log's FT port has none "
-                          "(use a CSV log with temperature_c)")
-    aligned = read_dumper(root, sensor_model.sensor, sensor_model.joints, read_port_map(ports_path),
-                          max_gap_s=options.max_gap_s, window=options.window)
-    return InsituLog(q_rad=np.deg2rad(aligned.q_deg), readings=aligned.readings, kind="wrench", temperature_c=None,
-                     payload=np.full(len(aligned.readings), NO_PAYLOAD, dtype=object), time_s=aligned.time_s,
-                     recording=aligned.recording, dropped=aligned.dropped, lost=aligned,
-                     paths=tuple(Path(p) for p in aligned.ports) + ((Path(ports_path),) if ports_path else ()))
-
-
-def read_bag_log(bag: Path, sensor_model, wrench_topic: str | None, joint_topic: str | None,
-                 options: InsituOptions) -> InsituLog:
-    """A ROS 2 bag: the WrenchStamped readings, and the JointState positions (matched by
-    name; rad, m) interpolated to the wrench stamps; stale samples and gaps dropped as for
-    the dumper (:func:`calib.dumper.align`)."""
-    from ..dumper import Stream, align
-    from ..rosbag import read_bag
-
-    if options.temperature:
-        raise OptionError("--temperature needs a temperature for every sample; a bag's WrenchStamped has none "
-                          "(use a CSV log with temperature_c)")
-    log = read_bag(Path(bag), wrench_topic=wrench_topic, joint_topic=joint_topic, joints=sensor_model.joints,
-                   joint_fields=("position",))
-    q_user = sensor_model.from_si(log.joints.position)
-    files = tuple(sorted(p for p in log.path.iterdir() if p.suffix in (".yaml", ".db3", ".mcap")))
-    ft = Stream(path=log.path / log.wrench.topic.strip("/"), time_s=log.wrench.time_s, values=log.wrench.wrench)
-    joints = Stream(path=log.path / log.joints.topic.strip("/"), time_s=log.joints.time_s, values=q_user)
-    aligned = align(ft, {"joint_states": joints}, {j: ("joint_states", k) for k, j in enumerate(sensor_model.joints)},
-                    max_gap_s=options.max_gap_s, window=options.window)
-    return InsituLog(q_rad=sensor_model.to_si(aligned.q_deg), readings=aligned.readings, kind="wrench",
-                     temperature_c=None, payload=np.full(len(aligned.readings), NO_PAYLOAD, dtype=object),
-                     time_s=aligned.time_s, recording=aligned.recording, dropped=aligned.dropped, paths=files,
-                     lost=aligned)
+    streams = AlignOptions(max_gap_s=options.max_gap_s, window=options.window)
+    if dumper is not None or bag is not None:
+        if options.temperature:
+            what = "dumper log's FT port" if dumper is not None else "bag's WrenchStamped"
+            raise OptionError(f"--temperature needs a temperature for every sample; a {what} has none "
+                              "(use a CSV log with temperature_c)")
+        if dumper is not None:
+            return read_dumper_log(Path(dumper), sensor_model.joints, sensor_model.revolute,
+                                   read_port_map(ports_path), sensor_model.sensor, streams)
+        return read_bag_log(Path(bag), sensor_model.joints, BagRequest(*topics, align=streams))
+    request = TableRequest(space=sensor_model, aliases=arm_short_names(sensor_model.joints, side),
+                           needed_for=f"the {sensor_model.sensor} reading with the robot held at "
+                                      f"{sensor_model.fixed_frame}",
+                           temperature=options.temperature, payloads=tuple(payloads),
+                           allow_saturated=options.allow_saturated)
+    return read_table_log(Path(log_path), request)
 
 
 def _per_axis(values) -> dict[str, float]:
@@ -374,7 +296,7 @@ def run_ft_insitu(
 ) -> Outcome:
     """Calibrate (or, with evaluate_only, validate) a mounted FT sensor from a log.
     `sensor_frame`: a sensor declared by a link or joint of any URDF instead of `sensor`."""
-    from ..dynamics import require_carried_load
+    from ..robot.ft_sensor import require_carried_load
 
     out_dir = Path(out_dir)
     sensor = _check_request(log_path, dumper, bag, model, urdf, side, serial, sensor, sensor_frame, options)
@@ -422,7 +344,7 @@ def run_ft_insitu(
 def _check_request(log_path, dumper, bag, model, urdf, side, serial, sensor, sensor_frame,
                    options: InsituOptions) -> str:
     """Refuse contradictory or missing options before any work; returns the sensor name."""
-    from ..dynamics import available_models
+    from ..robot.icub import available_models
 
     options.validate()
     if sum(x is not None for x in (log_path, dumper, bag)) != 1:
@@ -440,7 +362,8 @@ def _check_request(log_path, dumper, bag, model, urdf, side, serial, sensor, sen
 
 
 def _sensor_model(model, urdf, sensor, fixed_frame, gravity, sensor_frame):
-    from ..dynamics import load_ft_sensor, parse_gravity
+    from ..robot.ft_sensor import load_ft_sensor
+    from .robot_options import parse_gravity
 
     return load_ft_sensor(model, urdf, sensor=sensor, fixed_frame=fixed_frame,
                           gravity=parse_gravity(gravity) if gravity is not None else None, sensor_frame=sensor_frame)
@@ -455,11 +378,9 @@ class Source:
 
 
 def _read_source(log_path, dumper, bag, topics, ports_path, sensor_model, side, payloads, options) -> Source:
-    if dumper is not None:
-        return Source(read_dumper_log(Path(dumper), sensor_model, ports_path, options), f"dumper log {dumper}")
-    if bag is not None:
-        return Source(read_bag_log(Path(bag), sensor_model, *topics, options), f"bag {bag}")
-    return Source(read_log(Path(log_path), sensor_model, side, payloads, options), f"log file {log_path}")
+    log = _open_log(log_path, dumper, bag, topics, ports_path, sensor_model, side, payloads, options)
+    where = f"dumper log {dumper}" if dumper is not None else f"bag {bag}" if bag is not None else f"log file {log_path}"
+    return Source(_insitu_log(log), where)
 
 
 def _calibration_names(kind: str, file_serial: str | None, sensor: str) -> list[str]:

@@ -3,7 +3,7 @@ sensor from static poses, and (--plan) the choice of poses to record."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -17,27 +17,29 @@ from ..io import (
     numeric_columns,
     prepare_output_dir,
     read_table,
-    row_label,
     write_json_atomic,
     write_text_atomic,
 )
 from ..payload import (
+    MIN_POSES,
+    NonPositiveMass,
     PayloadFit,
-    average_wrench,
     fit_payload,
     fit_payload_with_rotation,
     force_torque_tools_parameters,
     ft_tools_parameters,
     parameters_yaml,
     plan_poses,
-    segment_means,
-    static_stretches,
 )
+from ..sources.align import AlignOptions, stale_mask
+from ..sources.log import KIND_WRENCH, RobotLog
+from ..sources.static import StaticOptions, Stretches, average_wrench, find_static, joint_motion, segment_means
+from ..sources.table import (GRAVITY, QUATERNION, TableRequest, joint_columns, postures as table_postures,
+                             quaternion_matrices, read_table_log)
 from . import Outcome, command_line, writes_output_folder
+from .robot_options import parse_gravity
 
 SCHEMA = "calib.payload/1"
-QUATERNION = ("qx", "qy", "qz", "qw")
-GRAVITY = ("gx", "gy", "gz")
 OUTPUTS = ("result.json", "poses.csv", "ft_tools_calibration.yaml", "force_torque_tools_calibration.yaml",
            "payload_residuals.png", "payload_sphere.png", "report.html")
 SIGN_CONVENTION = ("reading = the wrench the tool applies to the sensor, in the sensor frame, torque about its "
@@ -67,172 +69,9 @@ class PayloadOptions:
         if not (np.isfinite(self.settle_s) and self.settle_s >= 0):
             raise OptionError("--settle-s must be zero or a positive number of seconds")
 
-
-@dataclass
-class PayloadLog:
-    """What every input becomes: a motion stream (its own stamps; what the static
-    detection watches, in degrees or degree-like units), and per motion sample either a
-    posture (the model's joints, deg / m) or the gravity in the sensor frame; and the
-    wrench stream with its own stamps."""
-
-    motion_time_s: np.ndarray
-    motion: np.ndarray
-    wrench_time_s: np.ndarray
-    wrench: np.ndarray
-    posture: np.ndarray | None = None
-    gravity_s: np.ndarray | None = None
-    source: str = ""
-    paths: tuple = ()
-    input_names: dict = field(default_factory=dict)
-    notes: list = field(default_factory=list)
-    dropped: dict = field(default_factory=dict)
-    rows_are_poses: bool = False  # a table without time_s: each row one averaged pose
-
-
-def quaternion_matrices(quaternion: np.ndarray) -> np.ndarray:
-    """Rotation matrices (n x 3 x 3) of unit quaternions (n x 4, qx qy qz qw)."""
-    x, y, z, w = np.asarray(quaternion, dtype=float).T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=1)
-
-
-def _time_column(frame, path: Path) -> np.ndarray:
-    if "time_s" not in frame.columns:
-        return np.arange(len(frame), dtype=float) * 1e6  # each row its own pose (a table of averaged poses)
-    time_s = numeric_columns(frame, path, "log", ["time_s"])[:, 0]
-    backwards = np.flatnonzero(np.diff(time_s) < 0)
-    if backwards.size:
-        raise InputFileError(f"log file {path}, {row_label(path, int(backwards[0]) + 1)}, column time_s: time goes "
-                             "backwards; the log must be one recording in time order")
-    return time_s
-
-
-def read_table_log(path: Path, sensor_model, world_gravity: np.ndarray) -> PayloadLog:
-    """A CSV/Parquet log: fx..tz and either q_<joint> (deg; m for prismatic joints; needs
-    the model), or the sensor's orientation in the world qx qy qz qw, or the gravity in
-    the sensor frame gx gy gz (m/s^2, pointing down: minus an accelerometer's reading).
-    time_s (s) for the static detection; without it every row is one static pose."""
-    frame = read_table(path, "log", list(AXES))
-    time_s = _time_column(frame, path)
-    notes = [] if "time_s" in frame.columns else [f"log file {path} has no time_s: every row is one static pose"]
-    has_q = all(c in frame.columns for c in QUATERNION)
-    has_g = all(c in frame.columns for c in GRAVITY)
-    if has_q and has_g:
-        raise InputFileError(f"log file {path}: give the orientation qx,qy,qz,qw or the gravity gx,gy,gz, not both")
-    if has_q or has_g:
-        motion_rows, wrench_rows, wrench = _streams(frame, path, QUATERNION if has_q else GRAVITY)
-        rows = np.flatnonzero(motion_rows)
-        if has_q:
-            quaternion = numeric_columns(frame, path, "log", QUATERNION)[rows]
-            norms = np.linalg.norm(quaternion, axis=1)
-            bad = np.flatnonzero(np.abs(norms - 1) > 1e-3)
-            if bad.size:
-                raise InputFileError(f"log file {path}, {row_label(path, int(rows[bad[0]]))}: the quaternion "
-                                     f"qx,qy,qz,qw has norm {norms[bad[0]]:.4g}, not 1")
-            rotation = quaternion_matrices(quaternion / norms[:, None])  # sensor in the world
-            gravity_s = np.einsum("nba,b->na", rotation, world_gravity)
-            motion = np.rad2deg(rotation.reshape(len(rotation), 9))
-            source = "sensor orientations (qx, qy, qz, qw) in the world"
-        else:
-            gravity_s = numeric_columns(frame, path, "log", GRAVITY)[rows]
-            norms = np.linalg.norm(gravity_s, axis=1)
-            expected = float(np.linalg.norm(world_gravity))
-            bad = np.flatnonzero(np.abs(norms - expected) > 0.2 * expected)
-            if bad.size:
-                raise InputFileError(f"log file {path}, {row_label(path, int(rows[bad[0]]))}: gravity gx,gy,gz has "
-                                     f"norm {norms[bad[0]]:.4g} m/s^2, not about {expected:.3g}; give it in m/s^2")
-            motion = np.rad2deg(gravity_s / norms[:, None])
-            source = "gravity in the sensor frame (gx, gy, gz)"
-        return PayloadLog(motion_time_s=time_s[motion_rows], motion=motion,
-                          wrench_time_s=time_s[wrench_rows], wrench=wrench, gravity_s=gravity_s,
-                          source=source, paths=(Path(path),), notes=notes, rows_are_poses="time_s" not in frame.columns)
-    if sensor_model is None:
-        raise InputFileError(f"log file {path}: no qx,qy,qz,qw or gx,gy,gz columns; for joint angles (q_<joint>) "
-                             "give --urdf and --sensor-frame")
-    columns = []
-    for joint in sensor_model.joints:
-        found = f"q_{joint}" if f"q_{joint}" in frame.columns else None
-        if found is None:
-            raise InputFileError(f"log file {path}: missing column q_{joint} (degrees; metres for a prismatic joint): "
-                                 f"joint {joint} turns {sensor_model.sensor} relative to gravity; write 0 if it did "
-                                 "not move")
-        columns.append(found)
-    motion_rows, wrench_rows, wrench = _streams(frame, path, columns)
-    posture = numeric_columns(frame, path, "log", columns)[motion_rows]
-    return PayloadLog(motion_time_s=time_s[motion_rows], motion=_motion_of_posture(posture, sensor_model),
-                      wrench_time_s=time_s[wrench_rows], wrench=wrench, posture=posture,
-                      source="joint angles (q_<joint>) and the URDF", paths=(Path(path),), notes=notes,
-                      rows_are_poses="time_s" not in frame.columns)
-
-
-def _streams(frame, path: Path, motion_columns) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rows of the motion stream and of the wrench stream, and the wrench: a log that
-    merges two streams on their own stamps leaves the other stream's cells empty in a
-    row (both may be filled). Empty cells are filled with 0 where a whole group is empty
-    (so that every other missing or bad value is still refused by row and column), and
-    those rows leave that stream."""
-    motion_columns = list(motion_columns)
-    motion_empty = frame[motion_columns].isna().all(axis=1).to_numpy()
-    wrench_empty = frame[list(AXES)].isna().all(axis=1).to_numpy()
-    if "time_s" not in frame.columns and (motion_empty.any() or wrench_empty.any()):
-        motion_empty = wrench_empty = np.zeros(len(frame), dtype=bool)  # a table of poses: every cell needed
-    both = motion_empty & wrench_empty
-    if both.any():
-        raise InputFileError(f"log file {path}, {row_label(path, int(np.flatnonzero(both)[0]))}: neither joints nor "
-                             "wrench; remove empty rows")
-    if motion_empty.any() or wrench_empty.any():  # the frame is this reader's own copy
-        frame.loc[motion_empty, motion_columns] = 0.0
-        frame.loc[wrench_empty, list(AXES)] = 0.0
-    wrench_all = numeric_columns(frame, path, "log", AXES)
-    return ~motion_empty, ~wrench_empty, wrench_all[~wrench_empty]
-
-
-def _motion_of_posture(posture: np.ndarray, sensor_model) -> np.ndarray:
-    """Degrees for revolute joints; a prismatic joint's metres as millimetres (so that the
-    speed threshold in deg/s reads mm/s for it)."""
-    return np.where(sensor_model.revolute, posture, posture * 1000.0)
-
-
-def read_bag_log(bag: Path, sensor_model, wrench_topic: str | None, joint_topic: str | None) -> PayloadLog:
-    """A ROS 2 bag: WrenchStamped and JointState (radians, metres), matched by joint name."""
-    from ..rosbag import read_bag
-
-    with progress.step("Reading the bag (rosbags)"):
-        log = read_bag(Path(bag), wrench_topic=wrench_topic, joint_topic=joint_topic, joints=sensor_model.joints,
-                       joint_fields=("position",))
-    posture = sensor_model.from_si(log.joints.position)
-    files = sorted(p for p in log.path.iterdir() if p.is_file() and p.suffix in (".yaml", ".db3", ".mcap"))
-    notes = list(log.notes)
-    frame = log.wrench.frame_id.lstrip("/")
-    if frame and frame != sensor_model.sensor:
-        notes.append(f"{log.wrench.topic}: the messages' frame_id is '{frame}', not the sensor frame "
-                     f"'{sensor_model.sensor}': the readings are taken to be in {sensor_model.sensor}'s axes")
-    return PayloadLog(
-        motion_time_s=log.joints.time_s, motion=_motion_of_posture(posture, sensor_model),
-        wrench_time_s=log.wrench.time_s, wrench=log.wrench.wrench, posture=posture,
-        source=f"ROS 2 bag ({log.storage}): {log.wrench.topic} and {log.joints.topic}", paths=tuple(files),
-        input_names={p: f"{log.path.name}/{p.name}" for p in files}, notes=notes,
-    )
-
-
-def read_dumper_payload_log(root: Path, sensor_model, ports_path: Path | None, max_gap_s: float) -> PayloadLog:
-    """A yarpdatadumper folder: the sensor's analog:o and the joint states, aligned."""
-    from ..dumper import read_dumper, read_port_map
-
-    aligned = read_dumper(Path(root), sensor_model.sensor, sensor_model.joints, read_port_map(ports_path),
-                          max_gap_s=max_gap_s)
-    paths = tuple(Path(p) for p in aligned.ports) + ((Path(ports_path),) if ports_path else ())
-    return PayloadLog(
-        motion_time_s=aligned.time_s, motion=_motion_of_posture(aligned.q_deg, sensor_model),
-        wrench_time_s=aligned.time_s, wrench=aligned.readings, posture=aligned.q_deg,
-        source="yarpdatadumper log", paths=paths,
-        input_names={Path(p): str(Path(p).relative_to(Path(root))) for p in aligned.ports
-                     if Path(p).is_relative_to(Path(root))},
-        dropped=dict(aligned.dropped),
-    )
+    @property
+    def static(self) -> StaticOptions:
+        return StaticOptions(self.static_speed_deg_s, self.static_min_s, self.settle_s, self.max_gap_s)
 
 
 @dataclass(frozen=True)
@@ -240,7 +79,7 @@ class PoseTable:
     """The static poses: per pose the mean reading (N, N m; sign convention applied), the
     gravity in the sensor frame (m/s^2), the wrench of the URDF's links beyond the sensor
     (subtracted before the fit), the stretch's times, wrench samples and their spread,
-    and the mean posture (deg / m) when the input has joints."""
+    the mean posture (rad, m) when the input has joints, and what was dropped."""
 
     gravity_s: np.ndarray
     wrench: np.ndarray
@@ -250,46 +89,56 @@ class PoseTable:
     samples: np.ndarray
     reading_std: np.ndarray
     posture: np.ndarray | None
+    dropped: dict
 
 
-def static_poses(log: PayloadLog, sensor_model, options: PayloadOptions) -> PoseTable:
+def _motion(log: RobotLog, sensor_model) -> np.ndarray:
+    """What the static detection watches: the joints (deg, mm), or the sensor's attitude
+    (its rotation's entries, or its unit gravity, as degree-like numbers)."""
+    if log.joints:
+        return joint_motion(log.position, sensor_model.revolute)
+    if log.rotation is not None:
+        return np.rad2deg(log.rotation.reshape(len(log.rotation), 9))
+    return np.rad2deg(log.gravity_s / np.linalg.norm(log.gravity_s, axis=1)[:, None])
+
+
+def static_poses(log: RobotLog, sensor_model, options: PayloadOptions) -> PoseTable:
     """Find the static stretches of the motion stream, average the wrench samples stamped
-    inside each, and the posture (or gravity) over it."""
-    from ..dumper import stale_mask
-
+    inside each, and the posture (or gravity) over it. A table without time_s is a table
+    of poses: each row one stretch."""
+    rows_are_poses = log.time_s is None
+    motion_time = np.arange(log.rows, dtype=float) * 1e6 if rows_are_poses else log.time_s
+    wrench_time = (motion_time if rows_are_poses else
+                   log.reading_time_s if log.reading_time_s is not None else log.time_s)
     with progress.step("Finding the static stretches"):
-        stretches = _stretches(log, options)
-    stale = stale_mask(log.wrench) if not log.rows_are_poses else np.zeros(len(log.wrench), dtype=bool)
-    log.dropped["stale wrench samples"] = int(stale.sum())
-    wrench_time, wrench = log.wrench_time_s[~stale], log.wrench[~stale]
+        stretches = _stretches(log, motion_time, sensor_model, options)
+    dropped = dict(log.dropped)
+    stale = stale_mask(log.readings) if not rows_are_poses else np.zeros(len(log.readings), dtype=bool)
+    dropped["stale wrench samples"] = int(stale.sum())
+    wrench_time, wrench = wrench_time[~stale], log.readings[~stale]
     if options.flip_sign:
         wrench = -wrench
     mean, std, counts = average_wrench(wrench_time, wrench, stretches.start_s, stretches.end_s)
     keep = counts > 0
-    log.dropped["static stretches without wrench samples"] = int((~keep).sum())
+    dropped["static stretches without wrench samples"] = int((~keep).sum())
     start, end = stretches.start[keep], stretches.end[keep]
-    posture = segment_means(log.posture, start, end) if log.posture is not None else None
+    posture = segment_means(log.position, start, end) if log.joints else None
     if posture is not None:
-        q_si = sensor_model.to_si(posture)
-        gravity_s = sensor_model.gravity_in_sensor(q_si)
-        model_wrench = sensor_model.expected_wrench(q_si)
+        gravity_s = sensor_model.gravity_in_sensor(posture)
+        model_wrench = sensor_model.expected_wrench(posture)
     else:
         gravity_s = segment_means(log.gravity_s, start, end)
         model_wrench = np.zeros((len(start), 6))
     return PoseTable(gravity_s=gravity_s, wrench=mean[keep], model_wrench=model_wrench,
                      start_s=stretches.start_s[keep], end_s=stretches.end_s[keep], samples=counts[keep],
-                     reading_std=std[keep], posture=posture)
+                     reading_std=std[keep], posture=posture, dropped=dropped)
 
 
-def _stretches(log: PayloadLog, options: PayloadOptions):
-    from ..payload import Stretches
-
-    if log.rows_are_poses:
-        index = np.arange(len(log.motion_time_s))
-        return Stretches(start=index, end=index + 1, start_s=log.motion_time_s, end_s=log.motion_time_s)
-    stretches = static_stretches(log.motion_time_s, log.motion, speed_threshold=options.static_speed_deg_s,
-                                 min_duration_s=options.static_min_s, settle_s=options.settle_s,
-                                 max_gap_s=options.max_gap_s)
+def _stretches(log: RobotLog, motion_time: np.ndarray, sensor_model, options: PayloadOptions) -> Stretches:
+    if log.time_s is None:
+        index = np.arange(log.rows)
+        return Stretches(start=index, end=index + 1, start_s=motion_time, end_s=motion_time)
+    stretches = find_static(motion_time, _motion(log, sensor_model), options.static)
     if len(stretches.start) == 0:
         raise DataError(f"{log.source}: no static stretch (no run in which everything is slower than "
                         f"{options.static_speed_deg_s:g} deg/s for at least {options.static_min_s:g} s after "
@@ -299,7 +148,8 @@ def _stretches(log: PayloadLog, options: PayloadOptions):
 
 
 def _load_sensor(model, urdf, sensor, sensor_frame, fixed_frame, gravity):
-    from ..dynamics import load_ft_sensor, parse_gravity
+    from ..robot.ft_sensor import load_ft_sensor
+    from .robot_options import parse_gravity
 
     if urdf is None and model is None:
         return None
@@ -333,34 +183,30 @@ def run_payload(
     write_report: bool = True,
 ) -> Outcome:
     """Identify the tool on an FT sensor from the static poses of a log, bag or dumper log."""
-    from ..dynamics import DEFAULT_GRAVITY, parse_gravity
-
     out_dir = Path(out_dir)
     options.validate()
     _check_inputs(log_path, bag, dumper, model, urdf, sensor)
     given = [Path(p) for p in (log_path, urdf, ports_path) if p]
     prepare_output_dir(out_dir, given, OUTPUTS)
-    world_gravity = np.asarray(parse_gravity(gravity) if gravity is not None else DEFAULT_GRAVITY, dtype=float)
+    world_gravity = np.asarray(parse_gravity(gravity), dtype=float)
     sensor_model = _load_sensor(model, urdf, sensor, sensor_frame, fixed_frame, gravity)
     if (bag is not None or dumper is not None) and sensor_model is None:
         raise OptionError(f"{'--bag' if bag is not None else '--dumper'} gives joint angles: give --urdf (or --model) "
                           "and --sensor-frame so that gravity can be found in the sensor frame")
-    log = _read_source(log_path, bag, (wrench_topic, joint_topic), dumper, ports_path, sensor_model, world_gravity,
-                       options)
+    log = _open_log(log_path, bag, (wrench_topic, joint_topic), dumper, ports_path, sensor_model, world_gravity,
+                    options)
     poses = static_poses(log, sensor_model, options)
-    with progress.step("Fitting the payload"):
-        fit = (fit_payload_with_rotation if options.fit_rotation else fit_payload)(
-            poses.gravity_s, poses.wrench - poses.model_wrench, f"{log.source}")
+    fit = _fit(poses, log, options)
     checks = _checks(fit, options)
     code = exit_code(checks)
     model_mass = float(sensor_model.total_mass_kg) if sensor_model is not None else 0.0
-    inputs = [describe_input(p, log.input_names.get(p)) for p in dict.fromkeys([*log.paths, *given])]
+    inputs = [describe_input(p, log.names.get(p)) for p in dict.fromkeys([*log.paths, *given])]
     parameters = _parameters(log, sensor_model, sensor, sensor_frame, world_gravity, model_mass, options,
                              wrench_topic, joint_topic)
     document = {
         "schema": SCHEMA, "version": __version__, "command_line": command_line(),
         "inputs": [i.summary() for i in inputs], "parameters": parameters, "pass": code == 0,
-        **fit.summary(), "poses": _pose_rows(poses, fit), "dropped": dict(log.dropped), "notes": list(log.notes),
+        **fit.summary(), "poses": _pose_rows(poses, fit), "dropped": poses.dropped, "notes": list(log.notes),
         "checks": [c.summary() for c in checks],
     }
     _write_outputs(out_dir, document, poses, fit, sensor_frame or sensor or "sensor")
@@ -373,9 +219,19 @@ def run_payload(
                    summary=f"{fit.mass_kg:.4g} kg from {fit.n_poses} poses")
 
 
+def _fit(poses: PoseTable, log: RobotLog, options: PayloadOptions) -> PayloadFit:
+    """The payload fit of the poses, the URDF's links beyond the sensor subtracted."""
+    with progress.step("Fitting the payload"):
+        try:
+            return (fit_payload_with_rotation if options.fit_rotation else fit_payload)(
+                poses.gravity_s, poses.wrench - poses.model_wrench, f"{log.source}")
+        except NonPositiveMass as exc:
+            raise DataError(f"{exc}; pass --flip-sign, or check --sensor-frame and --gravity") from None
+
+
 def _check_inputs(log_path, bag, dumper, model, urdf, sensor) -> None:
     """One input; a dumper log (which says nothing of its robot) with its model and sensor."""
-    from ..dynamics import available_models
+    from ..robot.icub import available_models
 
     if sum(x is not None for x in (log_path, bag, dumper)) != 1:
         raise OptionError("give one input: a log file (CSV/Parquet), --bag DIR or --dumper DIR")
@@ -386,12 +242,26 @@ def _check_inputs(log_path, bag, dumper, model, urdf, sensor) -> None:
         raise OptionError("--dumper reads an iCub FT sensor's port: give --sensor (e.g. r_arm_ft)")
 
 
-def _read_source(log_path, bag, topics, dumper, ports_path, sensor_model, world_gravity, options):
+def _open_log(log_path, bag, topics, dumper, ports_path, sensor_model, world_gravity, options) -> RobotLog:
+    """The log of the one input given, read by its container's reader."""
+    from ..sources.bag import BagRequest, read_bag_log
+    from ..sources.dumper import read_dumper_log, read_port_map
+
     if bag is not None:
-        return read_bag_log(Path(bag), sensor_model, *topics)
+        with progress.step("Reading the bag (rosbags)"):
+            log = read_bag_log(Path(bag), sensor_model.joints, BagRequest(*topics))
+        frame = (log.frame_id or "").lstrip("/")
+        if frame and frame != sensor_model.sensor:
+            return replace(log, notes=(*log.notes, f"{log.where}: the wrench messages' frame_id is '{frame}', not the "
+                                                   f"sensor frame '{sensor_model.sensor}': the readings are taken to "
+                                                   f"be in {sensor_model.sensor}'s axes"))
+        return log
     if dumper is not None:
-        return read_dumper_payload_log(Path(dumper), sensor_model, ports_path, options.max_gap_s)
-    return read_table_log(Path(log_path), sensor_model, world_gravity)
+        return read_dumper_log(Path(dumper), sensor_model.joints, sensor_model.revolute, read_port_map(ports_path),
+                               sensor_model.sensor, AlignOptions(max_gap_s=options.max_gap_s))
+    needed_for = "" if sensor_model is None else f"turning {sensor_model.sensor} relative to gravity"
+    return read_table_log(Path(log_path), TableRequest(space=sensor_model, needed_for=needed_for,
+                                                       kinds=(KIND_WRENCH,), world_gravity=world_gravity))
 
 
 def _checks(fit, options: PayloadOptions) -> list[Check]:
@@ -460,7 +330,7 @@ def _pose_frame(poses: PoseTable, fit: PayloadFit):
     return pd.DataFrame(columns)
 
 
-def _summary_lines(fit: PayloadFit, poses: PoseTable, log: PayloadLog, model_mass: float) -> list[str]:
+def _summary_lines(fit: PayloadFit, poses: PoseTable, log: RobotLog, model_mass: float) -> list[str]:
     def vector(values, std, scale=1.0, digits=4):
         return "(" + ", ".join(f"{v * scale:.{digits}g} +- {s * scale:.2g}" for v, s in zip(values, std)) + ")"
 
@@ -486,6 +356,26 @@ def _summary_lines(fit: PayloadFit, poses: PoseTable, log: PayloadLog, model_mas
 # --plan
 
 
+def _candidate_gravity(frame, path: Path, sensor_model, world_gravity: np.ndarray) -> np.ndarray:
+    """Gravity in the sensor frame (m/s^2) of each candidate: from qx..qw, gx..gz or the
+    joints' q_<joint> columns (deg; m for a prismatic joint) and the model."""
+    if all(c in frame.columns for c in QUATERNION):
+        quaternion = numeric_columns(frame, path, "candidates", QUATERNION)
+        rotation = quaternion_matrices(quaternion / np.linalg.norm(quaternion, axis=1)[:, None])
+        return np.einsum("nba,b->na", rotation, world_gravity)
+    if all(c in frame.columns for c in GRAVITY):
+        return numeric_columns(frame, path, "candidates", GRAVITY)
+    if sensor_model is None:
+        raise InputFileError(f"candidates file {path}: no qx,qy,qz,qw or gx,gy,gz columns; for joint angles "
+                             "(q_<joint>) give --urdf and --sensor-frame")
+    missing = [f"q_{j}" for j, c in zip(sensor_model.joints, joint_columns(frame.columns, sensor_model.joints))
+               if c is None]
+    if missing:
+        raise InputFileError(f"candidates file {path}: missing column(s) {', '.join(missing)} (degrees)")
+    _, posture = table_postures(frame, path, "candidates", sensor_model)
+    return sensor_model.gravity_in_sensor(posture)
+
+
 @writes_output_folder
 def run_payload_plan(
     candidates_path: Path,
@@ -502,31 +392,19 @@ def run_payload_plan(
     out_dir: Path = Path("reports/payload-plan"),
 ) -> Outcome:
     """Choose `n` poses of a candidates file by D-optimal design and write them (plan.csv)."""
-    from ..dynamics import DEFAULT_GRAVITY, parse_gravity
-
     out_dir = Path(out_dir)
     if not (np.isfinite(noise_n) and noise_n > 0 and np.isfinite(noise_nm) and noise_nm > 0):
         raise OptionError("--noise-n and --noise-nm must be positive numbers")
+    if n < MIN_POSES:
+        raise OptionError(f"--plan {n}: at least {MIN_POSES} poses are needed")
     candidates_path = Path(candidates_path)
     prepare_output_dir(out_dir, [candidates_path], ["plan.csv"])
-    world_gravity = np.asarray(parse_gravity(gravity) if gravity is not None else DEFAULT_GRAVITY, dtype=float)
+    world_gravity = np.asarray(parse_gravity(gravity), dtype=float)
     sensor_model = _load_sensor(model, urdf, sensor, sensor_frame, fixed_frame, gravity)
     frame = read_table(candidates_path, "candidates", [])
-    if all(c in frame.columns for c in QUATERNION):
-        quaternion = numeric_columns(frame, candidates_path, "candidates", QUATERNION)
-        rotation = quaternion_matrices(quaternion / np.linalg.norm(quaternion, axis=1)[:, None])
-        gravity_s = np.einsum("nba,b->na", rotation, world_gravity)
-    elif all(c in frame.columns for c in GRAVITY):
-        gravity_s = numeric_columns(frame, candidates_path, "candidates", GRAVITY)
-    else:
-        if sensor_model is None:
-            raise InputFileError(f"candidates file {candidates_path}: no qx,qy,qz,qw or gx,gy,gz columns; for joint "
-                                 "angles (q_<joint>) give --urdf and --sensor-frame")
-        missing = [f"q_{j}" for j in sensor_model.joints if f"q_{j}" not in frame.columns]
-        if missing:
-            raise InputFileError(f"candidates file {candidates_path}: missing column(s) {', '.join(missing)} (degrees)")
-        posture = numeric_columns(frame, candidates_path, "candidates", [f"q_{j}" for j in sensor_model.joints])
-        gravity_s = sensor_model.gravity_in_sensor(sensor_model.to_si(posture))
+    gravity_s = _candidate_gravity(frame, candidates_path, sensor_model, world_gravity)
+    if n > len(gravity_s):
+        raise OptionError(f"--plan {n}: the candidates file has only {len(gravity_s)} postures")
     with progress.step("Choosing the poses (D-optimal)"):
         plan = plan_poses(gravity_s, n, noise_n, noise_nm)
     chosen = frame.iloc[plan.chosen].reset_index(drop=True)
@@ -554,8 +432,8 @@ def run_simulate_payload(out_dir: Path, *, urdf: Path, sensor_frame: str, storag
     """A robot with a 1.2 kg tool on a wrist sensor visiting `poses` random postures: a
     ROS 2 bag (WrenchStamped at 500 Hz, JointState at 125 Hz, each on its own stamps) or a
     CSV log, and truth.json."""
-    from ..dynamics import load_ft_sensor
-    from ..rosbag import write_bag
+    from ..robot.ft_sensor import load_ft_sensor
+    from ..sources.bag import write_bag
     from ..synth import simulate_payload_log
 
     out_dir = Path(out_dir)

@@ -1,13 +1,14 @@
-"""yarpdatadumper logs (docs/formats.md, yarpdatadumper logs) and iCub's port map.
+"""yarpdatadumper logs (docs/formats.md, yarpdatadumper logs) read into a
+:class:`calib.sources.log.RobotLog`, and the port map that says where a robot's ports are.
 
 A dump holds one folder per port, ``<root>/<prefix>/<part>/<port>/data.log`` with an
 ``info.log`` (``Type: Bottle;`` then ``[<unix time>] /<prefix>/<part>/<port> [connected]``).
 ``analog:o`` lines are ``<seq> <time s> fx fy fz tx ty tz`` (N, N m, already multiplied by
 the board's matrix); ``stateExt:o`` lines are ``<seq> <time> (q ...) [ok] (dq) [ok] (ddq)
 [ok] (motor q) [ok] (motor dq) [ok] (motor ddq) [ok] (torque) [ok] ...`` with positions in
-degrees. Ports run on their own clocks: streams are aligned by their time stamps.
-
-Pure parsing and alignment (numpy); the robot model is :mod:`calib.dynamics`' job.
+degrees for revolute joints and metres for prismatic ones (speeds per second), torques
+in N m. Ports run on their own clocks: streams are aligned by their time stamps
+(:mod:`calib.sources.align`).
 """
 
 from __future__ import annotations
@@ -15,13 +16,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from itertools import repeat
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
-from .dynamics import ICUB_PARTS, ICUB_SENSORS
-from . import progress
-from .errors import DataError, InputFileError, OptionError
-from .io import line_of_row, read_yaml, shown
+from .. import progress
+from ..errors import DataError, InputFileError, OptionError
+from ..io import line_of_row, read_yaml, shown
+from ..robot.icub import ICUB_PARTS, ICUB_SENSORS
+from .align import AlignOptions, Samples, align
+from .log import KIND_WRENCH, RobotLog
 
 STATE_GROUPS = ("q", "dq", "ddq", "motor_q", "motor_dq", "motor_ddq", "torque")
 MAX_LOG_BYTES = 8 * 1024**3
@@ -36,6 +40,7 @@ class PortMap:
     state_port: str = "stateExt:o"
     parts: dict[str, tuple[str, ...]] = field(default_factory=lambda: dict(ICUB_PARTS))
     sensors: dict[str, tuple[str, str]] = field(default_factory=lambda: dict(ICUB_SENSORS))
+    path: Path | None = None  # the --ports file it was read from
 
     def part_of(self, joint: str) -> str | None:
         return next((part for part, joints in self.parts.items() if joint in joints), None)
@@ -75,7 +80,7 @@ def read_port_map(path: Path | None) -> PortMap:
         if not isinstance(spec, dict) or not isinstance(spec.get("part"), str) or not isinstance(spec.get("port"), str):
             raise InputFileError(f"port map {path}, sensor {shown(sensor)}: expected {{part: ..., port: ...}}")
         sensors[str(sensor)] = (spec["part"], spec["port"])
-    return PortMap(prefix=prefix.strip("/"), state_port=state_port, parts=parts, sensors=sensors)
+    return PortMap(prefix=prefix.strip("/"), state_port=state_port, parts=parts, sensors=sensors, path=Path(path))
 
 
 def port_folder(root: Path, prefix: str, part: str, port: str) -> Path | None:
@@ -111,16 +116,6 @@ def check_info(path: Path) -> None:
                              "(numbers as text) can be read")
 
 
-@dataclass(frozen=True)
-class Stream:
-    """One port's samples: time stamps (s) and values (samples x columns)."""
-
-    path: Path
-    time_s: np.ndarray
-    values: np.ndarray
-    groups: dict[str, np.ndarray] = field(default_factory=dict)
-
-
 def _check_size(path: Path) -> None:
     if path.stat().st_size > MAX_LOG_BYTES:
         raise InputFileError(f"dumper log {path} is larger than 8 GiB")
@@ -130,7 +125,7 @@ def _parse_error(path: Path, line: int, why: str) -> InputFileError:
     return InputFileError(f"dumper log {path}, line {line}: {why}")
 
 
-def read_analog(path: Path, columns: int = 6) -> Stream:
+def read_analog(path: Path, columns: int = 6) -> Samples:
     """An `analog:o` data.log: `<seq> <time> v1 .. v6` per line."""
     import pandas as pd
 
@@ -147,7 +142,7 @@ def read_analog(path: Path, columns: int = 6) -> Stream:
             raise _parse_error(path, 1, f"{width + 1} values per line, and the third is not a sender time "
                                         f"(yarpdatadumper --txTime): expected sequence, time and {columns} readings")
         # yarpdatadumper --txTime adds the sender's time after the receive time: one more column
-        return Stream(path=path, time_s=table[:, 1], values=table[:, table.shape[1] - columns:])
+        return Samples(path=path, time_s=table[:, 1], values=table[:, table.shape[1] - columns:])
     first = None
     with open(path, "rb") as handle:
         for number, raw in enumerate(handle, start=1):
@@ -173,7 +168,7 @@ def read_analog(path: Path, columns: int = 6) -> Stream:
     raise InputFileError(f"dumper log {path} has no samples")
 
 
-def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> Stream:
+def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> Samples:
     """A `stateExt:o` data.log: `<seq> <time> (q) [ok] (dq) [ok] ...`; returns the time,
     the positions (degrees, first group) and the requested groups.
 
@@ -234,7 +229,7 @@ def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> S
                 raise _parse_error(path, line_of_row(path, index), f"no group {k + 2} ({STATE_GROUPS[k + 1]})")
     if not np.isfinite(times).all():
         raise _parse_error(path, line_of_row(path, int(np.flatnonzero(~np.isfinite(times))[0])), "time is not finite")
-    return Stream(path=path, time_s=times, values=out["q"] if "q" in out else next(iter(out.values())), groups=out)
+    return Samples(path=path, time_s=times, values=out["q"] if "q" in out else next(iter(out.values())), groups=out)
 
 
 def _numbers(text: str) -> np.ndarray | None:
@@ -292,133 +287,45 @@ def _group_error(path: Path, rows: list[str], k: int, n_joints: int) -> InputFil
     return _parse_error(path, 1, f"group {k + 1} ({STATE_GROUPS[k]}) could not be read")
 
 
-@dataclass(frozen=True)
-class AlignedLog:
-    """FT samples with the joint positions interpolated to their times.
-
-    `q_deg` is (samples x joints) in the order of `joints`; `time_s` is measured from the
-    earliest first sample among the ports read. `dropped` counts what was left out and
-    why; `recording` numbers the runs between FT gaps.
-    """
-
-    joints: tuple[str, ...]
-    q_deg: np.ndarray
-    readings: np.ndarray
-    time_s: np.ndarray
-    recording: np.ndarray
-    dropped: dict[str, int]
-    ports: tuple[Path, ...]
-    extra: dict[str, np.ndarray] = field(default_factory=dict)
-    # the FT samples inside --window left out on reading: time (as time_s), readings, why
-    dropped_time_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    dropped_readings: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
-    dropped_reason: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=object))
 
 
-def stale_mask(values: np.ndarray, min_run: int = 3) -> np.ndarray:
-    """Samples that repeat their predecessor exactly within a run of at least `min_run`
-    identical samples (the strain2 board resends its last valid output while saturated).
-    The first sample of a run is kept."""
-    values = np.asarray(values)
-    if len(values) < 2:
-        return np.zeros(len(values), dtype=bool)
-    same = np.zeros(len(values), dtype=bool)
-    same[1:] = np.all(values[1:] == values[:-1], axis=1)
-    run_id = np.cumsum(~same)
-    run_length = np.bincount(run_id)[run_id]
-    return same & (run_length >= min_run)
+def _state_path(root: Path, port_map: PortMap, part: str, joints: Sequence[str]) -> Path:
+    folder = port_folder(root, port_map.prefix, part, port_map.state_port)
+    if folder is None:
+        raise InputFileError(
+            f"dumper folder {root}: port folder {port_map.prefix}/{part}/{port_map.state_port} (with data.log) is "
+            f"missing; it was looked for the joints {', '.join(joints)} of part {part}")
+    return folder / "data.log"
 
 
-def parse_window(text: str | None, option: str = "--window") -> tuple[float, float] | None:
-    """'START:END' in seconds (either may be empty)."""
-    if text is None:
-        return None
-    start, sep, end = text.partition(":")
-    try:
-        low = float(start) if start.strip() else -np.inf
-        high = float(end) if end.strip() else np.inf
-    except ValueError:
-        low = high = np.nan
-    if not sep or np.isnan(low) or np.isnan(high) or not low < high:
-        raise OptionError(f"{option} '{shown(text)}': expected START:END in seconds with START < END")
-    return low, high
+def _joint_ports(port_map: PortMap, joints: Sequence[str], needed_for: str) -> dict[str, tuple[str, int]]:
+    """joint -> (part, column in the part's state groups)."""
+    columns: dict[str, tuple[str, int]] = {}
+    for joint in joints:
+        owner = port_map.part_of(joint)
+        if owner is None:
+            raise DataError(f"joint {joint}, which the model needs{needed_for}, is in no port of the port map; "
+                            "add its part under 'parts' in --ports")
+        columns[joint] = (owner, port_map.parts[owner].index(joint))
+    return columns
 
 
-def gap_mask(stream_time: np.ndarray, sample_time: np.ndarray, max_gap_s: float) -> np.ndarray:
-    """Samples (at `sample_time`) inside a gap of `stream_time` longer than `max_gap_s`,
-    or outside the stream's time span (no extrapolation)."""
-    index = np.searchsorted(stream_time, sample_time, side="right")
-    outside = (index == 0) | (index >= len(stream_time))
-    inside = np.clip(index, 1, len(stream_time) - 1)
-    gap = (stream_time[inside] - stream_time[inside - 1]) > max_gap_s
-    exact_end = sample_time == stream_time[-1]
-    return (outside & ~exact_end) | (gap & ~outside)
+def _to_si(values: np.ndarray, revolute: np.ndarray) -> np.ndarray:
+    """Dumper positions or speeds (deg; m for a prismatic joint) -> rad, m."""
+    return np.where(revolute, np.deg2rad(values), values)
 
 
-def align(ft: Stream, states: dict[str, Stream], joint_columns: dict[str, tuple[str, int]], *,
-          max_gap_s: float = 0.1, window: tuple[float, float] | None = None, stale_run: int = 3) -> AlignedLog:
-    """Interpolate every needed joint (joint -> (part, column)) to the FT sample times."""
-    if not (np.isfinite(max_gap_s) and max_gap_s > 0):
-        raise OptionError("--max-gap-s must be a positive number of seconds")
-    streams = [ft, *states.values()]
-    for stream in streams:
-        if np.any(np.diff(stream.time_s) < 0):
-            row = int(np.flatnonzero(np.diff(stream.time_s) < 0)[0]) + 1
-            raise DataError(f"dumper log {stream.path}: time goes backwards at sample {row + 1}; "
-                            "the log is not one recording")
-    start = min(float(s.time_s[0]) for s in streams)
-    latest_start = max(float(s.time_s[0]) for s in streams)
-    earliest_end = min(float(s.time_s[-1]) for s in streams)
-    if latest_start >= earliest_end:
-        names = ", ".join(str(s.path.parent) for s in streams)
-        raise DataError(f"the streams do not overlap in time ({names}); were they dumped in the same session?")
-    t = ft.time_s
-    keep = np.ones(len(t), dtype=bool)
-    dropped: dict[str, int] = {}
-    reason = np.full(len(t), "", dtype=object)
-    stale = stale_mask(ft.values, stale_run)
-    dropped["stale FT samples"] = int(stale.sum())
-    reason[stale] = "stale FT sample"
-    keep &= ~stale
-    inside_window = np.ones(len(t), dtype=bool)
-    if window is not None:
-        outside = ((t - start) < window[0]) | ((t - start) > window[1])
-        dropped["outside --window"] = int((outside & keep).sum())
-        inside_window = ~outside
-        keep &= ~outside
-    for part, stream in states.items():
-        gaps = gap_mask(stream.time_s, t, max_gap_s)
-        name = f"in a gap or outside {part} {stream.path.parent.name}"
-        dropped[name] = int((gaps & keep).sum())
-        reason[gaps & keep] = name
-        keep &= ~gaps
-    ft_gap = np.zeros(len(t), dtype=bool)
-    ft_gap[1:] = np.diff(t) > max_gap_s
-    dropped["FT stream gaps (counted, not samples)"] = int(ft_gap.sum())
-    recording = np.cumsum(ft_gap)
-    joints = tuple(joint_columns)
-    q = np.empty((int(keep.sum()), len(joints)))
-    kept_t = t[keep]
-    for k, joint in enumerate(joints):
-        part, column = joint_columns[joint]
-        stream = states[part]
-        q[:, k] = np.interp(kept_t, stream.time_s, stream.values[:, column])
-    extra: dict[str, np.ndarray] = {}
-    if not keep.any():
-        span = f"the streams span 0 to {max(float(s.time_s[-1]) for s in streams) - start:.3f} s from the earliest " \
-               "first sample"
-        raise DataError(f"no FT sample is left after removing stale samples, gaps and the window ({span}); "
-                        "check --window and --max-gap-s")
-    lost = inside_window & ~keep
-    return AlignedLog(joints=joints, q_deg=q, readings=ft.values[keep], time_s=kept_t - start,
-                      recording=recording[keep], dropped=dropped, ports=tuple(s.path for s in streams), extra=extra,
-                      dropped_time_s=t[lost] - start, dropped_readings=ft.values[lost], dropped_reason=reason[lost])
+def _inputs(root: Path, paths: Sequence[Path], port_map: PortMap) -> tuple[tuple, dict]:
+    """The files read (and the --ports file), named by their path under the dump."""
+    names = {Path(p): str(Path(p).relative_to(root)) for p in paths if Path(p).is_relative_to(root)}
+    return tuple(paths) + ((port_map.path,) if port_map.path else ()), names
 
 
-def read_dumper(root: Path, sensor: str, joints: tuple[str, ...], port_map: PortMap, *,
-                max_gap_s: float = 0.1, window: tuple[float, float] | None = None) -> AlignedLog:
-    """The FT port of `sensor` and the state ports of the parts holding `joints`, aligned."""
-    from .io import require_folder
+def read_dumper_log(root: Path, joints: Sequence[str], revolute, port_map: PortMap, sensor: str,
+                    options: AlignOptions = AlignOptions()) -> RobotLog:
+    """The FT port of `sensor` and the state ports of the parts holding `joints` (URDF
+    names; `revolute` marks the angles), the joints interpolated to the FT samples."""
+    from ..io import require_folder
 
     root = require_folder(Path(root), "dumper")
     if sensor not in port_map.sensors:
@@ -429,81 +336,50 @@ def read_dumper(root: Path, sensor: str, joints: tuple[str, ...], port_map: Port
         raise InputFileError(f"dumper folder {root}: port folder {port_map.prefix}/{part}/{port} (with data.log) is "
                              f"missing; it holds the readings of {sensor} (part {part})"
                              + layout_hint(root, port_map.prefix, part, port))
-    ft_path = folder / "data.log"
-    columns: dict[str, tuple[str, int]] = {}
+    columns = _joint_ports(port_map, joints, f" for {sensor}")
     by_part: dict[str, list[str]] = {}
-    for joint in joints:
-        owner = port_map.part_of(joint)
-        if owner is None:
-            raise DataError(f"joint {joint}, which the model needs for {sensor}, is in no port of the port map; "
-                            "add its part under 'parts' in --ports")
-        columns[joint] = (owner, port_map.parts[owner].index(joint))
+    for joint, (owner, _) in columns.items():
         by_part.setdefault(owner, []).append(joint)
-    state_paths = {}
-    for owner, needed in by_part.items():
-        folder = port_folder(root, port_map.prefix, owner, port_map.state_port)
-        if folder is None:
-            raise InputFileError(
-                f"dumper folder {root}: port folder {port_map.prefix}/{owner}/{port_map.state_port} (with data.log) is "
-                f"missing; it was looked for the joints {', '.join(needed)} of part {owner}")
-        state_paths[owner] = folder / "data.log"
+    state_paths = {owner: _state_path(root, port_map, owner, needed) for owner, needed in by_part.items()}
+    revolute = np.asarray(revolute, dtype=bool)
     with progress.step("Reading the dumper log (port files)", total=1 + len(state_paths)):
-        ft = read_analog(ft_path)
+        ft = read_analog(folder / "data.log")
         progress.advance()
         states = {}
         for owner, path in state_paths.items():
-            states[owner] = read_state(path, max(columns[j][1] for j in by_part[owner]) + 1)
+            state = read_state(path, max(columns[j][1] for j in by_part[owner]) + 1)
+            mask = np.zeros(state.values.shape[1], dtype=bool)  # which columns of this part are angles
+            for k, joint in enumerate(joints):
+                if columns[joint][0] == owner:
+                    mask[columns[joint][1]] = revolute[k]
+            states[owner] = Samples(state.path, state.time_s, _to_si(state.values, mask))
             progress.advance()
     with progress.step("Aligning the streams"):
-        return align(ft, states, columns, max_gap_s=max_gap_s, window=window)
+        aligned = align(ft, states, columns, options, "dumper log")
+    paths, names = _inputs(root, [ft.path, *(s.path for s in states.values())], port_map)
+    return RobotLog(joints=tuple(joints), position=aligned.position, time_s=aligned.time_s, where=f"dumper log {root}",
+                    source="yarpdatadumper log", readings=aligned.readings, kind=KIND_WRENCH, recording=aligned.recording,
+                    dropped=aligned.dropped, lost=aligned.lost, paths=paths, names=names)
 
 
-@dataclass(frozen=True)
-class StaticPostures:
-    """Static segments of a state stream, each averaged to one posture.
+def read_dumper_states(root: Path, joints: Sequence[str], revolute, port_map: PortMap) -> RobotLog:
+    """The positions, speeds and torques of `joints` (URDF names, all of one part) from
+    that part's state port, on its own times (s from its first sample)."""
+    from ..io import require_folder
 
-    A segment is a run of samples in which every joint's speed (the dq group, deg/s)
-    stays below the threshold, lasting at least the minimum time; `q_deg` and
-    `torque_nm` are the segment means (segments x joints).
-    """
-
-    q_deg: np.ndarray
-    torque_nm: np.ndarray
-    start_s: np.ndarray
-    end_s: np.ndarray
-    samples: np.ndarray
-
-
-def static_postures(stream: Stream, speed_threshold_deg_s: float, min_duration_s: float) -> StaticPostures:
-    if not (np.isfinite(speed_threshold_deg_s) and speed_threshold_deg_s > 0):
-        raise OptionError("--static-speed-deg-s must be a positive number")
-    if not (np.isfinite(min_duration_s) and min_duration_s > 0):
-        raise OptionError("--static-min-s must be a positive number of seconds")
-    q, dq, torque, t = stream.groups["q"], stream.groups["dq"], stream.groups["torque"], stream.time_s
-    still = np.all(np.abs(dq) < speed_threshold_deg_s, axis=1)
-    edges = np.diff(np.concatenate([[0], still.astype(int), [0]]))
-    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)  # [start, end)
-    keep = [(a, b) for a, b in zip(starts, ends) if t[b - 1] - t[a] >= min_duration_s]
-    if not keep:
-        raise DataError(f"dumper log {stream.path}: no static segment (every joint slower than "
-                        f"{speed_threshold_deg_s:g} deg/s for at least {min_duration_s:g} s); "
-                        "lower --static-min-s or raise --static-speed-deg-s")
-    return StaticPostures(
-        q_deg=np.array([q[a:b].mean(axis=0) for a, b in keep]),
-        torque_nm=np.array([torque[a:b].mean(axis=0) for a, b in keep]),
-        start_s=np.array([t[a] for a, _ in keep]), end_s=np.array([t[b - 1] for _, b in keep]),
-        samples=np.array([b - a for a, b in keep]),
-    )
-
-
-def read_arm_state(root: Path, side: str, port_map: PortMap, n_joints: int) -> Stream:
-    """The stateExt:o stream of the `side` arm with the q, dq and torque groups."""
-    part = f"{side}_arm"
-    if part not in port_map.parts:
-        raise OptionError(f"the port map has no part {part}")
-    folder = port_folder(Path(root), port_map.prefix, part, port_map.state_port)
-    if folder is None:
-        raise InputFileError(f"dumper folder {root}: port folder {port_map.prefix}/{part}/{port_map.state_port} (with "
-                             f"data.log) is missing; it was looked for the joints of part {part}")
+    root = require_folder(Path(root), "dumper")
+    columns = _joint_ports(port_map, joints, "")
+    parts = sorted({part for part, _ in columns.values()})
+    if len(parts) != 1:
+        raise DataError(f"the joints {', '.join(joints)} are in the parts {', '.join(parts)} of the port map; the "
+                        "joint states are read from one state port")
+    path = _state_path(root, port_map, parts[0], joints)
+    index = [column for _, column in columns.values()]
     with progress.step("Reading the dumper log (joint states)"):
-        return read_state(folder / "data.log", n_joints, groups=("q", "dq", "torque"))
+        state = read_state(path, max(index) + 1, groups=("q", "dq", "torque"))
+    revolute = np.asarray(revolute, dtype=bool)
+    paths, names = _inputs(root, [path], port_map)
+    return RobotLog(joints=tuple(joints), position=_to_si(state.groups["q"][:, index], revolute),
+                    time_s=state.time_s - state.time_s[0], where=f"dumper log {path}", source="yarpdatadumper log",
+                    velocity=_to_si(state.groups["dq"][:, index], revolute), effort=state.groups["torque"][:, index],
+                    paths=paths, names=names)

@@ -1,104 +1,19 @@
-"""ROS 2 bags (sqlite3 and mcap storage) read with `rosbags` (pure Python, no ROS install).
-
-Two message types matter: ``geometry_msgs/msg/WrenchStamped`` (an FT sensor's reading:
-force N, torque N m, in the message's frame_id) and ``sensor_msgs/msg/JointState``
-(position: radians for revolute joints, metres for prismatic ones; effort: N m or N),
-matched by joint name, never by position in the message.
-
-The two streams come from different drivers: each sample is placed at its header stamp
-(the time it was measured), not at the time the bag recorded it, and the two streams'
-stamps are never assumed equal. A header stamp of zero (a driver that does not fill it)
-falls back to the recording time, and says so. Times are seconds from the earliest stamp.
-Stale samples (a driver resending its last reading) and gaps are handled as for the
-dumper (:mod:`calib.dumper`).
+"""The fast path of ROS 2 bag reading: little-endian CDR messages of one layout decoded by
+numpy, a chunk at a time, after the first of each layout was checked against rosbags'
+own deserialiser; any other message is deserialised by rosbags (docs/formats.md, ROS 2
+bags). The two message types read are WrenchStamped and JointState.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
-from .errors import DataError, InputFileError, OptionError
+from ..errors import DataError
 
 WRENCH = "geometry_msgs/msg/WrenchStamped"
 JOINT_STATE = "sensor_msgs/msg/JointState"
-
-
-@dataclass(frozen=True)
-class WrenchStream:
-    """Wrench samples: stamps (s from the bag's origin) and fx fy fz tx ty tz (N, N m)."""
-
-    topic: str
-    frame_id: str
-    time_s: np.ndarray
-    wrench: np.ndarray
-
-
-@dataclass(frozen=True)
-class JointStream:
-    """Joint samples: stamps (s) and, per joint of `names`, position (rad or m), velocity
-    (rad/s or m/s; NaN where not published) and effort (N m or N; NaN where not published)."""
-
-    topic: str
-    names: tuple[str, ...]
-    time_s: np.ndarray
-    position: np.ndarray
-    velocity: np.ndarray
-    effort: np.ndarray
-
-
-@dataclass(frozen=True)
-class BagLog:
-    path: Path
-    storage: str
-    wrench: WrenchStream | None
-    joints: JointStream | None
-    notes: tuple[str, ...] = ()
-
-
-def _open(path: Path):
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
-    path = Path(path)
-    if not path.exists():
-        raise InputFileError(f"bag {path} does not exist")
-    bag = path
-    if path.is_file():
-        if path.suffix not in (".mcap", ".db3"):
-            raise InputFileError(f"bag {path}: expected a ROS 2 bag folder (metadata.yaml with a .db3 or .mcap file)")
-        bag = path.parent
-    if not (bag / "metadata.yaml").is_file():
-        raise InputFileError(f"bag {bag}: no metadata.yaml; a ROS 2 bag is the folder `ros2 bag record` writes")
-    try:
-        # Humble's sqlite3 bags hold no message definitions: the two types read are the same
-        # in every ROS 2 distribution, so Humble's serve as the default.
-        reader = AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
-        reader.open()
-    except Exception as exc:  # rosbags raises its own errors for damaged bags
-        raise InputFileError(f"bag {bag} could not be opened: {type(exc).__name__}: {str(exc)[:200]}") from None
-    return bag, reader
-
-
-def _topic(reader, bag: Path, topic: str | None, msgtype: str, option: str) -> str:
-    by_type = sorted({c.topic for c in reader.connections if c.msgtype == msgtype})
-    if topic is None:
-        if len(by_type) == 1:
-            return by_type[0]
-        if not by_type:
-            raise DataError(f"bag {bag} has no {msgtype} topic (its topics: "
-                            + ", ".join(sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections})) + ")")
-        raise OptionError(f"bag {bag} has several {msgtype} topics ({', '.join(by_type)}); choose one with {option}")
-    found = [c for c in reader.connections if c.topic == topic]
-    if not found:
-        raise OptionError(f"{option} {topic}: bag {bag} has no such topic (its {msgtype} topics: "
-                          f"{', '.join(by_type) or 'none'})")
-    if found[0].msgtype != msgtype:
-        raise OptionError(f"{option} {topic}: its messages are {found[0].msgtype}, not {msgtype}")
-    return topic
 
 
 def _stamps(sec_ns: np.ndarray, recorded_ns: np.ndarray, topic: str, notes: list[str]) -> np.ndarray:
@@ -111,58 +26,6 @@ def _stamps(sec_ns: np.ndarray, recorded_ns: np.ndarray, topic: str, notes: list
         raise DataError(f"topic {topic}: {int(missing.sum())} of {len(missing)} messages have a zero header stamp "
                         "and the others do not: two publishers share the topic; record one driver's topic")
     return sec_ns
-
-
-def read_bag(path: Path, *, wrench_topic: str | None = None, joint_topic: str | None = None,
-             want_wrench: bool = True, want_joints: bool = True, joints: Sequence[str] | None = None,
-             joint_fields: Sequence[str] = ("position", "velocity", "effort")) -> BagLog:
-    """Read the wrench and joint-state topics of a bag (either may be skipped). `joints`:
-    the joint names needed; each must be in the JointState messages (matched by name).
-    `joint_fields`: the JointState arrays kept (the others are left out: None)."""
-    from . import progress
-
-    bag, reader = _open(Path(path))
-    notes: list[str] = []
-    wanted = tuple(joints) if joints is not None else None
-    try:
-        decoders: dict[str, _Decoder] = {}
-        if want_wrench:
-            topic = _topic(reader, bag, wrench_topic, WRENCH, "--wrench-topic")
-            decoders[topic] = _Decoder(topic, WRENCH, reader.deserialize, None, bag)
-        if want_joints:
-            topic = _topic(reader, bag, joint_topic, JOINT_STATE, "--joint-topic")
-            decoders[topic] = _Decoder(topic, JOINT_STATE, reader.deserialize, wanted, bag, tuple(joint_fields))
-        connections = [c for c in reader.connections if c.topic in decoders]
-        total = sum(c.msgcount for c in connections)
-        by_connection = {id(c): decoders[c.topic] for c in connections}
-        count = 0
-        with progress.step("Reading the bag's messages", total=total):
-            try:
-                for count, (connection, recorded, raw) in enumerate(reader.messages(connections=connections), 1):
-                    by_connection[id(connection)].add(recorded, raw)
-                    if count % CHUNK_MESSAGES == 0:
-                        progress.advance(CHUNK_MESSAGES)
-                for decoder in decoders.values():
-                    decoder.flush()
-            except (DataError, OptionError):
-                raise
-            except Exception as exc:  # rosbags' own errors: a damaged or truncated bag
-                raise InputFileError(f"bag {bag}: could not be read after {count} message(s) ({type(exc).__name__}: "
-                                     f"{str(exc)[:200]}); the bag is damaged or was not closed") from None
-    finally:
-        reader.close()
-    streams = {decoder.msgtype: decoder.result(notes) for decoder in decoders.values()}
-    origin = min(int(stream["time_ns"][0]) for stream in streams.values())
-    final_wrench = final_joints = None
-    if WRENCH in streams:
-        w = streams[WRENCH]
-        final_wrench = WrenchStream(w["topic"], w["frame_id"], (w["time_ns"] - origin) * 1e-9, w["values"])
-    if JOINT_STATE in streams:
-        j = streams[JOINT_STATE]
-        final_joints = JointStream(j["topic"], j["names"], (j["time_ns"] - origin) * 1e-9, j["position"],
-                                   j["velocity"], j["effort"])
-    storage = "mcap" if any(bag.glob("*.mcap")) else "sqlite3"
-    return BagLog(path=bag, storage=storage, wrench=final_wrench, joints=final_joints, notes=tuple(notes))
 
 
 # Messages are decoded a chunk at a time: memory holds one chunk of raw messages.
@@ -222,7 +85,7 @@ def _cdr_layout(raw: bytes, msgtype: str) -> dict | None:
     return {"frame_id": frame_id, "arrays": arrays, "names": tuple(names)}
 
 
-class _Decoder:
+class Decoder:
     """One topic's messages, collected raw and decoded a chunk at a time.
 
     Messages of one length share one layout when their bytes agree outside the stamp and
@@ -372,25 +235,21 @@ class _Decoder:
                 for values, what in zip((message.position, message.velocity, message.effort),
                                         ("position", "velocity", "effort"))]
 
-    def result(self, notes: list[str]) -> dict:
-        if not self.parts:
-            raise DataError(f"bag {self.bag}: topic {self.topic} has no message")
+    def _gather(self) -> tuple[list, list, list, list, int]:
+        """Every chunk's stamps, recording times and values in message order, without the
+        messages of another publisher; and how many those were."""
         n_arrays = 1 if self.msgtype == WRENCH else 3
         width = 6 if self.msgtype == WRENCH else len(self.wanted)
         sec, nanosec, recorded, arrays = [], [], [], [[] for _ in range(n_arrays)]
         skipped = 0
         for chunk in self.parts:
             part, n = chunk["part"], chunk["n"]
-            sec.append(part["sec"])
-            nanosec.append(part["nanosec"])
-            recorded.append(part["recorded"])
             filled = [np.full((n, width), np.nan) if self.keep[k] else None for k in range(n_arrays)]
             for rows, values in chunk["fast"].values():
                 for k in range(n_arrays):
                     if self.keep[k]:
                         filled[k][rows] = values[k]
-            slow_rows, slow_values = chunk["slow"]
-            for row, values in zip(slow_rows, slow_values):
+            for row, values in zip(*chunk["slow"]):
                 if values is None:
                     continue
                 for k in range(n_arrays):
@@ -398,10 +257,19 @@ class _Decoder:
                         filled[k][row] = values[k][0]
             kept = ~part["skipped"]
             skipped += int((~kept).sum())
-            sec[-1], nanosec[-1], recorded[-1] = sec[-1][kept], nanosec[-1][kept], recorded[-1][kept]
+            sec.append(part["sec"][kept])
+            nanosec.append(part["nanosec"][kept])
+            recorded.append(part["recorded"][kept])
             for k in range(n_arrays):
                 arrays[k].append(None if filled[k] is None else filled[k][kept])
             chunk.clear()  # the decoded chunk is in `arrays` now
+        return sec, nanosec, recorded, arrays, skipped
+
+    def result(self, notes: list[str]) -> dict:
+        """The topic's stamps (ns) and values in stamp order; notes on what was done."""
+        if not self.parts:
+            raise DataError(f"bag {self.bag}: topic {self.topic} has no message")
+        sec, nanosec, recorded, arrays, skipped = self._gather()
         if skipped:
             notes.append(f"{self.topic}: {skipped} JointState message(s) name none of the model's joints (another "
                          "publisher on the topic): left out")
@@ -440,76 +308,3 @@ def _sorted_by_stamp(time_ns: np.ndarray, topic: str, notes: list[str]) -> np.nd
     return None
 
 
-def joint_state_stream(bag: Path, joints: Sequence[str], joint_topic: str | None, revolute: np.ndarray):
-    """A bag's JointState as a :class:`calib.dumper.Stream` with the q (deg; m for a
-    prismatic joint), dq (deg/s, the published velocity or, where it is missing, the
-    difference over 0.2 s) and torque (the effort, N m) groups that the static postures
-    of check-joints need."""
-    from .dumper import Stream
-    from .payload import motion_speed
-
-    log = read_bag(bag, joint_topic=joint_topic, want_wrench=False, joints=joints)
-    stream = log.joints
-    if np.isnan(stream.effort).any():
-        column = int(np.flatnonzero(np.isnan(stream.effort).any(axis=0))[0])
-        raise DataError(f"bag {log.path}, topic {stream.topic}: joint {stream.names[column]} has no effort in some "
-                        "JointState messages; check-joints compares the effort (the measured torque) with the model")
-    revolute = np.asarray(revolute, dtype=bool)
-    q = np.where(revolute, np.rad2deg(stream.position), stream.position)
-    velocity = np.where(revolute, np.rad2deg(stream.velocity), stream.velocity)
-    if np.isnan(velocity).any():
-        velocity = np.column_stack([motion_speed(stream.time_s, q[:, [k]], 0.2) for k in range(q.shape[1])])
-    storage = sorted(p for p in log.path.iterdir() if p.suffix in (".db3", ".mcap"))
-    return Stream(path=storage[0] if storage else log.path, time_s=stream.time_s, values=q,
-                  groups={"q": q, "dq": velocity, "torque": stream.effort})
-
-
-# --------------------------------------------------------------------------------------
-# writing (tests, benchmarks, simulations)
-
-
-def write_bag(path: Path, *, storage: str, wrench_topic: str = "/ft_sensor/wrench", frame_id: str = "tool0",
-              wrench_time_ns: np.ndarray | None = None, wrench: np.ndarray | None = None,
-              joint_topic: str = "/joint_states", joint_names: Sequence[str] = (),
-              joint_time_ns: np.ndarray | None = None, position: np.ndarray | None = None,
-              effort: np.ndarray | None = None, record_delay_ns: int = 1_000_000,
-              wrench_recorded_ns: np.ndarray | None = None) -> Path:
-    """Write a ROS 2 bag (storage 'sqlite3' or 'mcap') with rosbags' Writer: WrenchStamped
-    and JointState messages stamped at the given times (ns), recorded `record_delay_ns`
-    later (or, for the wrenches, at `wrench_recorded_ns`), in recording order."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
-
-    typestore = get_typestore(Stores.ROS2_HUMBLE)
-    types = typestore.types
-    header, time = types["std_msgs/msg/Header"], types["builtin_interfaces/msg/Time"]
-    plugin = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}[storage]
-    events = []
-    with Writer(Path(path), version=9, storage_plugin=plugin) as writer:
-        if wrench is not None:
-            wrench_connection = writer.add_connection(wrench_topic, WRENCH, typestore=typestore)
-            vector, wrench_type = types["geometry_msgs/msg/Vector3"], types["geometry_msgs/msg/Wrench"]
-            stamps = np.asarray(wrench_time_ns, dtype=np.int64)
-            recorded = stamps + record_delay_ns if wrench_recorded_ns is None else np.asarray(wrench_recorded_ns)
-            for stamp, at, w in zip(stamps, recorded, np.asarray(wrench, dtype=float)):
-                message = types[WRENCH](
-                    header=header(stamp=time(sec=int(stamp // 1_000_000_000), nanosec=int(stamp % 1_000_000_000)),
-                                  frame_id=frame_id),
-                    wrench=wrench_type(force=vector(x=w[0], y=w[1], z=w[2]), torque=vector(x=w[3], y=w[4], z=w[5])))
-                events.append((int(at), 0, wrench_connection,
-                               bytes(typestore.serialize_cdr(message, WRENCH))))
-        if position is not None:
-            joint_connection = writer.add_connection(joint_topic, JOINT_STATE, typestore=typestore)
-            position = np.asarray(position, dtype=float)
-            for k, stamp in enumerate(np.asarray(joint_time_ns, dtype=np.int64)):
-                message = types[JOINT_STATE](
-                    header=header(stamp=time(sec=int(stamp // 1_000_000_000), nanosec=int(stamp % 1_000_000_000)),
-                                  frame_id=""),
-                    name=list(joint_names), position=position[k].copy(), velocity=np.zeros(0),
-                    effort=np.zeros(0) if effort is None else np.asarray(effort[k], dtype=float).copy())
-                events.append((int(stamp) + record_delay_ns, 1, joint_connection,
-                               bytes(typestore.serialize_cdr(message, JOINT_STATE))))
-        events.sort(key=lambda e: (e[0], e[1]))
-        for recorded, _, connection, data in events:
-            writer.write(connection, recorded, data)
-    return Path(path)

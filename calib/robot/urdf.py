@@ -1,0 +1,184 @@
+"""Reading a URDF: what the statics need from its XML (read with defusedxml), and the
+Pinocchio model Pinocchio builds from it (fixed base: the URDF's root link).
+
+The XML is read for what Pinocchio does not keep: the links' masses and centres of mass
+by link name, the joints' types and links, and the robotology ``<sensor
+type="force_torque">`` tags. defusedxml refuses entity declarations and external
+resources, as for wholeBodyDynamics' files (:mod:`calib.wbd`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from ..errors import InputFileError, OptionError
+from .icub import DEFAULT_MODEL, model_path
+
+# the URDF joint types a model moves; "fixed" joints are merged by Pinocchio
+MOVING_TYPES = ("revolute", "continuous", "prismatic")
+
+
+def _origin(element) -> tuple[np.ndarray, np.ndarray]:
+    origin = element.find("origin") if element is not None else None
+    xyz = np.zeros(3)
+    rpy = np.zeros(3)
+    if origin is not None:
+        if origin.get("xyz"):
+            xyz = np.array([float(v) for v in origin.get("xyz").split()])
+        if origin.get("rpy"):
+            rpy = np.array([float(v) for v in origin.get("rpy").split()])
+    return xyz, rpy
+
+
+def rpy_matrix(rpy: np.ndarray) -> np.ndarray:
+    """URDF rpy: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = rpy
+    rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+    rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+@dataclass(frozen=True)
+class URDFInfo:
+    """What the statics need from a URDF.
+
+    `links`: name -> (mass kg, COM in the link frame); `joints`: name -> (type, parent
+    link, child link); `ft_sensors`: name -> (joint, origin rotation, origin translation,
+    frame, measure direction) from the URDF's top-level ``<sensor type="force_torque">``.
+    """
+
+    links: dict
+    joints: dict
+    ft_sensors: dict
+
+    def parent_joint(self, link: str) -> str | None:
+        return self._parent_joint.get(link)
+
+    @property
+    def _parent_joint(self) -> dict:
+        return {child: name for name, (_, _, child) in self.joints.items()}
+
+    def root_link(self) -> str | None:
+        """The link that is no joint's child."""
+        children = {child for _, _, child in self.joints.values()}
+        return next((name for name in self.links if name not in children), None)
+
+    def chain(self, link: str) -> list[str]:
+        """Joints from the root down to `link` (root first)."""
+        parent_joint = self._parent_joint
+        chain = []
+        while link in parent_joint:
+            joint = parent_joint[link]
+            chain.append(joint)
+            link = self.joints[joint][1]
+        return chain[::-1]
+
+    def subtree(self, link: str) -> set[str]:
+        children: dict[str, list[str]] = {}
+        for _, parent, child in self.joints.values():
+            children.setdefault(parent, []).append(child)
+        found, stack = set(), [link]
+        while stack:
+            current = stack.pop()
+            found.add(current)
+            stack.extend(children.get(current, []))
+        return found
+
+
+def _parse(path: Path):
+    import defusedxml.ElementTree as ET
+
+    try:
+        return ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise InputFileError(f"URDF file {path} could not be parsed: {exc}") from None
+    except Exception as exc:  # defusedxml's refusals (entities, external resources)
+        raise InputFileError(f"URDF file {path}: refused ({type(exc).__name__}); entity declarations are not "
+                             "accepted") from None
+
+
+def read_urdf_info(path: Path) -> URDFInfo:
+    root = _parse(path)
+    links = {}
+    for link in root.findall("link"):
+        inertial = link.find("inertial")
+        mass, com = 0.0, np.zeros(3)
+        if inertial is not None:
+            mass_node = inertial.find("mass")
+            mass = float(mass_node.get("value", 0.0)) if mass_node is not None else 0.0
+            com = _origin(inertial)[0]
+        links[link.get("name")] = (mass, com)
+    joints = {joint.get("name"): (joint.get("type"), joint.find("parent").get("link"), joint.find("child").get("link"))
+              for joint in root.findall("joint")}
+    sensors = {}
+    for sensor in root.findall("sensor"):
+        if sensor.get("type") != "force_torque" or sensor.find("parent") is None:
+            continue
+        joint = sensor.find("parent").get("joint")
+        ft = sensor.find("force_torque")
+        frame = (ft.findtext("frame") if ft is not None else None) or "child"
+        direction = (ft.findtext("measure_direction") if ft is not None else None) or "child_to_parent"
+        xyz, rpy = _origin(sensor)
+        sensors[sensor.get("name")] = (joint, rpy_matrix(rpy), xyz, frame.strip(), direction.strip())
+    return URDFInfo(links=links, joints=joints, ft_sensors=sensors)
+
+
+def robot_urdf(model_name: str | None, urdf: Path | None) -> tuple[Path, str]:
+    """Path and label of the robot model of --model / --urdf (default: the iCub of
+    icub-models, DEFAULT_MODEL)."""
+    if model_name is not None and urdf is not None:
+        raise OptionError("give either --model or --urdf, not both")
+    if urdf is not None:
+        from ..io import require_file
+
+        path = require_file(Path(urdf), "URDF")
+        return path, path.name
+    return model_path(model_name or DEFAULT_MODEL), model_name or DEFAULT_MODEL
+
+
+def ft_sensor_names(model_name: str | None = None, urdf: Path | None = None) -> list[str]:
+    path, _ = robot_urdf(model_name, urdf)
+    return sorted(read_urdf_info(path).ft_sensors)
+
+
+@contextlib.contextmanager
+def _captured_native_output() -> Iterator[list[str]]:
+    """Capture what C++ libraries (urdfdom) print on file descriptors 1 and 2."""
+    lines: list[str] = []
+    with tempfile.TemporaryFile(mode="w+b") as sink:
+        saved = [os.dup(1), os.dup(2)]
+        try:
+            os.dup2(sink.fileno(), 1)
+            os.dup2(sink.fileno(), 2)
+            yield lines
+        finally:
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            sink.seek(0)
+            lines.extend(line.strip() for line in sink.read().decode(errors="replace").splitlines() if line.strip())
+
+
+def build_model(path: Path):
+    """Pinocchio's model of a URDF (fixed base); urdfdom's complaint as one line on failure."""
+    import pinocchio as pin
+
+    with _captured_native_output() as messages:
+        try:
+            full = pin.buildModelFromUrdf(str(path))
+            failure = None
+        except (ValueError, RuntimeError) as exc:
+            full, failure = None, exc
+    if failure is not None:
+        detail = next((m for m in messages if m.lower().startswith("error")), str(failure))
+        raise InputFileError(f"URDF file {path} does not load: {detail.removeprefix('Error:').strip()}")
+    return full

@@ -1,0 +1,275 @@
+"""CSV/Parquet logs (docs/formats.md) read into a :class:`calib.sources.log.RobotLog`.
+
+Joint columns are `q_<joint>` (URDF names, or an alias: an iCub's short names), in
+degrees for revolute and continuous joints and metres for prismatic ones: the one place
+where a table's positions become SI. The readings are the raw channels ch0..ch5 (signed
+16-bit counts) or the wrench fx..tz (N, N m); optional `time_s` (s), `temperature_c`
+(C) and `payload` (labels). A payload log may give the sensor's attitude instead of
+joints: its orientation in the world qx qy qz qw, or the gravity in the sensor frame gx
+gy gz (m/s^2), and may merge two streams on their own stamps (rows where one stream's
+cells are empty).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .. import AXES, CHANNELS
+from ..errors import DataError, InputFileError
+from ..ft import ADC_MAX, ADC_MIN
+from .log import KIND_COUNTS, KIND_WRENCH, RobotLog
+
+QUATERNION = ("qx", "qy", "qz", "qw")
+GRAVITY = ("gx", "gy", "gz")
+
+
+
+def joint_column(columns, joint: str, aliases: dict | None = None) -> str | None:
+    """The column of `joint`: q_<joint>, or q_<alias> for an alias of it (`aliases`:
+    alias -> joint; an iCub's q_shoulder_pitch for r_shoulder_pitch or the reverse)."""
+    names = [f"q_{joint}"] + [f"q_{alias}" for alias, target in (aliases or {}).items() if target == joint]
+    return next((name for name in names if name in columns), None)
+
+
+def joint_columns(columns, joints: Sequence[str], aliases: dict | None = None) -> list[str | None]:
+    """:func:`joint_column` of each joint (None where the table has no column for it)."""
+    return [joint_column(columns, joint, aliases) for joint in joints]
+
+
+def postures(frame, path: Path, what: str, space, aliases: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Postures of the joints of `space` (a :class:`calib.robot.joints.JointSpace`) in
+    boundary units (deg; m for a prismatic joint) and SI (rad, m), rows x joints; absent
+    columns (an iCub's wrist, joints that did not move) are 0."""
+    from ..io import numeric_columns
+
+    columns = joint_columns(frame.columns, space.joints, aliases)
+    present = [c for c in columns if c is not None]
+    values = numeric_columns(frame, path, what, present)
+    boundary = np.zeros((len(frame), len(columns)))
+    for k, column in enumerate(columns):
+        if column is not None:
+            boundary[:, k] = values[:, present.index(column)]
+    return boundary, space.to_si(boundary)
+
+
+@dataclass(frozen=True)
+class TableRequest:
+    """What to read of a table log.
+
+    `space`: the model whose joints (all needed) the log gives (a JointSpace; None: the
+    attitude columns only), `aliases` other column names of them and `needed_for` what
+    they are needed for (messages). `kinds`: the readings accepted (counts, wrench).
+    `temperature`: temperature_c is needed; `payloads`: the known payload labels (None:
+    no payload column). `world_gravity` (m/s^2): the attitude columns are accepted
+    instead of joints, and two streams may be merged (a payload log).
+    """
+
+    space: object = None
+    aliases: dict = field(default_factory=dict)
+    needed_for: str = ""
+    kinds: tuple[str, ...] = (KIND_COUNTS, KIND_WRENCH)
+    temperature: bool = False
+    payloads: Sequence[str] | None = None
+    world_gravity: np.ndarray | None = None
+    allow_saturated: bool = False
+
+
+def read_table_log(path: Path, request: TableRequest) -> RobotLog:
+    """A CSV/Parquet log as a RobotLog (see the module's description)."""
+    from ..io import read_table
+
+    path = Path(path)
+    payload_log = request.world_gravity is not None
+    frame = read_table(path, "log", list(AXES) if payload_log else [],
+                       text_columns=["payload"] if request.payloads is not None else [])
+    if payload_log:
+        return _payload_log(frame, path, request)
+    readings, kind = _readings(frame, path, request)
+    if request.temperature and "temperature_c" not in frame.columns:
+        raise InputFileError(f"log file {path}: missing column(s) temperature_c, which --temperature needs")
+    from ..io import numeric_columns
+
+    position = _joints(frame, path, request)
+    temperature = numeric_columns(frame, path, "log", ["temperature_c"])[:, 0] if request.temperature else None
+    time_s = numeric_columns(frame, path, "log", ["time_s"])[:, 0] if "time_s" in frame.columns else None
+    return RobotLog(joints=tuple(request.space.joints), position=position, time_s=time_s, where=f"log file {path}",
+                    source="log file", readings=readings, kind=kind, temperature_c=temperature,
+                    payload=_payload_labels(frame, path, request.payloads), paths=(path,))
+
+
+def _joints(frame, path: Path, request: TableRequest, rows=None) -> np.ndarray:
+    """Every joint of the request's model, SI (rad, m); a missing column is refused."""
+    from ..io import numeric_columns
+
+    space = request.space
+    columns = joint_columns(frame.columns, space.joints, request.aliases)
+    for joint, column in zip(space.joints, columns):
+        if column is None:
+            unit = "metres" if space.unit(joint) == "m" else "degrees"
+            raise InputFileError(f"log file {path}: missing column q_{joint} ({unit}): joint {joint} is needed for "
+                                 f"{request.needed_for}; write 0 if it did not move")
+    values = numeric_columns(frame, path, "log", columns)
+    return space.to_si(values if rows is None else values[rows])
+
+
+def _readings(frame, path: Path, request: TableRequest) -> tuple[np.ndarray, str]:
+    """The six readings and their kind; counts outside 16 bits are refused, and counts
+    at a rail unless `allow_saturated`."""
+    from ..io import numeric_columns, row_label
+
+    has_counts = KIND_COUNTS in request.kinds and all(c in frame.columns for c in CHANNELS)
+    has_wrench = all(a in frame.columns for a in AXES)
+    for names in (CHANNELS, AXES):
+        partial = [c for c in names if c not in frame.columns]
+        if 0 < len(partial) < 6 and not (has_counts or has_wrench):
+            raise InputFileError(f"log file {path}: missing column(s) {', '.join(partial)}; the readings are "
+                                 f"{', '.join(names)}")
+    if has_counts == has_wrench:
+        raise InputFileError(f"log file {path}: give either the raw channels ch0..ch5 or the wrench fx..tz "
+                             f"({'both' if has_counts else 'neither'} found)")
+    if not has_counts:
+        return numeric_columns(frame, path, "log", AXES), KIND_WRENCH
+    readings = numeric_columns(frame, path, "log", CHANNELS)
+    outside = (readings < ADC_MIN) | (readings > ADC_MAX)
+    if outside.any():
+        row, col = (int(v[0]) for v in np.nonzero(outside))
+        raise InputFileError(f"log file {path}, {row_label(path, row)}, column {CHANNELS[col]}: "
+                             f"{readings[row, col]:g} is not a signed 16-bit ADC count")
+    if not request.allow_saturated:
+        rails = (readings <= ADC_MIN) | (readings >= ADC_MAX)
+        if rails.any():
+            rows, cols = np.nonzero(rails)
+            listed = ", ".join(f"{row_label(path, int(r))} {CHANNELS[c]}" for r, c in zip(rows[:4], cols[:4]))
+            more = f" and {len(rows) - 4} more" if len(rows) > 4 else ""
+            raise DataError(f"log file {path}: saturated samples at {ADC_MIN} or {ADC_MAX}: {listed}{more}; "
+                            "pass --allow-saturated to use them anyway")
+    return readings, KIND_COUNTS
+
+
+def _payload_labels(frame, path: Path, known) -> np.ndarray | None:
+    """The payload column (labels of `known`); None when not asked for, 'none' when absent."""
+    from ..io import row_label, shown
+
+    if known is None:
+        return None
+    if "payload" not in frame.columns:
+        return np.full(len(frame), "none", dtype=object)
+    labels = frame["payload"].astype(str).to_numpy()
+    unknown = np.flatnonzero(~np.isin(labels, list(known)))
+    if unknown.size:
+        row = int(unknown[0])
+        raise InputFileError(f"log file {path}, {row_label(path, row)}, column payload: unknown payload "
+                             f"'{shown(labels[row])}'; define it in --payloads (known: {shown(', '.join(sorted(known)))})")
+    return labels
+
+
+def _time_column(frame, path: Path) -> np.ndarray | None:
+    """time_s (s), refused when it goes backwards; None without the column."""
+    from ..io import numeric_columns, row_label
+
+    if "time_s" not in frame.columns:
+        return None
+    time_s = numeric_columns(frame, path, "log", ["time_s"])[:, 0]
+    backwards = np.flatnonzero(np.diff(time_s) < 0)
+    if backwards.size:
+        raise InputFileError(f"log file {path}, {row_label(path, int(backwards[0]) + 1)}, column time_s: time goes "
+                             "backwards; the log must be one recording in time order")
+    return time_s
+
+
+def _payload_log(frame, path: Path, request: TableRequest) -> RobotLog:
+    """A payload log: fx..tz and the joints (q_<joint>, needs the model) or the attitude
+    (qx..qw or gx..gz); with time_s two streams may be merged, without it every row is
+    one static pose."""
+    time_s = _time_column(frame, path)
+    notes = () if time_s is not None else (f"log file {path} has no time_s: every row is one static pose",)
+    has_q = all(c in frame.columns for c in QUATERNION)
+    has_g = all(c in frame.columns for c in GRAVITY)
+    if has_q and has_g:
+        raise InputFileError(f"log file {path}: give the orientation qx,qy,qz,qw or the gravity gx,gy,gz, not both")
+    if not (has_q or has_g) and request.space is None:
+        raise InputFileError(f"log file {path}: no qx,qy,qz,qw or gx,gy,gz columns; for joint angles (q_<joint>) "
+                             "give --urdf and --sensor-frame")
+    if has_q or has_g:
+        columns = QUATERNION if has_q else GRAVITY
+    else:
+        columns = joint_columns(frame.columns, request.space.joints, request.aliases)
+        if None in columns:
+            _joints(frame, path, request)  # names the missing column
+    motion_rows, wrench_rows, wrench = _streams(frame, path, columns, time_s is not None)
+    rows = np.flatnonzero(motion_rows)
+    attitude = {}
+    if has_q or has_g:
+        attitude = _attitude(frame, path, rows, has_q, request.world_gravity)
+        joints, position = (), np.zeros((len(rows), 0))
+        source = ("sensor orientations (qx, qy, qz, qw) in the world" if has_q
+                  else "gravity in the sensor frame (gx, gy, gz)")
+    else:
+        joints, position = tuple(request.space.joints), _joints(frame, path, request, motion_rows)
+        source = "joint angles (q_<joint>) and the URDF"
+    return RobotLog(joints=joints, position=position, time_s=None if time_s is None else time_s[motion_rows],
+                    where=f"log file {path}", source=source, readings=wrench, kind=KIND_WRENCH,
+                    reading_time_s=None if time_s is None else time_s[wrench_rows], paths=(path,), notes=notes,
+                    **attitude)
+
+
+def _attitude(frame, path: Path, rows: np.ndarray, has_q: bool, world_gravity: np.ndarray) -> dict:
+    """The gravity in the sensor frame (m/s^2) of each motion row, and with a quaternion
+    the sensor's rotation in the world."""
+    from ..io import numeric_columns, row_label
+
+    if has_q:
+        quaternion = numeric_columns(frame, path, "log", QUATERNION)[rows]
+        norms = np.linalg.norm(quaternion, axis=1)
+        bad = np.flatnonzero(np.abs(norms - 1) > 1e-3)
+        if bad.size:
+            raise InputFileError(f"log file {path}, {row_label(path, int(rows[bad[0]]))}: the quaternion "
+                                 f"qx,qy,qz,qw has norm {norms[bad[0]]:.4g}, not 1")
+        rotation = quaternion_matrices(quaternion / norms[:, None])  # sensor in the world
+        return {"rotation": rotation, "gravity_s": np.einsum("nba,b->na", rotation, world_gravity)}
+    gravity_s = numeric_columns(frame, path, "log", GRAVITY)[rows]
+    norms = np.linalg.norm(gravity_s, axis=1)
+    expected = float(np.linalg.norm(world_gravity))
+    bad = np.flatnonzero(np.abs(norms - expected) > 0.2 * expected)
+    if bad.size:
+        raise InputFileError(f"log file {path}, {row_label(path, int(rows[bad[0]]))}: gravity gx,gy,gz has "
+                             f"norm {norms[bad[0]]:.4g} m/s^2, not about {expected:.3g}; give it in m/s^2")
+    return {"gravity_s": gravity_s}
+
+
+def _streams(frame, path: Path, motion_columns, timed: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows of the motion stream and of the wrench stream, and the wrench: a log that
+    merges two streams on their own stamps leaves the other stream's cells empty in a
+    row (both may be filled). Empty cells are filled with 0 where a whole group is empty
+    (so that every other missing or bad value is still refused by row and column), and
+    those rows leave that stream. Without time every row is a pose: every cell needed."""
+    from ..io import numeric_columns, row_label
+
+    motion_columns = list(motion_columns)
+    motion_empty = frame[motion_columns].isna().all(axis=1).to_numpy()
+    wrench_empty = frame[list(AXES)].isna().all(axis=1).to_numpy()
+    if not timed and (motion_empty.any() or wrench_empty.any()):
+        motion_empty = wrench_empty = np.zeros(len(frame), dtype=bool)
+    both = motion_empty & wrench_empty
+    if both.any():
+        raise InputFileError(f"log file {path}, {row_label(path, int(np.flatnonzero(both)[0]))}: neither joints nor "
+                             "wrench; remove empty rows")
+    if motion_empty.any() or wrench_empty.any():  # the frame is this reader's own copy
+        frame.loc[motion_empty, motion_columns] = 0.0
+        frame.loc[wrench_empty, list(AXES)] = 0.0
+    wrench_all = numeric_columns(frame, path, "log", AXES)
+    return ~motion_empty, ~wrench_empty, wrench_all[~wrench_empty]
+
+
+def quaternion_matrices(quaternion: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n x 3 x 3) of unit quaternions (n x 4, qx qy qz qw)."""
+    x, y, z, w = np.asarray(quaternion, dtype=float).T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=1)
