@@ -92,7 +92,7 @@ def test_numpy_warnings_never_precede_a_refusal(run_cli, tmp_path, monkeypatch):
 
 def test_numbers_in_messages_are_short(run_cli, tmp_path):
     """A value of 1e300 is printed as 1e+300, not with 300 digits."""
-    from calib.procedures.check_joints import REQUIRED
+    from calib.sources.sweeps import REQUIRED
 
     row = {name: 0.0 for name in REQUIRED}
     row.update({"joint": "elbow", "q_elbow": 45.0, "tau_measured_nm": 1e300})

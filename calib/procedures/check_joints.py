@@ -113,15 +113,15 @@ def run_gravity(
     arm = load_robot_from_options(model, urdf, side, gravity)
     if q is not None:
         posture = parse_posture(q, arm)
-        degrees = np.array([[posture.get(j, 0.0) for j in arm.joints]])
+        q_shown = np.array([[posture.get(j, 0.0) for j in arm.joints]])  # deg; m for a prismatic joint
         given = [k for k, j in enumerate(arm.joints) if j in posture]  # the joints left at 0 are not the user's
-        notes = check_postures(arm, arm.to_si(degrees)[:, given], "--q", lambda row: "the posture", allow_out_of_range,
+        notes = check_postures(arm, arm.to_si(q_shown)[:, given], "--q", lambda row: "the posture", allow_out_of_range,
                                columns=given)
-        torque = arm.gravity_torques(arm.to_si(degrees))[0]
+        torque = arm.gravity_torques(arm.to_si(q_shown))[0]
         if as_json:
             prismatic = [j for j in arm.joints if arm.unit(j) == "m"]
             document = {"model": arm.label, "side": side if arm.icub else None,
-                        "q_deg": {j: float(d) for j, d in zip(arm.joints, degrees[0]) if arm.unit(j) == "deg"},
+                        "q_deg": {j: float(d) for j, d in zip(arm.joints, q_shown[0]) if arm.unit(j) == "deg"},
                         "torque_nm": {j: float(t) for j, t in zip(arm.joints, torque)}}
             if prismatic:  # their positions are metres and their "torques" forces in N
                 document.update({"q_m": {j: float(posture.get(j, 0.0)) for j in prismatic},
@@ -130,7 +130,7 @@ def run_gravity(
         lines = [f"{arm.title}, gravity torques (N m; N for a prismatic joint):"]
         width = max(15, *(len(j) for j in arm.joints))
         lines += [f"  {j:<{width}} q = {d:8.3f} {arm.unit(j):<3}   tau = {t:10.5f} {'N m' if arm.unit(j) == 'deg' else 'N'}"
-                  for j, d, t in zip(arm.joints, degrees[0], torque)]
+                  for j, d, t in zip(arm.joints, q_shown[0], torque)]
         lines += [f"note: {note}" for note in notes]
         return Outcome(exit_code=0, lines=tuple(lines))
     postures, out = Path(postures), Path(out)
@@ -203,6 +203,22 @@ class _Samples:
     row_name: Callable[[int], str] = lambda row: f"row {row + 1}"
 
 
+def _report(results, checks, inputs, parameters, out_dir: Path, samples: _Samples, arm: RobotModel) -> Path:
+    from ..report import joints_report
+
+    return joints_report(results, checks, inputs, parameters, out_dir, exit_code(checks) == 0,
+                         held_postures=_held_postures(results, samples, arm.joints))
+
+
+def _input_parameters(samples: _Samples, static: StaticOptions, from_bag: bool) -> dict:
+    """result.json's words for the input and, for a log, its static detection."""
+    if samples.log is None:
+        return {"input": "sweeps file"}
+    return {"input": "bag static segments" if from_bag else "dumper static segments",
+            "static_speed_deg_s": static.speed_deg_s, "static_min_s": static.min_s,
+            "static_postures": samples.postures}
+
+
 def _check_static_options(static: StaticOptions) -> None:
     if not (np.isfinite(static.speed_deg_s) and static.speed_deg_s > 0):
         raise OptionError("--static-speed-deg-s must be a positive number")
@@ -259,21 +275,12 @@ def run_check_joints(
                   "tolerance_nm": tolerance_nm, "max_gain_error_pct": max_gain_error_pct,
                   "allow_out_of_range": allow_out_of_range,
                   "other_joints": "held at 0 unless given in the file (an iCub's wrist joints)",
-                  "input": "sweeps file" if samples.log is None else
-                           ("bag static segments" if bag is not None else "dumper static segments")}
-    if samples.postures is not None:
-        parameters.update({"static_speed_deg_s": static_speed_deg_s, "static_min_s": static_min_s,
-                           "static_postures": samples.postures})
+                  **_input_parameters(samples, static, bag is not None)}
     document = {"schema": SCHEMA, "version": __version__, "command_line": command_line(),
                 "inputs": [i.summary() for i in inputs], "parameters": parameters, "pass": code == 0,
                 "joints": [r.summary() for r in results], "checks": [c.summary() for c in checks]}
     write_json_atomic(out_dir / "result.json", document)
-    report = None
-    if write_report:
-        from ..report import joints_report
-
-        report = joints_report(results, checks, inputs, parameters, out_dir, code == 0,
-                               held_postures=_held_postures(results, samples, arm.joints))
+    report = _report(results, checks, inputs, parameters, out_dir, samples, arm) if write_report else None
     lines = [*_summary_lines(results, checks, arm.title, samples, tolerance_nm),
              *(f"note: {note}" for note in angle_notes), verdict_line(checks),
              f"wrote {out_dir / 'result.json'}" + (f", {report}" if report else "")]

@@ -175,21 +175,8 @@ def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> S
     The whole file is split with string methods (list comprehensions, one numpy
     conversion per group); a line that does not fit is then found and named.
     """
-    _check_size(path)
     wanted = [STATE_GROUPS.index(g) for g in groups]
-    with open(path, "rb") as handle:
-        data = handle.read()
-    try:
-        text = data.decode("ascii")
-    except UnicodeDecodeError as exc:
-        raise _parse_error(path, data[: exc.start].count(b"\n") + 1, "not a text line") from None
-    del data
-    lines = text.splitlines()
-    del text
-    if lines and not lines[-1].strip():
-        lines = [line for line in lines if line.strip()]
-    if not lines:
-        raise InputFileError(f"dumper log {path} has no samples")
+    lines = _text_lines(path)
     # positions of each group's parentheses, found in C (map over str.find); only the
     # needed pieces of each line are copied
     starts = list(map(str.find, lines, repeat("(")))
@@ -230,6 +217,25 @@ def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> S
     if not np.isfinite(times).all():
         raise _parse_error(path, line_of_row(path, int(np.flatnonzero(~np.isfinite(times))[0])), "time is not finite")
     return Samples(path=path, time_s=times, values=out["q"] if "q" in out else next(iter(out.values())), groups=out)
+
+
+def _text_lines(path: Path) -> list[str]:
+    """The non-empty lines of an ASCII data.log; refuses an empty or a binary file."""
+    _check_size(path)
+    with open(path, "rb") as handle:
+        data = handle.read()
+    try:
+        text = data.decode("ascii")
+    except UnicodeDecodeError as exc:
+        raise _parse_error(path, data[: exc.start].count(b"\n") + 1, "not a text line") from None
+    del data
+    lines = text.splitlines()
+    del text
+    if lines and not lines[-1].strip():
+        lines = [line for line in lines if line.strip()]
+    if not lines:
+        raise InputFileError(f"dumper log {path} has no samples")
+    return lines
 
 
 def _numbers(text: str) -> np.ndarray | None:
