@@ -358,7 +358,8 @@ def read_dumper_log(root: Path, joints: Sequence[str], revolute, port_map: PortM
             for k, joint in enumerate(joints):
                 if columns[joint][0] == owner:
                     mask[columns[joint][1]] = revolute[k]
-            states[owner] = Samples(state.path, state.time_s, _to_si(state.values, mask))
+            state.values[:, mask] = np.deg2rad(state.values[:, mask])  # in place: no second copy of the stream
+            states[owner] = state
             progress.advance()
     with progress.step("Aligning the streams"):
         aligned = align(ft, states, columns, options, "dumper log")
