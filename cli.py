@@ -405,8 +405,8 @@ def ft_insitu(
     no_report: bool = typer.Option(False, "--no-report", help="Skip the PNG figures and report.html."),
 ) -> None:
     """Calibrate or validate a mounted FT sensor from the robot's own weight (model-based)."""
-    from calib.dumper import parse_window
     from calib.procedures.ft_insitu import InsituOptions, InsituRequest, run_ft_insitu
+    from calib.procedures.robot_options import parse_window
 
     def action():
         options = InsituOptions(temperature=temperature, lam=lam, lambda_sweep=lambda_sweep, folds=folds,

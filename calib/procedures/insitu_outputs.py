@@ -9,7 +9,7 @@ import numpy as np
 
 from .. import AXES, AXIS_UNITS, CHANNELS, __version__
 from ..checks import exit_code, verdict_line
-from ..dynamics import MEASURED_LIMIT_MARGIN_DEG
+from ..sources.limits import MEASURED_LIMIT_MARGIN_DEG
 from ..firmware import firmware_files
 from ..insitu import MODEL_TITLES, VALIDITY_ADVICE, offset_counts, predict
 from ..io import describe_input, shown, write_json_atomic, write_text_atomic

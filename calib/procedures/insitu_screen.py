@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import progress, screening
-from ..dynamics import MEASURED_LIMIT_MARGIN_DEG
+from ..sources.limits import MEASURED_LIMIT_MARGIN_DEG
 from ..errors import DataError, OptionError
 from ..insitu import Samples, find_suspects
 
