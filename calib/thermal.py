@@ -309,221 +309,127 @@ class SolverInfo:
 def fit_resistors(
     r_a_ohm: np.ndarray,
     r_b_ohm: np.ndarray,
-    a_is_upper: bool,
+    a_is_upper: np.ndarray,
     topology: str,
     objective: str,
-    start: ClosedForm,
-) -> tuple[float, float, SolverInfo]:
-    """Trust-region-reflective least squares for (Rs, Gp) with Rs >= 0, Gp >= 0, one
-    channel (scipy). The reference of :func:`fit_resistors_batch`, which solves the same
-    problem for many channels at once and falls back to this where it does not converge.
+    starts: Sequence[ClosedForm],
+) -> tuple[np.ndarray, np.ndarray, list[SolverInfo]]:
+    """Rs [ohm] and Gp [S] with Rs >= 0, Gp >= 0 for m channels of n points (arrays (m, n),
+    rows: channels) by scipy's trust-region-reflective least squares (`least_squares`,
+    method "trf"), and the solver's report per channel.
 
-    Variables are scaled to order one: x = (Rs / R_B0, Gp R_A0). The start is the closed
-    form, moved off the bounds (a start exactly on a bound stalls bounded TRF). Residuals:
-    match, (Reff - R_B) / R_B0 at every point; drift, the bridge output minus its mean (V/V).
+    Variables are scaled to order one: x = (Rs / R_B0, Gp R_A0) (drift: Gp alone, Rs = 0).
+    The start is the closed form, moved off the bounds (a start exactly on a bound stalls
+    bounded TRF). Residuals: match, (Reff - R_B) / R_B0 at every point; drift, the bridge
+    output minus its mean (V/V). The channels are independent, so they are solved
+    :data:`SOLVER_CHUNK` at a time, one call per chunk on the block-diagonal Jacobian, each
+    channel's residuals divided by their norm at the start (which moves no channel's
+    minimum, and makes the relative stopping rule hold for each channel, not only for the
+    sum): one call per channel costs about 1.5 ms in scipy's per-iteration overhead, and
+    the sparse solver (LSMR) on one block-diagonal Jacobian of every channel needs inner
+    iterations in proportion to the number of channels. A channel the closed form finds
+    infeasible may have a plateau of minima (a shunt shorting its gauge) and is solved
+    alone, so that where it stops does not depend on the other channels.
     """
+    problem = _ResistorProblem(np.asarray(r_a_ohm, dtype=float), np.asarray(r_b_ohm, dtype=float), a_is_upper,
+                               topology, objective)
+    x0 = problem.start(starts)
+    x, infos = np.empty_like(x0), [None] * len(x0)
+    for rows in _chunks([start.feasible for start in starts]):
+        x[rows], chunk_infos = _fit_chunk(problem, rows, x0[rows])
+        for row, info in zip(rows, chunk_infos):
+            infos[row] = info
+    rs, gp = problem.resistors(x)
+    # TRF approaches an active bound asymptotically: a value a billionth of the scale is the bound.
+    return np.where(rs < 1e-9 * problem.scale_r, 0.0, rs), np.where(gp < 1e-9 * problem.scale_g, 0.0, gp), infos
+
+
+SOLVER_CHUNK = 16  # channels per trust-region call: a (16 n x 32) dense Jacobian, decomposed in microseconds
+SOLVER_TOLERANCE = 1e-12  # xtol, ftol and gtol of least_squares
+
+
+def _chunks(feasible: Sequence[bool]) -> list[np.ndarray]:
+    """Rows solved together: the feasible channels SOLVER_CHUNK at a time, the others alone."""
+    feasible = np.asarray(feasible, dtype=bool)
+    together = np.flatnonzero(feasible)
+    return ([*np.array_split(together, -(-len(together) // SOLVER_CHUNK))] if len(together) else []) + \
+        [np.array([row]) for row in np.flatnonzero(~feasible)]
+
+
+def _fit_chunk(problem: "_ResistorProblem", rows: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, list[SolverInfo]]:
+    """One least_squares call for the channels `rows` (scaled variables x0, rows x p)."""
     from scipy.optimize import least_squares
 
-    r_a = np.asarray(r_a_ohm, dtype=float)
-    r_b = np.asarray(r_b_ohm, dtype=float)
-    scale_r, scale_g = float(np.mean(r_b)), 1.0 / float(np.mean(r_a))
-    interior = 1e-3
+    m, p = x0.shape
+    n = problem.r_a.shape[1]
+    weight = 1.0 / np.maximum(np.linalg.norm(problem.evaluate(x0, rows)[0], axis=1), 1e-15)[:, None]  # a start on the minimum: any weight
+    block = np.arange(m)
 
-    def unpack(x):
-        if objective == "drift":
-            return 0.0, x[0] * scale_g
-        return x[0] * scale_r, x[1] * scale_g
+    def residual(flat):
+        return (problem.evaluate(flat.reshape(m, p), rows)[0] * weight).ravel()
 
-    def residual(x):
-        rs, gp = unpack(x)
-        arm = effective_resistance(r_a, rs, gp, topology)
-        if objective == "match":
-            return (arm - r_b) / scale_r
-        output = bridge_output(arm, r_b) if a_is_upper else bridge_output(r_b, arm)
-        return output - output.mean()
+    def jacobian(flat):
+        dense = np.zeros((m, n, m, p))
+        dense[block, :, block, :] = problem.evaluate(flat.reshape(m, p), rows)[1] * weight[:, :, None]
+        return dense.reshape(m * n, m * p)
 
-    def jacobian(x):
-        """Analytic Jacobian of the match residuals in the scaled variables."""
-        rs, gp = unpack(x)
-        branch = r_a if topology == "shunt-series" else r_a + rs
-        denominator = (1.0 + branch * gp) ** 2
-        d_rs = np.ones_like(r_a) if topology == "shunt-series" else 1.0 / denominator
-        d_gp = -(branch**2) / denominator
-        return np.column_stack([d_rs, d_gp * scale_g / scale_r])
-
-    g0 = max(start.gp_siemens / scale_g, interior) if np.isfinite(start.gp_siemens) else interior
-    if objective == "drift":
-        x0, jac = np.array([g0]), "2-point"
-    else:
-        rs0 = max(start.rs_ohm / scale_r, interior) if np.isfinite(start.rs_ohm) else interior
-        x0, jac = np.array([rs0, g0]), jacobian
-    solution = least_squares(residual, x0, jac=jac, method="trf", bounds=(0.0, np.inf), x_scale="jac",
-                             xtol=1e-12, ftol=1e-12, gtol=1e-12)
-    rs, gp = unpack(solution.x)
-    # TRF approaches an active bound asymptotically: a value a billionth of the scale is the bound.
-    rs = 0.0 if rs < 1e-9 * scale_r else rs
-    gp = 0.0 if gp < 1e-9 * scale_g else gp
-    info = SolverInfo("trf", int(solution.status), str(solution.message), int(solution.nfev), float(solution.cost))
-    return float(rs), float(gp), info
-
-
-# Stopping rules of the batched solver (those of the trust-region fit above): a step below
-# XTOL of the solution, or a cost decrease below FTOL of the cost.
-SOLVER_XTOL = 1e-12
-SOLVER_FTOL = 1e-12
-SOLVER_MAX_STEPS = 30  # Gauss-Newton steps (a compensable channel takes 3 to 8)
-_HALVINGS = 30  # step halvings before a step is given up (a minimum to rounding)
-_ROUNDING = 1e-14  # relative rounding of a cost (a sum of n squares)
+    solution = least_squares(residual, x0.ravel(), jac=jacobian, method="trf", bounds=(0.0, np.inf), x_scale="jac",
+                             xtol=SOLVER_TOLERANCE, ftol=SOLVER_TOLERANCE, gtol=SOLVER_TOLERANCE)
+    x = solution.x.reshape(m, p)
+    cost = 0.5 * (problem.evaluate(x, rows)[0] ** 2).sum(axis=1)
+    infos = [SolverInfo("trf", int(solution.status), str(solution.message), int(solution.nfev), float(c)) for c in cost]
+    return x, infos
 
 
 class _ResistorProblem:
-    """The least-squares problem of :func:`fit_resistors` for m channels of n points at
-    once, in the scaled variables x = (Rs / R_B0, Gp R_A0) (rows: channels)."""
+    """The least-squares problem of :func:`fit_resistors` for m channels of n points, in
+    the scaled variables x = (Rs / R_B0, Gp R_A0), or x = (Gp R_A0,) for drift (rows:
+    channels)."""
 
-    def __init__(self, r_a: np.ndarray, r_b: np.ndarray, a_is_upper: np.ndarray, topology: str, objective: str):
+    def __init__(self, r_a: np.ndarray, r_b: np.ndarray, a_is_upper, topology: str, objective: str):
         if topology not in TOPOLOGIES:
             raise ValueError(f"unknown topology {topology!r}")
         self.r_a, self.r_b, self.topology, self.objective = r_a, r_b, topology, objective
-        self.a_is_upper = np.asarray(a_is_upper, dtype=bool)[:, None]
+        self.a_is_upper = np.asarray(a_is_upper, dtype=bool).reshape(-1, 1)
         self.scale_r = r_b.mean(axis=1)
         self.scale_g = 1.0 / r_a.mean(axis=1)
 
-    def resistors(self, x: np.ndarray, rows) -> tuple[np.ndarray, np.ndarray]:
-        """(Rs [ohm], Gp [S]) of the scaled x of the channels `rows`, each (rows, 1)."""
-        return (x[:, 0] * self.scale_r[rows])[:, None], (x[:, 1] * self.scale_g[rows])[:, None]
+    def start(self, starts: Sequence[ClosedForm], interior: float = 1e-3) -> np.ndarray:
+        """The closed forms in scaled variables, at least `interior` off each bound."""
+        gp0 = np.array([start.gp_siemens for start in starts]) / self.scale_g
+        rs0 = np.array([start.rs_ohm for start in starts]) / self.scale_r
+        gp0 = np.where(np.isfinite(gp0), np.maximum(gp0, interior), interior)
+        if self.objective == "drift":
+            return gp0[:, None]
+        return np.column_stack([np.where(np.isfinite(rs0), np.maximum(rs0, interior), interior), gp0])
+
+    def resistors(self, x: np.ndarray, rows=slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """(Rs [ohm], Gp [S]) of the scaled x of the channels `rows`, each (rows,)."""
+        gp = x[:, -1] * self.scale_g[rows]
+        return (np.zeros_like(gp) if self.objective == "drift" else x[:, 0] * self.scale_r[rows]), gp
 
     def evaluate(self, x: np.ndarray, rows) -> tuple[np.ndarray, np.ndarray]:
-        """Residuals (rows, n) and their Jacobian (rows, n, 2) in the scaled variables.
+        """Residuals (rows, n) and their Jacobian (rows, n, p) in the scaled variables.
 
         match: e = (Reff - R_B) / R_B0; drift: e = Vout/Vex - mean (V/V), Rs = 0.
         dReff/dRs = 1 (shunt-series) or 1 / (1 + (R + Rs) Gp)^2 (series-shunt);
         dReff/dGp = -(branch / (1 + branch Gp))^2, branch = R (shunt-series) or R + Rs.
         """
         r_a, r_b = self.r_a[rows], self.r_b[rows]
-        rs, gp = self.resistors(x, rows)
+        rs, gp = (value[:, None] for value in self.resistors(x, rows))
         branch = r_a if self.topology == "shunt-series" else r_a + rs
         denominator = 1.0 + branch * gp
         arm = effective_resistance(r_a, rs, gp, self.topology)
-        d_rs = np.ones_like(arm) if self.topology == "shunt-series" else 1.0 / denominator**2
         d_gp = -((branch / denominator) ** 2)
         scale_r, scale_g = self.scale_r[rows][:, None], self.scale_g[rows][:, None]
         if self.objective == "match":
+            d_rs = np.ones_like(arm) if self.topology == "shunt-series" else 1.0 / denominator**2
             return (arm - r_b) / scale_r, np.stack([d_rs, d_gp * scale_g / scale_r], axis=-1)
         upper = self.a_is_upper[rows]
         output = np.where(upper, bridge_output(arm, r_b), bridge_output(r_b, arm))
         d_output = np.where(upper, -r_b, r_b) / (arm + r_b) ** 2 * d_gp * scale_g
         d_output = d_output - d_output.mean(axis=1, keepdims=True)
-        return output - output.mean(axis=1, keepdims=True), np.stack([np.zeros_like(arm), d_output], axis=-1)
-
-
-def _cost(residual: np.ndarray) -> np.ndarray:
-    return 0.5 * (residual**2).sum(axis=1)
-
-
-def _gauss_newton(problem: _ResistorProblem, x0: np.ndarray, free: np.ndarray):
-    """Gauss-Newton from x0 on the variables `free` (the others stay as given), every
-    channel at once, each stopped by its own rule. A step is projected on the bounds
-    (variables >= 0) and halved until it does not raise the cost.
-
-    Returns x, cost, converged (bool per channel) and the residual evaluations per channel.
-    """
-    m = len(x0)
-    x = x0.copy()
-    everyone = np.arange(m)
-    residual, jacobian = problem.evaluate(x, everyone)
-    cost = _cost(residual)
-    evaluations = np.ones(m, dtype=int)
-    converged = np.zeros(m, dtype=bool)
-    if not free.any():
-        return x, cost, np.ones(m, dtype=bool), evaluations
-    for _ in range(SOLVER_MAX_STEPS):
-        going = np.flatnonzero(~converged)
-        if not going.size:
-            break
-        j = jacobian[going][:, :, free]
-        normal = np.einsum("mnp,mnq->mpq", j, j)
-        gradient = np.einsum("mnp,mn->mp", j, residual[going])
-        ridge = 1e-15 * np.trace(normal, axis1=1, axis2=2)[:, None, None] * np.eye(normal.shape[1])
-        step = -np.linalg.solve(normal + ridge, gradient[:, :, None])[:, :, 0]
-        length = np.ones(len(going))
-        pending = np.ones(len(going), dtype=bool)
-        for _ in range(_HALVINGS):
-            rows = going[pending]
-            trial = x[rows].copy()
-            trial[:, free] = np.maximum(trial[:, free] + length[pending, None] * step[pending], 0.0)
-            trial_residual, trial_jacobian = problem.evaluate(trial, rows)
-            evaluations[rows] += 1
-            trial_cost = _cost(trial_residual)
-            # a cost within rounding of the current one is accepted (and then stops: no decrease)
-            accept = trial_cost <= cost[rows] * (1 + _ROUNDING)
-            done = rows[accept]
-            moved = np.linalg.norm((trial[accept] - x[done])[:, free], axis=1)
-            size = np.linalg.norm(x[done][:, free], axis=1)
-            decrease = cost[done] - trial_cost[accept]
-            converged[done] = (moved <= SOLVER_XTOL * (SOLVER_XTOL + size)) | (decrease <= SOLVER_FTOL * cost[done])
-            x[done], cost[done] = trial[accept], trial_cost[accept]
-            residual[done], jacobian[done] = trial_residual[accept], trial_jacobian[accept]
-            index = np.flatnonzero(pending)
-            pending[index[accept]] = False
-            length[pending] /= 2
-            if not pending.any():
-                break
-        converged[going[pending]] = True  # no step lowers the cost: a minimum to rounding
-    return x, cost, converged, evaluations
-
-
-def fit_resistors_batch(
-    r_a_ohm: np.ndarray,
-    r_b_ohm: np.ndarray,
-    a_is_upper: np.ndarray,
-    topology: str,
-    objective: str,
-    starts: Sequence[ClosedForm],
-) -> tuple[np.ndarray, np.ndarray, list[SolverInfo]]:
-    """The least squares of :func:`fit_resistors` (same residuals, scaling, bounds Rs >= 0,
-    Gp >= 0 and stopping tolerances) for m channels of n points at once (arrays (m, n)),
-    solved together by vectorised Gauss-Newton: about 0.02 ms a channel, against 1.5 ms
-    for :func:`fit_resistors` one channel at a time.
-
-    A bounded minimum lies inside the bounds or on one of their faces, where the variables
-    of that face are 0: each candidate (inside; Rs = 0; Gp = 0; both 0; for drift, Rs = 0
-    always) is solved from the closed-form start, and each channel takes the one of lowest
-    cost. A channel where one candidate did not converge (a minimum far away, as for
-    gauges drifting in opposite directions) is solved again by :func:`fit_resistors`
-    (trust-region reflective). Returns Rs [ohm], Gp [S] and the solver's report, per
-    channel.
-    """
-    r_a = np.asarray(r_a_ohm, dtype=float)
-    r_b = np.asarray(r_b_ohm, dtype=float)
-    problem = _ResistorProblem(r_a, r_b, a_is_upper, topology, objective)
-    interior = 1e-3
-    gp0 = np.array([start.gp_siemens for start in starts]) / problem.scale_g
-    rs0 = np.array([start.rs_ohm for start in starts]) / problem.scale_r
-    gp0 = np.where(np.isfinite(gp0), np.maximum(gp0, interior), interior)
-    rs0 = np.where(np.isfinite(rs0), np.maximum(rs0, interior), interior)
-    zero = np.zeros(len(r_a))
-    if objective == "drift":
-        candidates = [((zero, gp0), (False, True)), ((zero, zero), (False, False))]
-    else:
-        candidates = [((rs0, gp0), (True, True)), ((zero, gp0), (False, True)), ((rs0, zero), (True, False)),
-                      ((zero, zero), (False, False))]
-    solved = [_gauss_newton(problem, np.column_stack(x0), np.array(free)) for x0, free in candidates]
-    costs = np.column_stack([cost for _, cost, _, _ in solved])
-    best = np.argmin(costs, axis=1)
-    channels = np.arange(len(r_a))
-    x = np.stack([solution[0] for solution in solved], axis=1)[channels, best]
-    converged = np.column_stack([solution[2] for solution in solved]).all(axis=1)
-    evaluations = np.column_stack([solution[3] for solution in solved]).sum(axis=1)
-    rs, gp = x[:, 0] * problem.scale_r, x[:, 1] * problem.scale_g
-    # A value a billionth of the scale is the bound (as for the trust-region fit).
-    rs = np.where(rs < 1e-9 * problem.scale_r, 0.0, rs)
-    gp = np.where(gp < 1e-9 * problem.scale_g, 0.0, gp)
-    infos = [SolverInfo("gauss-newton", 1, "converged: step or cost change below 1e-12", int(n), float(c))
-             for n, c in zip(evaluations, costs[channels, best])]
-    for i in np.flatnonzero(~converged):
-        rs[i], gp[i], infos[i] = fit_resistors(r_a[i], r_b[i], bool(problem.a_is_upper[i, 0]), topology, objective,
-                                               starts[i])
-    return rs, gp, infos
+        return output - output.mean(axis=1, keepdims=True), d_output[:, :, None]
 
 
 # --------------------------------------------------------------------------------------
@@ -739,7 +645,7 @@ def _compensate_same_length(group: Sequence[BridgeChannel], spec: CompensationSp
     a_is_upper = np.array([a is item.upper for (a, _), item in zip(pairs, group)])
     r_a = np.stack([a.resistance_ohm for a, _ in pairs])
     r_b = np.stack([b.resistance_ohm for _, b in pairs])
-    rs, gp, solvers = fit_resistors_batch(r_a, r_b, a_is_upper, spec.topology, spec.objective, closed)
+    rs, gp, solvers = fit_resistors(r_a, r_b, a_is_upper, spec.topology, spec.objective, closed)
     columns = _evaluate_parts(group, r_a, r_b, a_is_upper, rs, gp, spec)
     fallbacks = _drift_fallbacks(group, closed, spec)
     results = []

@@ -49,7 +49,7 @@ def test_simulated_sweep_shows_the_infeasible_channel_and_the_hysteretic_gauge(r
                       "rp_series_ohm", "drift_before_uv_per_v_per_c", "drift_after_uv_per_v_per_c",
                       "drift_after_series_uv_per_v_per_c", "drift_p95_tolerance_uv_per_v_per_c", "span_factor", "solver"):
             assert field in channel, (key, field)
-        assert channel["solver"]["method"] == "gauss-newton" and channel["solver"]["status"] == 1
+        assert channel["solver"]["method"] == "trf" and channel["solver"]["status"] > 0
         if channel["feasible"]:
             assert abs(channel["drift_after_uv_per_v_per_c"]) < 0.05 * abs(channel["drift_before_uv_per_v_per_c"])
         assert channel["adc_counts_per_c_after"] is not None

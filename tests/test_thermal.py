@@ -59,8 +59,9 @@ def test_closed_form_and_least_squares_agree_for_linear_gauges(topology):
     b = _linear_gauge("b", 990.0, 0.0080)
     closed = closed_form(a, b, topology, "match")
     assert closed.feasible
-    rs, gp, info = fit_resistors(a.resistance_ohm, b.resistance_ohm, True, topology, "match", closed)
-    assert info.status > 0
+    rs, gp, infos = fit_resistors(a.resistance_ohm[None], b.resistance_ohm[None], [True], topology, "match", [closed])
+    (rs,), (gp,) = rs, gp
+    assert infos[0].status > 0 and infos[0].method == "trf"
     arm_cf = effective_resistance(a.resistance_ohm, closed.rs_ohm, closed.gp_siemens, topology)
     arm_ls = effective_resistance(a.resistance_ohm, rs, gp, topology)
     residual_cf = arm_cf - b.resistance_ohm
@@ -269,43 +270,70 @@ def _random_channels(rng, count, n_points=7):
     return pairs
 
 
+def _reference_solve(r_a, r_b, a_is_upper, topology, objective, start):
+    """The bounded fit of one channel written again from the model's public functions:
+    scipy's trust-region-reflective least squares on the same residuals and scaled
+    variables, with a numerical (3-point) Jacobian instead of the analytic one."""
+    from scipy.optimize import least_squares
+
+    scale_r, scale_g = r_b.mean(), 1.0 / r_a.mean()
+
+    def resistors(x):
+        return (0.0, x[0] * scale_g) if objective == "drift" else (x[0] * scale_r, x[1] * scale_g)
+
+    def residual(x):
+        arm = effective_resistance(r_a, *resistors(x), topology)
+        if objective == "match":
+            return (arm - r_b) / scale_r
+        output = bridge_output(arm, r_b) if a_is_upper else bridge_output(r_b, arm)
+        return output - output.mean()
+
+    gp0 = max(start.gp_siemens / scale_g, 1e-3) if np.isfinite(start.gp_siemens) else 1e-3
+    rs0 = max(start.rs_ohm / scale_r, 1e-3) if np.isfinite(start.rs_ohm) else 1e-3
+    x0 = [gp0] if objective == "drift" else [rs0, gp0]
+    solution = least_squares(residual, x0, jac="3-point", method="trf", bounds=(0.0, np.inf), x_scale="jac",
+                             xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    rs, gp = resistors(solution.x)
+    return rs, gp, solution.cost
+
+
 @pytest.mark.parametrize("topology", ["shunt-series", "series-shunt"])
 @pytest.mark.parametrize("objective", ["match", "drift"])
-def test_batched_solver_finds_the_trust_region_minimum(topology, objective):
-    """The vectorised Gauss-Newton of fit_resistors_batch against scipy's bounded
-    trust-region fit, channel by channel (an independent solver of the same problem):
-    a cost no higher (to 1e-8: both stop at a relative change of 1e-12) and, where the
-    closed form says the channel is compensable (a unique minimum), the same resistors.
-    The cost is flat to 1e-13 along one direction, where two solvers stopping at 1e-12
-    can part by about 1e-6 of Rp (the trust region's numerical Jacobian for drift);
-    1e-5 of the scale is far below a part's 1 % tolerance. An infeasible channel can
-    have a plateau of minima (a shunt shorting the gauge), where the two may stop apart."""
-    from calib.thermal import fit_resistors_batch
-
+def test_the_chunked_fit_finds_each_channel_s_own_minimum(topology, objective):
+    """fit_resistors (chunks of channels in one trust-region call each) against a
+    reference scipy solve of each channel alone: a cost no higher (to 1e-8: both stop at a
+    relative change of 1e-12) and, where the closed form says the channel is compensable
+    (a unique minimum), the same resistors. The cost is flat to 1e-13 along one direction,
+    where two solvers stopping at 1e-12 can part by about 1e-6 of Rp; 1e-5 of the scale is
+    far below a part's 1 % tolerance. An infeasible channel can have a plateau of minima
+    (a shunt shorting the gauge), where the two may stop apart."""
     rng = np.random.default_rng(7)
     pairs = _random_channels(rng, 60)
     starts = [closed_form(a, b, topology, objective) for a, b in pairs]
     r_a = np.stack([a.resistance_ohm for a, _ in pairs])
     r_b = np.stack([b.resistance_ohm for _, b in pairs])
     upper = rng.random(len(pairs)) < 0.5
-    rs, gp, infos = fit_resistors_batch(r_a, r_b, upper, topology, objective, starts)
+    rs, gp, infos = fit_resistors(r_a, r_b, upper, topology, objective, starts)
+    assert np.all(rs >= 0) and np.all(gp >= 0) and all(info.method == "trf" and info.status > 0 for info in infos)
     bounded = 0
-    for i, (start, info) in enumerate(zip(starts, infos)):
-        rs_trf, gp_trf, info_trf = fit_resistors(r_a[i], r_b[i], bool(upper[i]), topology, objective, start)
-        assert info.cost <= info_trf.cost * (1 + 1e-8) + 1e-30
+    for i, start in enumerate(starts):
+        rs_ref, gp_ref, cost_ref = _reference_solve(r_a[i], r_b[i], bool(upper[i]), topology, objective, start)
+        assert infos[i].cost <= cost_ref * (1 + 1e-8) + 1e-30
         scale_r, scale_g = r_b[i].mean(), 1 / r_a[i].mean()
         if start.feasible:
-            assert rs[i] == pytest.approx(rs_trf, abs=1e-5 * scale_r)
-            assert gp[i] == pytest.approx(gp_trf, abs=1e-5 * scale_g)
+            assert rs[i] == pytest.approx(rs_ref, abs=1e-5 * scale_r)
+            assert gp[i] == pytest.approx(gp_ref, abs=1e-5 * scale_g)
         bounded += (rs[i] == 0 and objective == "match") + (gp[i] == 0)
     assert bounded > 0  # the bounds were exercised
-    # and the vectorised solver itself, not its fall-back (gauges drifting in opposite directions)
-    assert sum(info.method == "gauss-newton" for info in infos) >= 40
+    assert sum(not start.feasible for start in starts) > 10  # and channels without a compensation
 
 
 def test_channels_together_give_what_each_gives_alone():
     """compensate_channels (arrays across channels, several lengths at once) against the
-    channels one by one: the same results."""
+    channels one by one: the same results, the fitted values to within the solver's
+    tolerance (a channel's trust-region call is shared with its chunk, and along the
+    cost's flat direction two stops at 1e-12 part by about 1e-6 of Rp, as in the
+    reference comparison above), the standard parts and what follows from them exactly."""
     from calib.thermal import BridgeChannel, compensate_channels
 
     rng = np.random.default_rng(3)
@@ -316,6 +344,45 @@ def test_channels_together_give_what_each_gives_alone():
     for channel, result in zip(channels, together):
         alone = compensate_channel(channel.sensor, channel.channel, channel.upper, channel.lower, spec,
                                    channel.sensitivity_uv_per_v_per_unit)
-        assert result.summary() == alone.summary()
+        fitted, fitted_alone = result.summary(), alone.summary()
+        solver, solver_alone = fitted.pop("solver"), fitted_alone.pop("solver")
+        assert solver["cost"] == pytest.approx(solver_alone["cost"], rel=1e-8, abs=1e-30)
+        assert fitted.keys() == fitted_alone.keys()
+        for key, value in fitted.items():
+            if isinstance(value, float):
+                assert value == pytest.approx(fitted_alone[key], rel=1e-5, abs=1e-6), key
+            else:
+                assert value == fitted_alone[key], key
         np.testing.assert_array_equal(result.monte_carlo_drift, alone.monte_carlo_drift)
         np.testing.assert_array_equal(result.output_series, alone.output_series)
+
+
+def test_the_shipped_sweep_s_resistors_are_each_channel_s_own_minimum(tmp_path):
+    """The demo's fit-temperature against the reference solve of each channel alone (from
+    the step resistances and the closed form that result.json records)."""
+    import json
+
+    from calib.procedures.fit_temperature import run_fit_temperature
+    from calib.resources import datasets_dir
+
+    run_fit_temperature(datasets_dir() / "thermal" / "sweep.csv", out_dir=tmp_path / "out", write_report=False)
+    document = json.loads((tmp_path / "out" / "result.json").read_text())
+    compared = 0
+    for channel in document["channels"]:
+        if channel["built"] != "requested objective":  # no compensation: the parts shown are the fallback's
+            continue
+        steps = channel["steps"]
+        a_name = channel["compensated_gauge"]
+        b_name = channel["lower_gauge"] if a_name == channel["upper_gauge"] else channel["upper_gauge"]
+        r_a, r_b = (np.array([step["resistance_ohm"] for step in steps[name]]) for name in (a_name, b_name))
+        closed = channel["closed_form"]
+        start = type("Start", (), {"rs_ohm": closed["rs_ohm"],
+                                   "gp_siemens": 0.0 if closed["rp_ohm"] is None else 1 / closed["rp_ohm"]})
+        rs_ref, gp_ref, cost_ref = _reference_solve(r_a, r_b, a_name == channel["upper_gauge"], channel["topology"],
+                                                    channel["objective"], start)
+        assert channel["solver"]["method"] == "trf" and channel["solver"]["cost"] <= cost_ref * (1 + 1e-8) + 1e-30
+        assert channel["rs_ohm"] == pytest.approx(rs_ref, abs=1e-5 * r_b.mean())
+        gp = 0.0 if channel["rp_ohm"] is None else 1 / channel["rp_ohm"]
+        assert gp == pytest.approx(gp_ref, abs=1e-5 / r_a.mean())
+        compared += 1
+    assert compared >= 7
