@@ -29,7 +29,7 @@ def main() -> None:
     from calib import insitu
     from calib.dynamics import ARM_JOINTS, load_ft_sensor
     from calib.firmware import format_matrix_txt
-    from calib.io import write_csv_atomic
+    from calib.io import write_csv
     from calib.synth import simulate_insitu_log
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -39,7 +39,7 @@ def main() -> None:
     try:
         log, payload_text, prior, _ = simulate_insitu_log(seed=1, rows=args.rows)
         path = workdir / "log.csv"
-        write_csv_atomic(path, log)
+        write_csv(path, log)
         (workdir / "payloads.yaml").write_text(payload_text)
         (workdir / "matrix_PRIOR.txt").write_text(format_matrix_txt(prior))
         print(f"{len(log):,} rows, {path.stat().st_size / 2**20:.0f} MiB of CSV")

@@ -3,8 +3,7 @@
 Every check of a column, a unit or a missing value lives here, so that each command
 refuses bad input with one message naming the file, the row and the column. Rows are
 reported as the 1-based data row and, for CSV files, the line of the file
-(header = line 1). Outputs are written atomically: to a temporary file in the target
-folder, then renamed over the target, so a crash never leaves half a file behind.
+(header = line 1). Output folders and files are written by :mod:`calib.files`.
 """
 
 from __future__ import annotations
@@ -12,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-import signal
 from dataclasses import dataclass
 from json.encoder import encode_basestring as _encode_json_string  # what json.dumps(ensure_ascii=False) uses
 from pathlib import Path
@@ -23,8 +21,8 @@ import pandas as pd
 
 from . import progress
 from .errors import CalibError, InputFileError, OptionError, OutputError
-from .files import _atomic_write, atomic_output, write_text_atomic
 from .files import make_dir as _make_dir
+from .files import write_text
 
 TABLE_SUFFIXES = (".csv", ".parquet", ".pq")
 
@@ -273,17 +271,9 @@ def check_outputs_do_not_overwrite_inputs(inputs: Iterable[Path], outputs: Itera
             raise OptionError(f"output {output} would overwrite an input file; choose another --out")
 
 
-def prepare_output_dir(out_dir: Path, inputs: Iterable[Path], names: Iterable[str]) -> Path:
-    """Check, before any work, that `out_dir` can hold the outputs `names` without
-    replacing an input, and create it."""
-    out_dir = Path(out_dir)
-    check_outputs_do_not_overwrite_inputs(inputs, [out_dir / name for name in names])
-    _make_dir(out_dir)
-    return out_dir
-
-
 def prepare_output_file(path: Path, inputs: Iterable[Path]) -> Path:
-    """The same for a single output file."""
+    """Check, before any work, that a single output file (outside a run folder) can be
+    written without replacing an input, and create its folder."""
     path = Path(path)
     check_outputs_do_not_overwrite_inputs(inputs, [path])
     if path.is_dir():
@@ -324,11 +314,17 @@ def _without_negative_zero(frame: pd.DataFrame) -> pd.DataFrame:
     return frame
 
 
-def write_csv_chunks(path: Path, chunks: Iterable[pd.DataFrame]) -> Path:
-    """Stream data frames with identical columns into one CSV file, atomically; memory
+def write_csv_chunks(path: Path, chunks: Iterable[pd.DataFrame], single_file: bool = False) -> Path:
+    """Stream data frames with identical columns into one CSV file of a run folder, or with
+    `single_file` into a file outside one (renamed over the target once complete); memory
     stays at one chunk, whatever the table's length (see :func:`_write_csv`)."""
-    with atomic_output(path) as handle:
-        _write_csv(handle, chunks)
+    from .files import replaced
+
+    try:
+        with (replaced(path) if single_file else open(path, "wb")) as handle:
+            _write_csv(handle, chunks)
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
     return Path(path)
 
 
@@ -374,7 +370,7 @@ def csv_text(frame: pd.DataFrame) -> str:
     return buffer.getvalue().decode("utf-8")
 
 
-def write_csv_atomic(path: Path, frame: pd.DataFrame) -> Path:
+def write_csv(path: Path, frame: pd.DataFrame) -> Path:
     """Write a data frame as CSV (see :func:`write_csv_chunks`)."""
     return write_csv_chunks(path, (frame.iloc[k : k + CSV_CHUNK_ROWS]
                                    for k in range(0, max(len(frame), 1), CSV_CHUNK_ROWS)))
@@ -468,8 +464,8 @@ def _encode_json_container(value: dict | list | tuple, parts: list[str], newline
 
 
 
-def write_json_atomic(path: Path, value: Any) -> Path:
-    return write_text_atomic(path, dumps_json(value))
+def write_json(path: Path, value: Any) -> Path:
+    return write_text(path, dumps_json(value))
 
 
 YAML_MAX_BYTES = 1024 * 1024
@@ -551,310 +547,3 @@ def read_small_text(path: Path, what: str, max_bytes: int) -> str:
     except UnicodeDecodeError as exc:
         line = data[: exc.start].count(b"\n") + 1
         raise InputFileError(f"{what} file {path}, line {line}: not a text file (byte 0x{data[exc.start]:02x})") from None
-
-
-# --------------------------------------------------------------------------------------
-# output folders: one complete run or untouched
-
-MANIFEST = ".calib-run"
-PARTIAL_SUFFIX = ".calib-partial"
-_PID_FILE = ".calib-pid"
-# In-place staging (see :func:`staged_output`): the names calib reserves inside OUT.
-IN_PLACE_STAGE = ".calib-partial"
-IN_PLACE_OLD = ".calib-old"
-COMMIT_JOURNAL = ".calib-commit"
-RESERVED_NAMES = (MANIFEST, IN_PLACE_STAGE, IN_PLACE_OLD, COMMIT_JOURNAL)
-
-
-def _exchange(a: Path, b: Path) -> bool:
-    """Atomically swap two paths (Linux renameat2 RENAME_EXCHANGE); False where unsupported."""
-    import ctypes
-    import ctypes.util
-
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        renameat2 = libc.renameat2
-    except (OSError, AttributeError):
-        return False
-    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
-    at_fdcwd, rename_exchange = -100, 2
-    return renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
-
-
-def _owned_by_calib(folder: Path) -> list[str]:
-    """Files in `folder` that no calib run wrote (empty list: calib may replace it). The
-    names calib reserves are calib's; so is `lost+found` at the root of a file system."""
-    ignored = set(RESERVED_NAMES) | ({"lost+found"} if os.path.ismount(folder) else set())
-    names = sorted(p.name for p in folder.iterdir() if p.name not in ignored)
-    if not names:
-        return []
-    written = set(_manifest(folder))
-    return [name for name in names if name not in written]
-
-
-def _pid_alive(pid: int) -> bool:
-    """Whether process `pid` runs; a zombie (killed, not yet reaped: common in a container
-    whose init does not reap) does not."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return True
-    return state not in ("Z", "X")
-
-
-def _remove(path: Path) -> None:
-    """Remove calib's own leftover `path`: a folder with its content, a file or a link
-    (only the link: never what it points to)."""
-    import shutil
-
-    if path.is_symlink() or (path.exists() and not path.is_dir()):
-        path.unlink(missing_ok=True)
-    else:
-        shutil.rmtree(path, ignore_errors=True)
-
-
-def _stage_owner(stage: Path) -> int | None:
-    """The process id written in a staging folder, None when there is none (yet)."""
-    if stage.is_symlink() or not stage.is_dir():
-        return None
-    try:
-        return int((stage / _PID_FILE).read_text().strip())
-    except (OSError, ValueError):
-        return None
-
-
-def _claim(stage: Path, out_dir: Path) -> None:
-    """Create the staging folder, which is also the lock of `out_dir`. What a run that died
-    left (its pid gone) is calib's own: a commit it had begun is finished first
-    (:func:`_roll_forward`), then its staging folder is removed (a link of that name only
-    as a link)."""
-    for _ in range(3):
-        try:
-            stage.mkdir()
-        except FileExistsError:
-            pid = _stage_owner(stage)
-            if pid is not None and pid != os.getpid() and _pid_alive(pid):
-                raise OutputError(f"another calib run (process {pid}) is writing {out_dir}; wait for it to finish "
-                                  "or choose another --out") from None
-            if pid is None and stage.is_dir() and not stage.is_symlink() and time_since_modified(stage) < 5.0:
-                raise OutputError(f"another calib run is starting in {out_dir}; wait for it or choose another --out") from None
-            _remove(stage)
-            continue
-        except OSError as exc:
-            raise OutputError(f"cannot write into {stage.parent}: {exc.strerror or exc}") from None
-        (stage / _PID_FILE).write_text(str(os.getpid()))
-        return
-    raise OutputError(f"cannot claim {out_dir}: a staging folder {stage} keeps reappearing")
-
-
-def time_since_modified(path: Path) -> float:
-    import time
-
-    try:
-        return time.time() - path.stat().st_mtime
-    except OSError:
-        return float("inf")
-
-
-def output_target(out_dir: Path) -> Path:
-    """The folder a run writes: `out_dir` itself or, when it is a symbolic link (relative,
-    absolute, or to a folder not yet created), the folder it points to. The link stays."""
-    out_dir = Path(out_dir)
-    if not out_dir.is_symlink():
-        return out_dir
-    target = Path(os.path.realpath(out_dir))
-    if target.exists() and not target.is_dir():
-        raise OutputError(f"--out {out_dir} is a link to {target}, which is a file; give a folder")
-    if target.is_symlink():  # a loop of links
-        raise OutputError(f"--out {out_dir} is a link that cannot be followed to a folder (a loop of links?)")
-    return target
-
-
-def replaced_in_place(target: Path) -> bool:
-    """Whether a run must be moved into `target` name by name instead of replacing it as
-    a whole: a mount point (a Docker volume, a USB stick's or an NFS share's root) cannot
-    be renamed, nor can a folder whose parent calib may not write; and the working folder
-    (`--out .`) or one above it must not be (the shell would be left in a removed folder)."""
-    if not target.is_dir():
-        return False
-    here = Path.cwd()
-    absolute = Path(os.path.abspath(target))
-    return (os.path.ismount(target) or not os.access(absolute.parent, os.W_OK)
-            or absolute == here or absolute in here.parents)
-
-
-def check_output_folder(out_dir: Path, inputs: Iterable[Path], merge: bool = False) -> None:
-    """Refuse, before any work, an --out that is a file, lies under a file, holds an input,
-    or holds files calib did not write (unless `merge`: then files are added beside them)."""
-    out_dir = Path(out_dir)
-    for parent in (out_dir, *out_dir.parents):
-        if parent.exists() and not parent.is_dir():
-            raise OutputError(f"cannot create output folder {out_dir}: {parent} is a file; choose another --out")
-    resolved = out_dir.resolve()
-    for item in ([] if merge else inputs):
-        item = Path(item).resolve()
-        if item == resolved or resolved in item.parents:
-            raise OptionError(f"input {item} is inside the output folder {out_dir}, which a new run replaces; "
-                              "choose another --out")
-    if out_dir.is_dir() and not merge:
-        foreign = _owned_by_calib(out_dir)
-        if foreign:
-            raise OutputError(f"output folder {out_dir} holds files calib did not write ({shown(foreign[0])}"
-                              f"{' and more' if len(foreign) > 1 else ''}); choose an empty or new --out")
-
-
-def _check_merge_clash(names: list[str], out_dir: Path, inputs: list[Path]) -> None:
-    resolved_inputs = {p.resolve() for p in inputs}
-    clash = [name for name in names if (out_dir / name).resolve() in resolved_inputs]
-    if clash:
-        raise OptionError(f"output {out_dir / clash[0]} would overwrite an input file; choose another --out")
-
-
-def _commit(stage: Path, out_dir: Path, inputs: list[Path], merge: bool) -> None:
-    """Put the staged run in place of `out_dir` (see :func:`staged_output`)."""
-    import shutil
-
-    names = sorted(p.name for p in stage.iterdir() if p.name != _PID_FILE)
-    if merge and out_dir.is_dir():
-        _check_merge_clash(names, out_dir, inputs)
-    if merge or stage.parent == out_dir:
-        final = sorted(set(_manifest(out_dir)) | set(names)) if merge else names
-        _atomic_write(out_dir / COMMIT_JOURNAL, ("\n".join(final) + "\n").encode())
-        _roll_forward(stage, out_dir)
-        return
-    (stage / _PID_FILE).unlink()
-    _atomic_write(stage / MANIFEST, ("\n".join(names) + "\n").encode())
-    if not out_dir.exists():
-        os.replace(stage, out_dir)
-        return
-    if not _exchange(stage, out_dir):
-        old = out_dir.parent / f".{out_dir.name}.calib-old"
-        _remove(old)
-        os.replace(out_dir, old)
-        os.replace(stage, out_dir)
-        stage = old
-    shutil.rmtree(stage, ignore_errors=True)  # now the previous run's files, all calib's
-
-
-def _finish_cut_short_commit(stage: Path, out_dir: Path) -> None:
-    """Complete the commit of a run that died while moving its files into `out_dir` (its
-    journal is there, its process gone); refuse while that run still lives."""
-    if not (out_dir / COMMIT_JOURNAL).is_file():
-        return
-    pid = _stage_owner(stage)
-    if pid is not None and pid != os.getpid() and _pid_alive(pid):
-        raise OutputError(f"another calib run (process {pid}) is writing {out_dir}; wait for it to finish "
-                          "or choose another --out")
-    _roll_forward(stage, out_dir)
-
-
-def _roll_forward(stage: Path, out_dir: Path) -> None:
-    """Move a complete staged run into `out_dir` name by name, as its journal
-    (`.calib-commit`, the names of the new run) says: the previous run's files that the
-    new one drops go to `.calib-old`, a folder of the same name too, then each new entry
-    is renamed in, the manifest written and the journal removed. Each step can be done
-    again, so a commit cut short (kill -9, power loss) is finished by the next run before
-    anything else; meanwhile the journal marks `out_dir` as incomplete."""
-    import shutil
-
-    journal = out_dir / COMMIT_JOURNAL
-    final = [name for name in journal.read_text(encoding="utf-8").splitlines() if name]
-    staged = [] if stage.is_symlink() or not stage.is_dir() else sorted(
-        p.name for p in stage.iterdir() if p.name != _PID_FILE)
-    ours = set(_manifest(out_dir))
-    for name in staged:  # a folder is replaced only when it is calib's (merge mode: the demo's folders)
-        target = out_dir / name
-        if target.is_dir() and not target.is_symlink() and name not in ours and _owned_by_calib(target):
-            journal.unlink()
-            raise OutputError(f"{target} is a folder calib did not write; move it away or choose another --out")
-    old = out_dir / IN_PLACE_OLD
-    if not (old.is_dir() and not old.is_symlink()):
-        _remove(old)
-        old.mkdir()
-    for name in _manifest(out_dir):
-        if name not in final and name not in RESERVED_NAMES and os.path.lexists(out_dir / name):
-            _remove(old / name)
-            os.replace(out_dir / name, old / name)
-    for name in staged:
-        target = out_dir / name
-        if target.is_dir() and not target.is_symlink():
-            _remove(old / name)
-            os.replace(target, old / name)
-        os.replace(stage / name, target)
-    _atomic_write(out_dir / MANIFEST, ("\n".join(final) + "\n").encode())
-    journal.unlink()
-    shutil.rmtree(old, ignore_errors=True)
-    _remove(stage)
-
-
-def staged_output(out_dir: Path, inputs: Iterable[Path], body, merge: bool = False):
-    """Run `body(stage)` writing into a staging folder, then put it in place of `out_dir`:
-    after any run, interrupted or not, `out_dir` holds either its complete previous content
-    or the complete new content. The staging folder is also the lock that refuses a second
-    concurrent run. With `merge` (simulate --force, the demo) the new entries replace their
-    namesakes in `out_dir` and other files stay.
-
-    Where: `out_dir` may be a symbolic link; the run is written where it points and the
-    link stays (:func:`output_target`). Normally the stage is the sibling
-    `.OUT.calib-partial`, swapped with OUT in one atomic rename. A mount point cannot be
-    renamed: there the stage is `OUT/.calib-partial` and the run is moved in name by name
-    at the end under a journal (:func:`_roll_forward`), with interrupts held back; only a
-    kill -9 or a power loss during those renames can cut it short, and the next run
-    finishes it before doing anything else. A folder calib cannot write is refused before
-    any work.
-
-    Returns what `body` returns, with the staging path in its text replaced by `out_dir`.
-    """
-    import dataclasses
-
-    out_dir = Path(out_dir)
-    target = output_target(out_dir)
-    inputs = [Path(p) for p in inputs]
-    stage = target / IN_PLACE_STAGE if replaced_in_place(target) else target.parent / f".{target.name}{PARTIAL_SUFFIX}"
-    _finish_cut_short_commit(stage, target)
-    check_output_folder(target, inputs, merge)
-    _make_dir(target.parent)
-    partial = str(stage)
-    _claim(stage, target)
-    try:
-        outcome = body(stage)
-    except BaseException:
-        _remove(stage)
-        raise
-    # The commit runs with SIGINT/SIGTERM held back: an interrupt then either came before
-    # it (the folder is as it was) or is ignored after it (the run is complete).
-    blocked = {signal.SIGINT, signal.SIGTERM}
-    previous_mask = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
-    try:
-        _commit(stage, target, inputs, merge)
-    except OSError as exc:
-        _remove(stage)
-        raise OutputError(f"cannot move the run into {out_dir}: {exc.strerror or exc}") from None
-    except BaseException:
-        _remove(stage)
-        raise
-    finally:
-        try:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous_mask)
-        except KeyboardInterrupt:
-            pass  # arrived during the commit: the new run is complete
-    if dataclasses.is_dataclass(outcome):
-        def moved(value):
-            if isinstance(value, Path) and str(value).startswith(partial):
-                return Path(str(out_dir) + str(value)[len(partial):])
-            return value
-
-        outcome = dataclasses.replace(outcome, lines=tuple(line.replace(partial, str(out_dir)) for line in outcome.lines),
-                                      out_dir=moved(outcome.out_dir), report=moved(outcome.report))
-    return outcome
-
-
-def _manifest(folder: Path) -> list[str]:
-    path = folder / MANIFEST
-    return path.read_text(encoding="utf-8").splitlines() if path.is_file() else []

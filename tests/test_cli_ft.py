@@ -291,6 +291,10 @@ def test_demo_runs_on_the_shipped_data(run_cli, tmp_path):
     # the demo calibrates the shipped workbench archive, with the sensor's own .dat as prior
     for name in ("matrix_SIM.txt", "calibrationDataSIM.dat"):
         assert (tmp_path / "reports" / "ft-matrix" / name).is_file(), name
+    # "wrote" only for files in place (said once the demo is committed; issue 24)
+    assert [line for line in result.stdout.splitlines() if "wrote" in line] == [
+        f"truss-loads: wrote {tmp_path / 'reports' / 'truss' / 'loads.csv'} from truss_icub_v3.yaml",
+        f"wrote {tmp_path / 'reports' / 'index.html'}"]
 
 
 def test_an_output_folder_that_is_a_file_is_refused(run_cli, data, tmp_path, truss_path):

@@ -35,7 +35,7 @@ def _ft_matrix(run_cli, sim_ft_dir, out, serial):
 def _mounted_tmpfs(mount_point: Path, options: str):
     """A fresh tmpfs mounted at `mount_point` (needs root, as in CI; skipped otherwise)."""
     if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root (CI runs as root)")
+        pytest.skip("needs root: mounting a tmpfs (CI runs as root; the mount-point logic is also tested without)")
     mount_point.mkdir()
     subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(mount_point)], check=True)
     try:
@@ -95,7 +95,7 @@ def test_a_link_to_a_folder_receives_the_run_and_stays_a_link(run_cli, sim_ft_di
     for serial in ("A", "B"):
         result = _ft_matrix(run_cli, sim_ft_dir, link, serial)
         assert result.exit_code == 0, result.output
-        assert f"{link}/matrix_{serial}.txt" in result.stdout  # printed as the user named it
+        assert f"wrote {link}: " in result.stdout and f"matrix_{serial}.txt" in result.stdout  # as the user named it
         assert link.is_symlink() and (tmp_path / "data" / "runs").is_dir()
         assert f"matrix_{serial}.txt" in _names(target) and _complete(target)
     assert "matrix_A.txt" not in _names(target)
@@ -128,34 +128,83 @@ def test_a_stale_staging_link_is_removed_not_followed(run_cli, sim_ft_dir, tmp_p
     assert _names(tmp_path) == ["elsewhere", "out"]
 
 
-def test_a_commit_cut_short_in_place_is_finished_by_the_next_run(tmp_path, monkeypatch):
-    """The journal of a name-by-name commit (mount points) that a kill -9 interrupted:
-    the next run first completes that run, then does its own."""
-    import calib.io as io
+def test_a_commit_cut_short_in_place_is_finished_by_the_next_run(tmp_path):
+    """The journal of a name-by-name commit (mount points, merges) that a kill -9
+    interrupted: the next run first completes that run, then does its own."""
+    import calib.files as files
 
     out = tmp_path / "out"
-    stage = out / io.IN_PLACE_STAGE
+    stage = out / files.STAGE
     stage.mkdir(parents=True)
     (out / "a.txt").write_text("old")
     (out / "dropped.txt").write_text("old")
     (out / MANIFEST).write_text("a.txt\ndropped.txt\n")
-    dead = subprocess.Popen(["true"])
-    dead.wait()
-    (stage / ".calib-pid").write_text(str(dead.pid))
     (stage / "a.txt").write_text("new")  # b.txt was already moved in when the kill came
     (out / "b.txt").write_text("new")
-    (out / io.COMMIT_JOURNAL).write_text("a.txt\nb.txt\n")
-    monkeypatch.setattr(io, "replaced_in_place", lambda target: True)
+    (out / files.JOURNAL).write_text("a.txt\nb.txt\n")
     seen = {}
 
     def body(folder):
         seen.update({name: (out / name).read_text() for name in _names(out) if name.endswith(".txt")})
-        seen["journal"] = (out / io.COMMIT_JOURNAL).exists()
+        seen["journal"] = (out / files.JOURNAL).exists()
         (folder / "c.txt").write_text("newest")
 
-    io.staged_output(out, [], body)
+    _, names = files.staged_output(out, [], body)
     assert seen == {"a.txt": "new", "b.txt": "new", "journal": False}  # the interrupted run, complete
-    assert _names(out) == [MANIFEST, "c.txt"] and _complete(out)
+    assert names == ["c.txt"] and _names(out) == [MANIFEST, "c.txt"] and _complete(out)
+
+
+def test_a_mount_point_is_filled_in_place_without_root(run_cli, sim_ft_dir, tmp_path, monkeypatch):
+    """The mount-point logic with the mount point simulated: OUT reported as a mount point
+    by os.path.ismount, and renaming OUT itself failing as on a real one (EBUSY)."""
+    import errno
+
+    import calib.files as files
+
+    out = tmp_path / "mnt"
+    out.mkdir()
+    real_ismount, real_rename = os.path.ismount, os.rename
+    monkeypatch.setattr(os.path, "ismount", lambda path: Path(path) == out or real_ismount(path))
+
+    def rename(source, destination, *args, **kwargs):
+        if out in (Path(source), Path(destination)):
+            raise OSError(errno.EBUSY, os.strerror(errno.EBUSY), str(source))
+        return real_rename(source, destination, *args, **kwargs)
+
+    monkeypatch.setattr(os, "rename", rename)
+    monkeypatch.setattr(files, "_exchange", lambda a, b: pytest.fail("a mount point is never swapped"))
+    (out / "lost+found").mkdir()
+    for serial in ("A", "B"):
+        result = _ft_matrix(run_cli, sim_ft_dir, out, serial)
+        assert result.exit_code == 0, result.output
+        assert f"wrote {out}: " in result.stdout and f"matrix_{serial}.txt" in result.stdout
+    names = _names(out)
+    assert "matrix_B.txt" in names and "matrix_A.txt" not in names and _complete(out)
+    assert not [n for n in names if n.startswith(".calib-") and n != MANIFEST]
+    (out / "photos.jpg").write_text("x")
+    assert_refused(_ft_matrix(run_cli, sim_ft_dir, out, "C"), f"output folder {out} holds files calib did not write")
+    assert "matrix_B.txt" in _names(out)
+
+
+def test_an_interrupt_while_staging_in_place_leaves_the_mount_point_as_it_was(run_cli, sim_ft_dir, tmp_path,
+                                                                               monkeypatch):
+    import calib.report as report
+
+    out = tmp_path / "mnt"
+    out.mkdir()
+    real_ismount = os.path.ismount
+    monkeypatch.setattr(os.path, "ismount", lambda path: Path(path) == out or real_ismount(path))
+    assert _ft_matrix(run_cli, sim_ft_dir, out, "A").exit_code == 0
+    before = {name: (out / name).read_bytes() for name in _names(out)}
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report, "ft_figures", interrupted)
+    result = run_cli("ft-matrix", "--loads", sim_ft_dir / "loads.csv", "--raw", sim_ft_dir / "raw.csv", "--out", out,
+                     "--serial", "B")
+    assert result.exit_code == 130
+    assert {name: (out / name).read_bytes() for name in _names(out)} == before
 
 
 def test_a_demo_killed_half_way_leaves_the_folder_as_it_was(tmp_path, monkeypatch):
@@ -170,9 +219,12 @@ def test_a_demo_killed_half_way_leaves_the_folder_as_it_was(tmp_path, monkeypatc
         raise KeyboardInterrupt
 
     monkeypatch.setattr(check_joints, "run_check_joints", killed)  # ft-matrix and truss are done by then
+    said = []
     with pytest.raises(KeyboardInterrupt):
-        run_demo(out)
+        run_demo(out, on_line=said.append)
     assert _names(out) == ["README.md"] and _names(tmp_path) == ["reports"]
+    assert said and not [line for line in said if "wrote" in line]  # verdicts only: no file was left
+
 
 
 def test_a_demo_folder_holding_foreign_files_is_refused_before_any_work(run_cli, tmp_path):

@@ -7,7 +7,7 @@ printing, and returns an :class:`Outcome`. The numerics live in the library modu
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 # The command line of the running `calib` process (set by the console entry); every
@@ -39,11 +39,12 @@ class Outcome:
 def writes_output_folder(run):
     """Decorator of a procedure with an `out_dir` argument: the procedure writes into a
     staging folder that replaces `out_dir` only when it returns (see
-    :func:`calib.io.staged_output`). Every `Path` argument is an input that must not lie
-    inside `out_dir`. A `force` argument, when true, merges into a non-empty folder. A
-    procedure with a true `write_report` argument draws its figures with the figure
-    server the command line started (:func:`calib.drawing.figure_pool`), which is ended
-    before the staging folder is cleaned up."""
+    :func:`calib.files.staged_output`); then one line says what is in `out_dir`. Every
+    `Path` argument is an input that must not lie inside `out_dir`. A `force` argument,
+    when true, merges into a non-empty folder. A procedure with a true `write_report`
+    argument draws its figures with the figure server the command line started
+    (:func:`calib.drawing.figure_pool`), which is ended before the staging folder is
+    cleaned up."""
     import functools
     import inspect
 
@@ -51,7 +52,7 @@ def writes_output_folder(run):
 
     @functools.wraps(run)
     def wrapper(*args, **kwargs):
-        from ..io import staged_output
+        from ..files import staged_output
 
         bound = signature.bind(*args, **kwargs)
         bound.apply_defaults()
@@ -69,8 +70,11 @@ def writes_output_folder(run):
 
             bound.arguments["out_dir"] = stage
             with figure_pool(enabled=bool(bound.arguments.get("write_report", False))):
-                return run(*bound.args, **bound.kwargs)
+                return stage, run(*bound.args, **bound.kwargs)
 
-        return staged_output(out_dir, inputs, body, merge=merge)
+        (stage, outcome), names = staged_output(out_dir, inputs, body, merge=merge)
+        report = None if outcome.report is None else out_dir / Path(outcome.report).relative_to(stage)
+        return replace(outcome, lines=(*outcome.lines, f"wrote {out_dir}: {', '.join(names)}"), out_dir=out_dir,
+                       report=report)
 
     return wrapper

@@ -16,7 +16,6 @@ from ..errors import DataError, InputFileError, OptionError
 from ..io import (
     shown,
     csv_text,
-    prepare_output_dir,
     prepare_output_file,
     describe_input,
     dumps_json,
@@ -25,8 +24,8 @@ from ..io import (
     row_label,
     CSV_CHUNK_ROWS,
     write_csv_chunks,
-    write_json_atomic,
-    write_text_atomic,
+    write_json,
+    write_text,
 )
 from ..joints import JointCheck, check_joint
 from . import Outcome, command_line, writes_output_folder
@@ -115,7 +114,7 @@ def run_gravity(
             torque = arm.gravity_torques(q_rad)
             yield chunk.assign(**{f"tau_{joint}": torque[:, k] for k, joint in enumerate(arm.joints)})
 
-    write_csv_chunks(out, chunks())
+    write_csv_chunks(out, chunks(), single_file=True)
     return Outcome(exit_code=0, lines=(f"wrote {out} ({len(frame)} postures, {arm.title})",))
 
 
@@ -245,7 +244,6 @@ def run_check_joints(
     if not (np.isfinite(max_gain_error_pct) and 0 < max_gain_error_pct <= 100):
         raise OptionError("--max-gain-error must be a percentage in (0, 100]")
     given = [Path(p) for p in (sweeps_path, ports_path) if p]
-    prepare_output_dir(out_dir, given, ("result.json", "report.html"))
     arm = load_arm_from_options(model, urdf, side, gravity)
     chosen = _chosen_joints(arm, joints)
     samples = _read_samples(sweeps_path, dumper, ports_path, arm, static_speed_deg_s, static_min_s, bag, joint_topic)
@@ -269,7 +267,7 @@ def run_check_joints(
     document = {"schema": SCHEMA, "version": __version__, "command_line": command_line(),
                 "inputs": [i.summary() for i in inputs], "parameters": parameters, "pass": code == 0,
                 "joints": [r.summary() for r in results], "checks": [c.summary() for c in checks]}
-    write_json_atomic(out_dir / "result.json", document)
+    write_json(out_dir / "result.json", document)
     report = None
     if write_report:
         from ..report import joints_report
@@ -277,8 +275,7 @@ def run_check_joints(
         report = joints_report(results, checks, inputs, parameters, out_dir, code == 0,
                                held_postures=_held_postures(results, samples, arm.joints))
     lines = [*_summary_lines(results, checks, arm.title, samples, tolerance_nm),
-             *(f"note: {note}" for note in angle_notes), verdict_line(checks),
-             f"wrote {out_dir / 'result.json'}" + (f", {report}" if report else "")]
+             *(f"note: {note}" for note in angle_notes), verdict_line(checks)]
     failing = [c.name for c in checks if not c.passed]
     return Outcome(exit_code=code, lines=tuple(lines), out_dir=out_dir, report=report, title="Joint torque sensors",
                    summary=f"{len(results)} joints vs {arm.label} gravity; "
@@ -400,7 +397,6 @@ def run_simulate_joints(out_dir: Path, *, seed: int = 0, model: str | None = Non
     if not 0 <= seed < 2**32:
         raise OptionError(f"--seed must be a whole number from 0 to 4294967295, not {seed}")
     frame, truth = simulate_joint_sweeps(seed=seed, model_name=model, side=side)
-    write_text_atomic(out_dir / "sweeps.csv", csv_text(frame))
-    write_json_atomic(out_dir / "truth.json", {"schema": "calib.simulate-joints/1", "version": __version__, **truth})
-    return Outcome(exit_code=0, lines=(f"wrote {out_dir / 'sweeps.csv'} ({len(frame)} samples), {out_dir / 'truth.json'}",),
-                   out_dir=out_dir)
+    write_text(out_dir / "sweeps.csv", csv_text(frame))
+    write_json(out_dir / "truth.json", {"schema": "calib.simulate-joints/1", "version": __version__, **truth})
+    return Outcome(exit_code=0, lines=(f"sweeps.csv: {len(frame)} samples; the truth in truth.json",), out_dir=out_dir)

@@ -28,13 +28,14 @@ def run_demo(out_dir: Path = Path("reports"), on_line: Callable[[str], None] | N
 
     The demo is one transaction: every procedure writes into one staging folder, and only
     when all of them and index.html are written do its folders and index.html replace
-    their namesakes in `out_dir` (:func:`calib.io.staged_output` with merge). A demo
+    their namesakes in `out_dir` (:func:`calib.files.staged_output` with merge). A demo
     killed half-way leaves `out_dir` as it was; other files in it (such as the repository's
     reports/README.md) stay. `on_line`, when given, receives each procedure's verdict line
-    as soon as it finishes. The demo exits 0 once every report is written: the failures
+    as soon as it finishes; the lines naming files come once they are in `out_dir`. The
+    demo exits 0 once every report is written: the failures
     of the shipped data are on purpose (EXPECTED_FAILURES).
     """
-    from ..io import check_output_folder, output_target, staged_output
+    from ..files import check_output_folder, output_target, staged_output
 
     out_dir = Path(out_dir)
     target = output_target(out_dir)
@@ -44,8 +45,9 @@ def run_demo(out_dir: Path = Path("reports"), on_line: Callable[[str], None] | N
             check_output_folder(folder, [])
     lines: list[str] = []
     say = on_line or lines.append
-    staged_output(out_dir, [], lambda stage: _demo_into(Path(stage), out_dir, say), merge=True)
-    say(f"wrote {out_dir / 'index.html'}")  # once the demo's folders are in place
+    staged_output(out_dir, [], lambda stage: _demo_into(Path(stage), say), merge=True)
+    say(f"truss-loads: wrote {out_dir / 'truss' / 'loads.csv'} from truss_icub_v3.yaml")  # once in place
+    say(f"wrote {out_dir / 'index.html'}")
     return Outcome(exit_code=0, lines=tuple(lines), out_dir=out_dir, report=out_dir / "index.html")
 
 
@@ -54,10 +56,10 @@ def _older_truss_folder(folder: Path) -> bool:
     return sorted(p.name for p in folder.iterdir()) == ["loads.csv"]
 
 
-def _demo_into(stage: Path, out_dir: Path, say: Callable[[str], None]) -> Outcome:
-    """The demo written into `stage`; lines name the files where they will be (`out_dir`)."""
+def _demo_into(stage: Path, say: Callable[[str], None]) -> Outcome:
+    """The demo written into `stage`; `say` gets each procedure's verdict line."""
     from ..drawing import figure_pool
-    from ..io import staged_output
+    from ..files import staged_output
     from ..report import INDEX_LINK, IndexEntry, render_index
     from .check_joints import run_check_joints
     from .fit_temperature import run_fit_temperature
@@ -80,7 +82,6 @@ def _demo_into(stage: Path, out_dir: Path, say: Callable[[str], None]) -> Outcom
     ]
     truss_yaml = data / "ft" / "truss_icub_v3.yaml"
     staged_output(stage / "truss", [], lambda folder: run_truss_loads(truss_yaml, Path(folder) / "loads.csv"))
-    say(f"truss-loads: wrote {out_dir / 'truss' / 'loads.csv'} from truss_icub_v3.yaml")
 
     entries = []
     token = INDEX_LINK.set("../index.html")  # every report of the demo links back to index.html

@@ -15,14 +15,13 @@ from ..errors import DataError, InputFileError, OptionError
 from ..io import (
     shown,
     csv_text,
-    prepare_output_dir,
     describe_input,
     numeric_columns,
     read_table,
     row_label,
-    write_csv_atomic,
-    write_json_atomic,
-    write_text_atomic,
+    write_csv,
+    write_json,
+    write_text,
 )
 from ..parts import check_series
 from ..thermal import (
@@ -250,7 +249,6 @@ def run_fit_temperature(
     sweep_path, out_dir = Path(sweep_path), Path(out_dir)
     spec = _checked_options(spec, t0_c, max_linearity_c, max_hysteresis_c, max_residual_drift_uv_per_v)
     sensitivity_map = parse_sensitivities(list(sensitivities))
-    prepare_output_dir(out_dir, [sweep_path], ("result.json", "resistors.csv", "report.html"))
 
     frame = read_sweep(sweep_path)
     channels = _gauge_fits(frame, sweep_path, t0_c, max_linearity_c, max_hysteresis_c)
@@ -267,8 +265,8 @@ def run_fit_temperature(
         "bridge_convention": "Vout/Vex = (R_lower - R_upper) / (2 (R_upper + R_lower)); upper = gauge name sorted first",
         "time_series": "time_s" in frame.columns,
     }
-    write_csv_atomic(out_dir / "resistors.csv", bill_of_materials(results))
-    write_json_atomic(out_dir / "result.json", _result_document(inputs, parameters, code, results, checks))
+    write_csv(out_dir / "resistors.csv", bill_of_materials(results))
+    write_json(out_dir / "result.json", _result_document(inputs, parameters, code, results, checks))
     report = None
     if write_report:
         from ..report import thermal_report
@@ -346,7 +344,6 @@ def _result_document(inputs, parameters: dict, code: int, results: list[ChannelR
 def _outcome(results: list[ChannelResult], checks: list[Check], code: int, spec: CompensationSpec, out_dir: Path,
              report: Path | None) -> Outcome:
     lines = _summary_lines(results, checks)
-    lines.append(f"wrote {out_dir / 'result.json'}, {out_dir / 'resistors.csv'}" + (f", {report}" if report else ""))
     feasible = sum(r.feasible for r in results)
     worst = max(abs(r.drift_after_series) for r in results if r.feasible) if feasible else float("nan")
     return Outcome(
@@ -411,7 +408,6 @@ def run_simulate_thermal(out_dir: Path, *, seed: int = 0, time_series: bool = Fa
     if not 0 <= seed < 2**32:
         raise OptionError(f"--seed must be a whole number from 0 to 4294967295, not {seed}")
     sweep, truth = simulate_thermal_sweep(seed=seed, time_series=time_series)
-    write_text_atomic(out_dir / "sweep.csv", csv_text(sweep))
-    write_json_atomic(out_dir / "truth.json", {"schema": "calib.simulate-thermal/1", "version": __version__, **truth})
-    return Outcome(exit_code=0, lines=(f"wrote {out_dir / 'sweep.csv'} ({len(sweep)} rows), {out_dir / 'truth.json'}",),
-                   out_dir=out_dir)
+    write_text(out_dir / "sweep.csv", csv_text(sweep))
+    write_json(out_dir / "truth.json", {"schema": "calib.simulate-thermal/1", "version": __version__, **truth})
+    return Outcome(exit_code=0, lines=(f"sweep.csv: {len(sweep)} rows; the truth in truth.json",), out_dir=out_dir)

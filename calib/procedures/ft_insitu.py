@@ -24,15 +24,14 @@ from ..insitu import MODEL_TITLES
 from ..ft import ADC_MAX, ADC_MIN
 from ..io import (
     csv_text,
-    prepare_output_dir,
     describe_input,
     numeric_columns,
     read_table,
     read_yaml,
     row_label,
     shown,
-    write_json_atomic,
-    write_text_atomic,
+    write_json,
+    write_text,
 )
 from ..wbd import SECONDARY as SECONDARY_GROUP
 from ..wbd import SecondaryCalibration, format_secondary
@@ -379,7 +378,6 @@ def run_ft_insitu(
     out_dir = Path(out_dir)
     sensor = _check_request(log_path, dumper, bag, model, urdf, side, serial, sensor, sensor_frame, options)
     given = [Path(p) for p in (log_path, prior_path, payloads_path, registers_path, ports_path, validate_log) if p]
-    prepare_output_dir(out_dir, given, ["result.json", "report.html", "samples.parquet"])
     sensor_model = _sensor_model(model, urdf, sensor, fixed_frame, gravity, sensor_frame)
     payloads = read_payloads(payloads_path, sensor_model)
     require_carried_load(sensor_model, payloads)
@@ -390,7 +388,6 @@ def run_ft_insitu(
     board = board_source(prior.firmware, registers_path) if source.log.kind == "counts" else None
     file_serial, serial_from = (choose_serial(serial, board, prior.firmware) if source.log.kind == "counts"
                                 else (None, None))
-    prepare_output_dir(out_dir, given, _calibration_names(source.log.kind, file_serial, sensor))
     expected = _expected_wrench(sensor_model, source.log, payloads)
     screen = _screen(source, expected, prior, sensor_model, options)
     fit = _fit(source.log, expected, screen, prior, options)
@@ -460,12 +457,6 @@ def _read_source(log_path, dumper, bag, topics, ports_path, sensor_model, side, 
     if bag is not None:
         return Source(read_bag_log(Path(bag), sensor_model, *topics, options), f"bag {bag}")
     return Source(read_log(Path(log_path), sensor_model, side, payloads, options), f"log file {log_path}")
-
-
-def _calibration_names(kind: str, file_serial: str | None, sensor: str) -> list[str]:
-    if kind == "counts":
-        return [f"matrix_{file_serial}.txt", f"calibrationData{file_serial}.dat", FAILED_NOTE]
-    return [f"wholebodydynamics_{sensor}.xml"]
 
 
 def _expected_wrench(sensor_model, log: InsituLog, payloads) -> np.ndarray:
@@ -935,9 +926,9 @@ def _validity_summary(expected, probes) -> dict:
 def _write_outputs(out_dir: Path, document, files, log: InsituLog, expected, screen: Screen, fit: InsituFit,
                    predictions, options) -> None:
     for name, (text, newline) in files.items():
-        write_text_atomic(out_dir / name, text, newline=newline)
+        write_text(out_dir / name, text, newline=newline)
     write_samples(out_dir / "samples.parquet", log, expected, screen, fit, predictions, options)
-    write_json_atomic(out_dir / "result.json", document)
+    write_json(out_dir / "result.json", document)
 
 
 def write_samples(path: Path, log: InsituLog, expected, screen: Screen, fit: InsituFit, predictions: dict,
@@ -1095,8 +1086,6 @@ def _outcome(out_dir, report, source: Source, sensor_model, sensor, fixed_frame,
     lines.extend(f"warning: {p.warning}; {VALIDITY_ADVICE}" for p in probes if p.warning)
     lines.append(verdict_line(checks))
     lines.extend(f"note: {text}" for text in withheld)
-    lines.append(f"wrote {out_dir / 'result.json'}, {out_dir / 'samples.parquet'}"
-                 + "".join(f", {out_dir / name}" for name in files) + (f", {report}" if report else ""))
     judged = "prior_offset" if options.evaluate_only else "new"
     return Outcome(exit_code=exit_code(checks), lines=tuple(lines), out_dir=out_dir, report=report,
                    title=_title(sensor, sensor_model, options),
@@ -1168,20 +1157,18 @@ def run_simulate_insitu(out_dir: Path, *, seed: int = 0, rows: int = 20000, mode
     if dumper:
         if not (np.isfinite(seconds) and 10 <= seconds <= 36000):
             raise OptionError("--seconds must be between 10 and 36000")
-        prepare_output_dir(out_dir, [], ["truth.json"])
         truth = simulate_dumper_log(out_dir, seed=seed, seconds=seconds, model_name=model, sensor=sensor,
                                     fixed_frame=fixed_frame)
-        write_json_atomic(out_dir / "truth.json", {"schema": "calib.simulate-dumper/1", "version": __version__, **truth})
-        return Outcome(exit_code=0, lines=(f"wrote a yarpdatadumper folder in {out_dir} ({truth['n_ft_samples']} FT "
-                                           f"samples of {sensor}, held at {fixed_frame}) and truth.json",),
+        write_json(out_dir / "truth.json", {"schema": "calib.simulate-dumper/1", "version": __version__, **truth})
+        return Outcome(exit_code=0, lines=(f"a yarpdatadumper folder: {truth['n_ft_samples']} FT samples of {sensor}, "
+                                           f"held at {fixed_frame}; the truth in truth.json",),
                        out_dir=out_dir)
     if not 100 <= rows <= 10_000_000:
         raise OptionError("--rows must be between 100 and 10000000")
     frame, payload_text, prior, truth = simulate_insitu_log(seed=seed, rows=rows, model_name=model, side=side)
-    prepare_output_dir(out_dir, [], ["log.csv", "payloads.yaml", "matrix_PRIOR.txt", "truth.json"])
-    write_text_atomic(out_dir / "log.csv", csv_text(frame))
-    write_text_atomic(out_dir / "payloads.yaml", payload_text)
-    write_text_atomic(out_dir / "matrix_PRIOR.txt", format_matrix_txt(prior), newline="\r\n")
-    write_json_atomic(out_dir / "truth.json", {"schema": "calib.simulate-insitu/1", "version": __version__, **truth})
-    return Outcome(exit_code=0, lines=(f"wrote {out_dir / 'log.csv'} ({len(frame)} rows), payloads.yaml, "
-                                       "matrix_PRIOR.txt, truth.json",), out_dir=out_dir)
+    write_text(out_dir / "log.csv", csv_text(frame))
+    write_text(out_dir / "payloads.yaml", payload_text)
+    write_text(out_dir / "matrix_PRIOR.txt", format_matrix_txt(prior), newline="\r\n")
+    write_json(out_dir / "truth.json", {"schema": "calib.simulate-insitu/1", "version": __version__, **truth})
+    return Outcome(exit_code=0, lines=(f"log.csv: {len(frame)} rows, with payloads.yaml and matrix_PRIOR.txt; the truth "
+                                       "in truth.json",), out_dir=out_dir)

@@ -37,17 +37,17 @@ from ..ft import (
 )
 from ..io import (
     csv_text,
-    prepare_output_dir,
     prepare_output_file,
     describe_input,
     numeric_columns,
     read_table,
     row_label,
     shown,
-    write_csv_atomic,
-    write_json_atomic,
-    write_text_atomic,
+    write_csv,
+    write_json,
+    write_text,
 )
+from ..files import replaced
 from ..resources import datasets_dir
 from ..truss import TrussLoads, load_truss
 from ..workbench import read_archive, saturation_error
@@ -224,13 +224,9 @@ def run_ft_matrix(
     limits.validate()
     if serial is not None:
         check_serial(serial)
-    candidate_inputs = [Path(p) for p in (loads_path, raw_path, truss_path, prior_path, registers_path) if p]
-    prepare_output_dir(out_dir, candidate_inputs, ["result.json", "calibration_matrix.csv", "residuals.csv",
-                                                   "report.html"])
     source = read_source(loads_path, raw_path, truss_path, workbench_dir, block_samples, allow_saturated)
     context = _firmware_context(serial, prior_path, registers_path)
     inputs = [*source.paths] + [Path(p) for p in (prior_path, registers_path) if p]
-    prepare_output_dir(out_dir, inputs, [f"matrix_{context.serial}.txt", f"calibrationData{context.serial}.dat"])
 
     calibration = _calibrate(source, offset, limits, context, write_firmware_on_fail)
     prior_summary = _prior_summary(context.prior, prior_path, calibration.fit)
@@ -247,7 +243,7 @@ def run_ft_matrix(
         report_path = _write_report(calibration, source, prior_summary, input_files, parameters, out_dir,
                                     output_names, context.serial)
     fit = calibration.fit
-    lines = _summary_lines(calibration, context, out_dir, prior_summary, report_path)
+    lines = _summary_lines(calibration, context, prior_summary)
     worst = max(fit.percent_of_range(fit.residual_rms))
     return Outcome(
         exit_code=calibration.exit_code, lines=tuple(lines), out_dir=out_dir, report=report_path,
@@ -415,7 +411,7 @@ def _write_outputs(out_dir: Path, calibration: Calibration, grouped: bool, resul
     fit = calibration.fit
     matrix_frame = pd.DataFrame(fit.matrix, columns=list(CHANNELS))
     matrix_frame.insert(0, "component", list(AXES))
-    write_csv_atomic(out_dir / "calibration_matrix.csv", matrix_frame)
+    write_csv(out_dir / "calibration_matrix.csv", matrix_frame)
     residual_frame = pd.DataFrame({"case": list(fit.cases)})
     if grouped:
         residual_frame["group"] = calibration.case_groups
@@ -423,18 +419,17 @@ def _write_outputs(out_dir: Path, calibration: Calibration, grouped: bool, resul
         for k, axis in enumerate(AXES):
             residual_frame[f"{prefix}_{axis}"] = values[:, k]
     residual_frame["leverage"] = fit.leverage
-    write_csv_atomic(out_dir / "residuals.csv", residual_frame)
+    write_csv(out_dir / "residuals.csv", residual_frame)
     for name, (text, newline) in calibration.firmware_files.files.items():
-        write_text_atomic(out_dir / name, text, newline=newline)
-    write_json_atomic(out_dir / "result.json", result)
+        write_text(out_dir / name, text, newline=newline)
+    write_json(out_dir / "result.json", result)
 
 
 FT_FIGURES = ("loads_residuals.png", "residual_squared.png", "matrix_heatmap.png", "noise.png")
 PRIOR_FIGURE = "matrix_vs_prior.png"
 
 
-def _summary_lines(calibration: Calibration, context: FirmwareContext, out_dir: Path, prior_summary: dict | None,
-                   report_path: Path | None) -> list[str]:
+def _summary_lines(calibration: Calibration, context: FirmwareContext, prior_summary: dict | None) -> list[str]:
     fit, firmware, quantization_rms = calibration.fit, calibration.firmware, calibration.quantization_rms
     lines = [
         f"{len(fit.cases)} load cases, offset '{fit.offset_mode}', rank(F) = {fit.rank_loads}, "
@@ -455,8 +450,6 @@ def _summary_lines(calibration: Calibration, context: FirmwareContext, out_dir: 
     if context.serial_note:
         lines.append(f"note: {context.serial_note}")
     lines.extend(f"note: {text}" for text in calibration.firmware_files.withheld)
-    written = [out_dir / name for name in calibration.firmware_files.names()] + [out_dir / "result.json"]
-    lines.append("wrote " + ", ".join(str(p) for p in written) + (f", {report_path}" if report_path else ""))
     return lines
 
 
@@ -585,7 +578,8 @@ def run_truss_loads(truss_path: Path, out_path: Path | None) -> Outcome:
     frame = load_truss(truss_path).to_frame()
     text = csv_text(frame)
     if out_path is not None:
-        write_text_atomic(Path(out_path), text)
+        with replaced(Path(out_path)) as handle:
+            handle.write(text.encode("utf-8"))
         return Outcome(exit_code=0, lines=(f"wrote {out_path}",))
     return Outcome(exit_code=0, lines=(text.rstrip("\n"),))
 
@@ -629,11 +623,10 @@ def run_simulate_ft(
         archive = simulate_workbench_archive(truss, block_samples=samples_per_case, noise_lsb=noise_lsb, seed=seed)
         names = list(archive.files)
         board_name = f"calibrationData{SIMULATED_SERIAL}.dat"
-        prepare_output_dir(out_dir, [truss_path], [*names, board_name, "truth.json"])
         for name, values in archive.files.items():
-            write_text_atomic(out_dir / name, format_archive_file(values))
+            write_text(out_dir / name, format_archive_file(values))
         board = simulated_board_file(archive.true_matrix, seed)
-        write_text_atomic(out_dir / board_name, format_calibration_dat(board, SIMULATED_SERIAL, board))
+        write_text(out_dir / board_name, format_calibration_dat(board, SIMULATED_SERIAL, board))
         names.append(board_name)
         truth.update({
             "format": "workbench archive (unsigned counts, multiples of 8)",
@@ -641,20 +634,18 @@ def run_simulate_ft(
             "offset": archive.true_offset_counts.tolist(),
             "cross_wrench": {name: w.tolist() for name, w in archive.tare_wrench.items()},
         })
-        write_json_atomic(out_dir / "truth.json", truth)
-        return Outcome(exit_code=0, lines=(f"wrote {len(archive.files)} archive files ({', '.join(names[:2])}, ...), "
-                                           f"{board_name} (the sensor's .dat before calibration) and truth.json in "
-                                           f"{out_dir}",), out_dir=out_dir)
-    prepare_output_dir(out_dir, [truss_path], ["loads.csv", "raw.csv", "truth.json"])
+        write_json(out_dir / "truth.json", truth)
+        return Outcome(exit_code=0, lines=(f"{len(archive.files)} archive files, {board_name} (the sensor's .dat "
+                                           "before calibration) and truth.json",), out_dir=out_dir)
     synthetic = simulate_ft_samples(truss.cases, truss.wrench, samples_per_case=samples_per_case,
                                     noise_lsb=noise_lsb, seed=seed)
-    write_text_atomic(out_dir / "loads.csv", csv_text(truss.to_frame()))
+    write_text(out_dir / "loads.csv", csv_text(truss.to_frame()))
     raw = pd.DataFrame(synthetic.counts, columns=list(CHANNELS))
     raw.insert(0, "case", synthetic.cases)
-    write_text_atomic(out_dir / "raw.csv", csv_text(raw))
+    write_text(out_dir / "raw.csv", csv_text(raw))
     truth.update({"matrix": synthetic.true_matrix.tolist(), "offset": synthetic.true_offset_counts.tolist()})
-    write_json_atomic(out_dir / "truth.json", truth)
-    lines = (f"wrote {out_dir / 'loads.csv'}, {out_dir / 'raw.csv'} ({len(raw)} samples), {out_dir / 'truth.json'}",)
+    write_json(out_dir / "truth.json", truth)
+    lines = (f"raw.csv: {len(raw)} samples of the load cases in loads.csv; the truth in truth.json",)
     return Outcome(exit_code=0, lines=lines, out_dir=out_dir)
 
 

@@ -15,11 +15,10 @@ from ..io import (
     csv_text,
     describe_input,
     numeric_columns,
-    prepare_output_dir,
     read_table,
     row_label,
-    write_json_atomic,
-    write_text_atomic,
+    write_json,
+    write_text,
 )
 from ..payload import (
     PayloadFit,
@@ -339,7 +338,6 @@ def run_payload(
     options.validate()
     _check_inputs(log_path, bag, dumper, model, urdf, sensor)
     given = [Path(p) for p in (log_path, urdf, ports_path) if p]
-    prepare_output_dir(out_dir, given, OUTPUTS)
     world_gravity = np.asarray(parse_gravity(gravity) if gravity is not None else DEFAULT_GRAVITY, dtype=float)
     sensor_model = _load_sensor(model, urdf, sensor, sensor_frame, fixed_frame, gravity)
     if (bag is not None or dumper is not None) and sensor_model is None:
@@ -367,8 +365,6 @@ def run_payload(
     report = _report(fit, poses, checks, inputs, parameters, out_dir, code == 0) if write_report else None
     lines = _summary_lines(fit, poses, log, model_mass)
     lines.append(verdict_line(checks))
-    lines.append(f"wrote {out_dir / 'result.json'}, {out_dir / 'ft_tools_calibration.yaml'}, "
-                 f"{out_dir / 'force_torque_tools_calibration.yaml'}" + (f", {report}" if report else ""))
     return Outcome(exit_code=code, lines=tuple(lines), out_dir=out_dir, report=report, title="Tool payload",
                    summary=f"{fit.mass_kg:.4g} kg from {fit.n_poses} poses")
 
@@ -433,10 +429,10 @@ def _pose_rows(poses, fit) -> list[dict]:
 
 
 def _write_outputs(out_dir: Path, document: dict, poses, fit, frame_name: str) -> None:
-    write_json_atomic(out_dir / "result.json", document)
-    write_text_atomic(out_dir / "poses.csv", csv_text(_pose_frame(poses, fit)))
-    write_text_atomic(out_dir / "ft_tools_calibration.yaml", parameters_yaml(ft_tools_parameters(fit)))
-    write_text_atomic(out_dir / "force_torque_tools_calibration.yaml",
+    write_json(out_dir / "result.json", document)
+    write_text(out_dir / "poses.csv", csv_text(_pose_frame(poses, fit)))
+    write_text(out_dir / "ft_tools_calibration.yaml", parameters_yaml(ft_tools_parameters(fit)))
+    write_text(out_dir / "force_torque_tools_calibration.yaml",
                       parameters_yaml(force_torque_tools_parameters(fit, frame_name)))
 
 
@@ -508,7 +504,6 @@ def run_payload_plan(
     if not (np.isfinite(noise_n) and noise_n > 0 and np.isfinite(noise_nm) and noise_nm > 0):
         raise OptionError("--noise-n and --noise-nm must be positive numbers")
     candidates_path = Path(candidates_path)
-    prepare_output_dir(out_dir, [candidates_path], ["plan.csv"])
     world_gravity = np.asarray(parse_gravity(gravity) if gravity is not None else DEFAULT_GRAVITY, dtype=float)
     sensor_model = _load_sensor(model, urdf, sensor, sensor_frame, fixed_frame, gravity)
     frame = read_table(candidates_path, "candidates", [])
@@ -532,7 +527,7 @@ def run_payload_plan(
     chosen = frame.iloc[plan.chosen].reset_index(drop=True)
     chosen.insert(0, "pose", np.arange(1, len(chosen) + 1))
     chosen.insert(1, "candidate_row", plan.chosen + 1)
-    write_text_atomic(out_dir / "plan.csv", csv_text(chosen))
+    write_text(out_dir / "plan.csv", csv_text(chosen))
     s = plan.predicted_std
     lines = [f"chose {n} of {len(frame)} candidate poses (D-optimal; noise per averaged pose {noise_n:g} N, "
              f"{noise_nm:g} N m); predicted standard errors:",
@@ -540,7 +535,7 @@ def run_payload_plan(
              f"  mass x COM      ({s[1]:.3g}, {s[2]:.3g}, {s[3]:.3g}) kg m (divide by the mass for the COM in m)",
              f"  force bias      ({s[4]:.3g}, {s[5]:.3g}, {s[6]:.3g}) N",
              f"  torque bias     ({s[7]:.3g}, {s[8]:.3g}, {s[9]:.3g}) N m",
-             f"wrote {out_dir / 'plan.csv'} (candidate rows in the order to record)"]
+             "plan.csv: the candidate rows in the order to record"]
     return Outcome(exit_code=0, lines=tuple(lines), out_dir=out_dir)
 
 
@@ -577,7 +572,7 @@ def run_simulate_payload(out_dir: Path, *, urdf: Path, sensor_frame: str, storag
             columns[f"q_{joint}"] = np.interp(log["wrench_time_s"], log["joint_time_s"], log["q"][:, k])
         columns.update({axis: log["wrench"][:, k] for k, axis in enumerate(AXES)})
         target = out_dir / "log.csv"
-        write_text_atomic(target, csv_text(pd.DataFrame(columns)))
+        write_text(target, csv_text(pd.DataFrame(columns)))
     else:
         origin = 1_700_000_000_000_000_000
         position = sensor_model.to_si(log["q"])
@@ -586,9 +581,9 @@ def run_simulate_payload(out_dir: Path, *, urdf: Path, sensor_frame: str, storag
                            wrench=log["wrench"], joint_names=list(sensor_model.joints),
                            joint_time_ns=origin + np.round(log["joint_time_s"] * 1e9).astype(np.int64),
                            position=position)
-    write_json_atomic(out_dir / "truth.json", {"schema": "calib.simulate-payload/1", "version": __version__,
+    write_json(out_dir / "truth.json", {"schema": "calib.simulate-payload/1", "version": __version__,
                                                "urdf": Path(urdf).name, "sensor_frame": sensor_frame, "seed": seed,
                                                **log["truth"]})
-    return Outcome(exit_code=0, lines=(f"wrote {target} ({poses} static poses of {sensor_model.label} with a "
-                                       f"{log['truth']['mass_kg']:g} kg tool on {sensor_frame}) and "
-                                       f"{out_dir / 'truth.json'}",), out_dir=out_dir)
+    return Outcome(exit_code=0, lines=(f"{target.relative_to(out_dir)}: {poses} static poses of {sensor_model.label} "
+                                       f"with a {log['truth']['mass_kg']:g} kg tool on {sensor_frame}; the truth in "
+                                       "truth.json",), out_dir=out_dir)

@@ -15,7 +15,7 @@ import numpy as np
 if TYPE_CHECKING:
     from matplotlib.figure import Figure as MplFigure
 
-from ..files import write_bytes_atomic
+from ..files import write_bytes
 
 
 def _literal(text: object) -> str:
@@ -46,7 +46,7 @@ def save_figure(figure: MplFigure, out_dir: Path, filename: str, title: str, cap
 
     buffer = _io.BytesIO()
     figure.savefig(buffer, format="png", dpi=DPI, metadata=PNG_METADATA)
-    write_bytes_atomic(Path(out_dir) / filename, buffer.getvalue())
+    write_bytes(Path(out_dir) / filename, buffer.getvalue())
     return FigureRef(filename=filename, title=title, caption=caption)
 
 

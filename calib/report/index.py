@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Sequence
 
 from .. import __version__
-from ..files import write_text_atomic
+from ..files import write_text
 
 
 @dataclass(frozen=True)
@@ -24,4 +24,4 @@ def render_index(entries: Sequence[IndexEntry], path: Path) -> Path:
 
     environment = Environment(loader=PackageLoader("calib", "templates"), autoescape=True)
     html = environment.get_template("index.html.j2").render(entries=entries, version=__version__)
-    return write_text_atomic(path, html)
+    return write_text(path, html)

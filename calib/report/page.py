@@ -18,7 +18,7 @@ if TYPE_CHECKING:
 
 from .. import __version__, progress
 from ..checks import Check
-from ..files import write_text_atomic
+from ..files import write_text
 from .figures import FigureRef
 
 
@@ -81,4 +81,4 @@ def _render_report(doc: ReportDoc, out_dir: Path, filename: str) -> Path:
         data = (Path(out_dir) / figure.filename).read_bytes()
         images[figure.filename] = base64.b64encode(data).decode("ascii")
     html = environment.get_template("report.html.j2").render(doc=doc, images=images, index_link=INDEX_LINK.get())
-    return write_text_atomic(Path(out_dir) / filename, html)
+    return write_text(Path(out_dir) / filename, html)
