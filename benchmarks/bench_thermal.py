@@ -1,7 +1,8 @@
 """Benchmark of `calib fit-temperature` on a fleet of 1,000 half-bridge channels.
 
-Not a test. Prints the time per channel beyond the read (goal, issue 18: at most 1 ms,
-including the Monte-Carlo of 2,000 toleranced builds; issue 3's was 5 ms) for the whole
+Not a test. Prints the time per channel beyond the read (goal, issue 21: at most 2 ms with
+scipy's trust-region fit, including the Monte-Carlo of 2,000 toleranced builds; issue 18's
+was 1 ms with a hand-written solver, issue 3's 5 ms) for the whole
 command without figures (`--no-report`: a thousand PNGs are not a fleet report), beside
 the bare pandas read of the same file measured in the same run, and the peak resident
 memory of each. Every run is printed (the machine is shared: the best run is the figure
@@ -49,7 +50,7 @@ def main() -> None:
             best = per_channel_ms if best is None else min(best, per_channel_ms)
             reads.append(read_t)
             runs.append(run_t)
-        print(f"BEST run, per channel beyond the read: {best:.2f} ms (goal <= 1 ms)")
+        print(f"BEST run, per channel beyond the read: {best:.2f} ms (goal <= 2 ms)")
         print(f"fastest fit-temperature less fastest read, per channel: "
               f"{(min(runs) - min(reads)) / args.channels * 1e3:.2f} ms")
     finally:

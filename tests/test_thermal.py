@@ -101,7 +101,7 @@ def test_infeasible_channel_reports_reason_and_alternative():
     result = compensate_channel("s", "c", a, b, CompensationSpec())
     assert not result.feasible
     assert "alpha ratio" in result.reason
-    assert "--objective drift" in result.alternative and "best within the bounds" in result.alternative
+    assert "the drift objective: " in result.alternative and "best within the bounds" in result.alternative
     assert result.rs_ohm == 0.0  # the fit stops on the bound Rs >= 0
     # what it reports to build is the drift objective's shunt, exactly the drift fit's parts
     drift = compensate_channel("s", "c", a, b, CompensationSpec(objective="drift"))
