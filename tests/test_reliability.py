@@ -142,17 +142,15 @@ def shipped():
 @pytest.mark.parametrize("arguments", HOSTILE, ids=lambda a: " ".join(a)[:60])
 def test_hostile_options_are_refused_in_one_line_without_traceback(arguments, shipped, tmp_path):
     args = [a.format(tmp=tmp_path, **shipped) for a in arguments]
-    start = time.perf_counter()
     if args[0] not in ("simulate", "firmware", "truss-loads", "gravity") and "--out" not in args \
             and "--nonsense" not in args:
         args += ["--out", str(tmp_path / "out")]
     result = run_console_script(*args, cwd=tmp_path)
-    elapsed = time.perf_counter() - start
     assert result.returncode == 2, (result.returncode, result.stdout, result.stderr)
     assert "Traceback" not in result.stderr + result.stdout
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert result.stderr.startswith("calib: error: ")
-    assert elapsed < 10  # a refusal comes before any work (fresh process start-up included)
+    assert not any(tmp_path.iterdir())  # nothing written, not even a staging folder
 
 
 def test_an_internal_error_is_exit_3_with_the_traceback_in_a_log(run_cli, monkeypatch, tmp_path):
