@@ -152,9 +152,17 @@ def staged_output(out_dir: Path, inputs: Iterable[Path], body: Callable[[Path], 
     if not in_place:
         make_dir(target.parent)
     with contextlib.ExitStack() as locks:
-        locks.enter_context(_lock(_claim(stage), out_dir))
+        fd = _claim(stage)
+        locks.enter_context(_lock(fd, out_dir))
+        if not _names_folder(stage, fd):  # the run that had it ended and removed it meanwhile
+            raise OutputError(f"another calib run was writing {out_dir}; run again")
         if target.is_dir():
-            locks.enter_context(_lock(os.open(target, os.O_RDONLY | os.O_DIRECTORY), out_dir))
+            try:
+                locks.enter_context(_lock(os.open(target, os.O_RDONLY | os.O_DIRECTORY), out_dir))
+            except OutputError:
+                if not in_place:
+                    _remove(stage)  # ours, empty
+                raise
             if (target / JOURNAL).is_file():
                 _roll_forward(target / STAGE, target)  # a commit a kill -9 cut short
         try:
@@ -184,6 +192,13 @@ def _claim(stage: Path) -> int:
         except OSError:
             _remove(stage)
     raise OutputError(f"cannot claim the staging folder {stage}: it keeps being replaced")
+
+
+def _names_folder(path: Path, fd: int) -> bool:
+    try:
+        return os.path.samestat(os.fstat(fd), os.lstat(path))
+    except OSError:
+        return False
 
 
 @contextlib.contextmanager
