@@ -491,10 +491,10 @@ def _g(value: float) -> str:
 def write_cal(path: Path, calibration: AtiCalibration, matrix_si: np.ndarray, note: str = "") -> AtiCalibration:
     """Write `calibration` with a new user matrix as a .cal file (CRLF, as ATI's); returns
     what was written, as :func:`read_cal` will read it."""
-    from .files import write_text_atomic
+    from .files import write_text
 
     written = with_matrix(calibration, matrix_si)
-    write_text_atomic(Path(path), format_cal(written, note), newline="\r\n")
+    write_text(Path(path), format_cal(written, note), newline="\r\n")
     return written
 
 

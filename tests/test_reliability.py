@@ -151,7 +151,7 @@ def test_hostile_options_are_refused_in_one_line_without_traceback(arguments, sh
     assert "Traceback" not in result.stderr + result.stdout
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert result.stderr.startswith("calib: error: ")
-    assert sorted(tmp_path.rglob("*")) == before  # refused before any work: nothing written, no output folder
+    assert sorted(tmp_path.rglob("*")) == before  # refused before any work: nothing written, not even a staging folder
 
 
 def test_an_internal_error_is_exit_3_with_the_traceback_in_a_log(run_cli, monkeypatch, tmp_path):

@@ -7,7 +7,7 @@ printing, and returns an :class:`Outcome`. The numerics live in the library modu
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 # The command line of the running `calib` process (set by the console entry); every
@@ -39,10 +39,11 @@ class Outcome:
 def writes_output_folder(run):
     """Decorator of a procedure with an `out_dir` argument: the procedure writes into a
     staging folder that replaces `out_dir` only when it returns (see
-    :func:`calib.io.staged_output`). Every `Path` argument, and every path of an argument's
-    `input_paths`, is an input that must not lie inside `out_dir`. A `force` argument, when
-    true, merges into a non-empty folder. An interrupt the console entry recorded but
-    Python dropped (:mod:`calib._entry`) leaves the folder as it was."""
+    :func:`calib.files.staged_output`); then one line says what is in `out_dir`. Every
+    `Path` argument, and every path of an argument's `input_paths`, is an input that must
+    not lie inside `out_dir`. A `force` argument, when true, merges into a non-empty
+    folder. An interrupt the console entry recorded but Python dropped
+    (:mod:`calib._entry`) leaves the folder as it was."""
     import functools
     import inspect
 
@@ -50,7 +51,7 @@ def writes_output_folder(run):
 
     @functools.wraps(run)
     def wrapper(*args, **kwargs):
-        from ..io import staged_output
+        from ..files import staged_output
 
         bound = signature.bind(*args, **kwargs)
         bound.apply_defaults()
@@ -71,8 +72,11 @@ def writes_output_folder(run):
             outcome = run(*bound.args, **bound.kwargs)
             if interrupted():  # a Ctrl-C Python dropped (raised in a weakref callback of matplotlib)
                 raise KeyboardInterrupt
-            return outcome
+            return stage, outcome
 
-        return staged_output(out_dir, inputs, body, merge=merge)
+        (stage, outcome), names = staged_output(out_dir, inputs, body, merge=merge)
+        report = None if outcome.report is None else out_dir / Path(outcome.report).relative_to(stage)
+        return replace(outcome, lines=(*outcome.lines, f"wrote {out_dir}: {', '.join(names)}"), out_dir=out_dir,
+                       report=report)
 
     return wrapper

@@ -36,12 +36,11 @@ from ..sources.log import RobotLog, one_payload
 from ..sources.table import TableRequest, read_table_log
 from ..io import (
     csv_text,
-    prepare_output_dir,
     describe_input,
     read_yaml,
     shown,
-    write_json_atomic,
-    write_text_atomic,
+    write_json,
+    write_text,
 )
 from ..wbd import SECONDARY as SECONDARY_GROUP
 from . import Outcome, writes_output_folder
@@ -319,7 +318,6 @@ def _open(request: InsituRequest, out_dir: Path) -> InsituRun:
                                 r.sensor_frame, options)
     given = [Path(p) for p in (r.log_path, r.prior_path, r.payloads_path, r.registers_path, r.ports_path,
                                r.validate_log) if p]
-    prepare_output_dir(out_dir, given, ["result.json", "report.html", "samples.parquet"])
     run.sensor_model = _sensor_model(r.model, r.urdf, run.sensor, r.fixed_frame, r.gravity, r.sensor_frame)
     run.payloads = read_payloads(r.payloads_path, run.sensor_model)
     require_carried_load(run.sensor_model, run.payloads)
@@ -332,7 +330,6 @@ def _open(request: InsituRequest, out_dir: Path) -> InsituRun:
     if log.kind == "counts":
         run.board = board_source(run.firmware, r.registers_path)
         run.file_serial, run.serial_from = choose_serial(r.serial, run.board, run.firmware)
-    prepare_output_dir(out_dir, given, outputs.calibration_names(log.kind, run.file_serial, run.sensor))
     run.samples = _samples(log, run.sensor_model, run.payloads, options)
     return run
 
@@ -434,20 +431,18 @@ def run_simulate_insitu(out_dir: Path, *, seed: int = 0, rows: int = 20000, mode
     if dumper:
         if not (np.isfinite(seconds) and 10 <= seconds <= 36000):
             raise OptionError("--seconds must be between 10 and 36000")
-        prepare_output_dir(out_dir, [], ["truth.json"])
         truth = simulate_dumper_log(out_dir, seed=seed, seconds=seconds, model_name=model, sensor=sensor,
                                     fixed_frame=fixed_frame)
-        write_json_atomic(out_dir / "truth.json", {"schema": "calib.simulate-dumper/1", "version": __version__, **truth})
-        return Outcome(exit_code=0, lines=(f"wrote a yarpdatadumper folder in {out_dir} ({truth['n_ft_samples']} FT "
-                                           f"samples of {sensor}, held at {fixed_frame}) and truth.json",),
+        write_json(out_dir / "truth.json", {"schema": "calib.simulate-dumper/1", "version": __version__, **truth})
+        return Outcome(exit_code=0, lines=(f"a yarpdatadumper folder: {truth['n_ft_samples']} FT samples of {sensor}, "
+                                           f"held at {fixed_frame}; the truth in truth.json",),
                        out_dir=out_dir)
     if not 100 <= rows <= 10_000_000:
         raise OptionError("--rows must be between 100 and 10000000")
     frame, payload_text, prior, truth = simulate_insitu_log(seed=seed, rows=rows, model_name=model, side=side)
-    prepare_output_dir(out_dir, [], ["log.csv", "payloads.yaml", "matrix_PRIOR.txt", "truth.json"])
-    write_text_atomic(out_dir / "log.csv", csv_text(frame))
-    write_text_atomic(out_dir / "payloads.yaml", payload_text)
-    write_text_atomic(out_dir / "matrix_PRIOR.txt", format_matrix_txt(prior), newline="\r\n")
-    write_json_atomic(out_dir / "truth.json", {"schema": "calib.simulate-insitu/1", "version": __version__, **truth})
-    return Outcome(exit_code=0, lines=(f"wrote {out_dir / 'log.csv'} ({len(frame)} rows), payloads.yaml, "
-                                       "matrix_PRIOR.txt, truth.json",), out_dir=out_dir)
+    write_text(out_dir / "log.csv", csv_text(frame))
+    write_text(out_dir / "payloads.yaml", payload_text)
+    write_text(out_dir / "matrix_PRIOR.txt", format_matrix_txt(prior), newline="\r\n")
+    write_json(out_dir / "truth.json", {"schema": "calib.simulate-insitu/1", "version": __version__, **truth})
+    return Outcome(exit_code=0, lines=(f"log.csv: {len(frame)} rows, with payloads.yaml and matrix_PRIOR.txt; the truth "
+                                       "in truth.json",), out_dir=out_dir)

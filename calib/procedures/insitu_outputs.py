@@ -12,7 +12,7 @@ from ..checks import exit_code, verdict_line
 from ..sources.limits import MEASURED_LIMIT_MARGIN_DEG
 from ..firmware import firmware_files
 from ..insitu import MODEL_TITLES, VALIDITY_ADVICE, offset_counts, predict
-from ..io import describe_input, shown, write_json_atomic, write_text_atomic
+from ..io import describe_input, shown, write_json, write_text
 from ..wbd import SecondaryCalibration, format_secondary
 from . import Outcome, command_line
 from .insitu_screen import EXCLUDED, HOLDOUT, REASONS, USE_NAMES
@@ -20,13 +20,6 @@ from .insitu_screen import EXCLUDED, HOLDOUT, REASONS, USE_NAMES
 SCHEMA = "calib.ft-insitu/1"
 FAILED_NOTE = "FAILED_CHECKS.txt"
 SHOWN_INTERVALS = 5
-
-
-def calibration_names(kind: str, file_serial: str | None, sensor: str) -> list[str]:
-    """The names the calibration files may take (checked against the inputs before any work)."""
-    if kind == "counts":
-        return [f"matrix_{file_serial}.txt", f"calibrationData{file_serial}.dat", FAILED_NOTE]
-    return [f"wholebodydynamics_{sensor}.xml"]
 
 
 def calibration_files(run) -> tuple[dict, list[str]]:
@@ -151,9 +144,9 @@ def input_label(path: Path, roots) -> str | None:
 def write_outputs(run) -> None:
     """The calibration files, samples.parquet and result.json."""
     for name, (text, newline) in run.files.items():
-        write_text_atomic(run.out_dir / name, text, newline=newline)
+        write_text(run.out_dir / name, text, newline=newline)
     write_samples(run.out_dir / "samples.parquet", run)
-    write_json_atomic(run.out_dir / "result.json", result_document(run))
+    write_json(run.out_dir / "result.json", result_document(run))
 
 
 def write_samples(path: Path, run) -> None:
@@ -374,8 +367,6 @@ def outcome(run) -> Outcome:
     lines.append(verdict_line(run.checks))
     lines.extend(f"note: {text}" for text in [*run.withheld, *([run.serial_from] if run.serial_from else [])])
     out_dir = run.out_dir
-    lines.append(f"wrote {out_dir / 'result.json'}, {out_dir / 'samples.parquet'}"
-                 + "".join(f", {out_dir / name}" for name in run.files) + (f", {run.report}" if run.report else ""))
     return Outcome(exit_code=exit_code(run.checks), lines=tuple(lines), out_dir=out_dir, report=run.report,
                    title=title(run),
                    summary=f"{n} rows; {fit.judged_on} RMS force/torque, {MODEL_TITLES[fit.judged]}: "
