@@ -346,12 +346,6 @@ def board_source(prior: FirmwareMatrix | None, registers_path: Path | None) -> F
     return None
 
 
-def resolve_serial(serial: str | None, board: FirmwareMatrix | None) -> str:
-    """--serial, else the serial of the register file, else UNKNOWN; refuses a register
-    file of another sensor."""
-    return choose_serial(serial, board)[0]
-
-
 def choose_serial(serial: str | None, board: FirmwareMatrix | None,
                   prior: FirmwareMatrix | None = None) -> tuple[str, str | None]:
     """The serial of the firmware file names and, when it was not given, where it came

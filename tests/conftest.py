@@ -60,3 +60,22 @@ def sim_ft_dir(tmp_path_factory, truss_path) -> Path:
     return out
 
 
+@pytest.fixture(scope="session")
+def demo_run(tmp_path_factory):
+    """`calib demo --out DIR` run once per test session by the installed console script:
+    (exit code, stdout, the reports folder). Tests that only read the demo's outputs share it;
+    tests of the demo's own behaviour (interrupts, mount points, a terminal) run their own."""
+    from helpers import run_console_script
+
+    work = tmp_path_factory.mktemp("demo")
+    result = run_console_script("demo", "--out", work / "reports", cwd=work)
+    return result.returncode, result.stdout, work / "reports"
+
+
+@pytest.fixture(scope="session")
+def demo(demo_run):
+    """The demo's reports folder (the session's one demo run)."""
+    code, stdout, reports = demo_run
+    assert code == 0, stdout
+    return reports
+

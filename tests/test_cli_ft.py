@@ -283,18 +283,18 @@ def test_report_escapes_case_names(run_cli, data, tmp_path):
     assert evil not in html and "&lt;script&gt;" in html
 
 
-def test_demo_runs_on_the_shipped_data(run_cli, tmp_path):
-    result = run_cli("demo", "--out", tmp_path / "reports")
-    assert result.exit_code == 0, result.output
-    index = (tmp_path / "reports" / "index.html").read_text()
+def test_demo_runs_on_the_shipped_data(demo_run):
+    code, stdout, reports = demo_run
+    assert code == 0, stdout
+    index = (reports / "index.html").read_text()
     assert "ft-matrix/report.html" in index
     # the demo calibrates the shipped workbench archive, with the sensor's own .dat as prior
     for name in ("matrix_SIM.txt", "calibrationDataSIM.dat"):
-        assert (tmp_path / "reports" / "ft-matrix" / name).is_file(), name
+        assert (reports / "ft-matrix" / name).is_file(), name
     # "wrote" only for files in place (said once the demo is committed; issue 24)
-    assert [line for line in result.stdout.splitlines() if "wrote" in line] == [
-        f"truss-loads: wrote {tmp_path / 'reports' / 'truss' / 'loads.csv'} from truss_icub_v3.yaml",
-        f"wrote {tmp_path / 'reports' / 'index.html'}"]
+    assert [line for line in stdout.splitlines() if "wrote" in line] == [
+        f"truss-loads: wrote {reports / 'truss' / 'loads.csv'} from truss_icub_v3.yaml",
+        f"wrote {reports / 'index.html'}"]
 
 
 def test_an_output_folder_that_is_a_file_is_refused(run_cli, data, tmp_path, truss_path):

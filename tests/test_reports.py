@@ -15,14 +15,6 @@ REPORTS = ("ft-matrix", "fit-temperature", "check-joints", "ft-insitu", "payload
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
-@pytest.fixture(scope="module")
-def demo(tmp_path_factory):
-    from calib.procedures.demo import run_demo
-
-    out = tmp_path_factory.mktemp("demo") / "reports"
-    run_demo(out)
-    return out
-
 
 def _pages(demo: Path) -> list[Path]:
     return [demo / "index.html", *(demo / name / "report.html" for name in REPORTS)]

@@ -20,14 +20,6 @@ def _validate(document: dict) -> None:
     jsonschema.validate(document, schema, cls=jsonschema.Draft202012Validator)
 
 
-@pytest.fixture(scope="module")
-def demo(tmp_path_factory):
-    from calib.procedures.demo import run_demo
-
-    out = tmp_path_factory.mktemp("demo") / "reports"
-    run_demo(out)
-    return out
-
 
 @pytest.mark.parametrize("command", COMMANDS)
 def test_the_demo_results_match_their_schemas(demo, command):
