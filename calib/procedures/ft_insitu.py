@@ -8,7 +8,7 @@ checks, and the outputs (:mod:`.insitu_outputs`). The numerics are the library's
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +17,6 @@ from .. import __version__, progress
 from ..errors import DataError, InputFileError, OptionError
 from ..firmware import board_source, check_serial, choose_serial, format_matrix_txt, quantize, read_firmware_file
 from ..insitu import (
-    FitSettings,
     InsituFit,
     Prior,
     Samples,
@@ -33,11 +32,11 @@ from ..insitu import (
 from ..robot.icub import SIDES, arm_short_names
 from ..sources.align import AlignOptions
 from ..sources.log import RobotLog, one_payload
+from ..sources.payloads import NO_PAYLOAD, read_payloads
 from ..sources.table import TableRequest, read_table_log
 from ..io import (
     csv_text,
     describe_input,
-    read_yaml,
     shown,
     write_json,
     write_text,
@@ -45,128 +44,8 @@ from ..io import (
 from ..wbd import SECONDARY as SECONDARY_GROUP
 from . import Outcome, writes_output_folder
 from . import insitu_outputs as outputs
+from .insitu_request import InsituOptions, InsituRequest  # noqa: F401 (re-exported: cli.py, demo)
 from .insitu_screen import HOLDOUT, TRAIN, Screen, screen
-
-NO_PAYLOAD = "none"
-
-
-@dataclass(frozen=True)
-class InsituOptions:
-    temperature: bool = False
-    lam: float | None = None
-    lambda_sweep: bool = False
-    folds: int = 5
-    evaluate_only: bool = False
-    tolerance_n: float | None = None
-    tolerance_nm: float | None = None
-    t0_c: float = 20.0
-    allow_saturated: bool = False
-    allow_out_of_range: bool = False
-    keep_suspect: bool = False
-    exclude: tuple[tuple[float, float], ...] = ()
-    validate_window: tuple[float, float] | None = None
-    noise_correction: bool = True
-    max_gap_s: float = 0.1
-    window: tuple[float, float] | None = None
-
-    def validate(self) -> None:
-        """Refuse option values before any work."""
-        if self.folds != 0 and not 2 <= self.folds <= 50:
-            raise OptionError("--folds must be 0 (no cross-validation) or from 2 to 50")
-        if self.lam is not None and (not np.isfinite(self.lam) or self.lam < 0):
-            raise OptionError("--lambda must be zero or a positive finite number")
-        if self.lam is not None and self.lambda_sweep:
-            raise OptionError("give --lambda or --lambda-sweep, not both")
-        if self.lambda_sweep and self.folds == 0:
-            raise OptionError("--lambda-sweep chooses lambda by cross-validation: --folds must be 2 or more")
-        for name, value in (("--tolerance-n", self.tolerance_n), ("--tolerance-nm", self.tolerance_nm)):
-            if value is not None and not (np.isfinite(value) and value > 0):
-                raise OptionError(f"{name} must be a positive finite number")
-        if not (np.isfinite(self.t0_c) and -100 <= self.t0_c <= 200):
-            raise OptionError("--t0 must be a temperature between -100 and 200 C")
-        if not (np.isfinite(self.max_gap_s) and self.max_gap_s > 0):
-            raise OptionError("--max-gap-s must be a positive number of seconds")
-
-    @property
-    def fit_settings(self) -> FitSettings:
-        return FitSettings(lam=self.lam, folds=self.folds, noise_correction=self.noise_correction,
-                           evaluate_only=self.evaluate_only)
-
-
-@dataclass(frozen=True)
-class InsituRequest:
-    """What `calib ft-insitu` is asked: one log (log_path, a dumper folder or a bag, with
-    its port map or topics), the robot (model or urdf) and its sensor (sensor or
-    sensor_frame, held at fixed_frame; side: the default arm and the short q_ names),
-    the prior, the payloads, logs to validate on, the firmware files' serial and
-    registers, and the fit's options."""
-
-    log_path: Path | None = None
-    prior_path: Path | None = None
-    dumper: Path | None = None
-    bag: Path | None = None
-    ports_path: Path | None = None
-    wrench_topic: str | None = None
-    joint_topic: str | None = None
-    sensor: str | None = None
-    sensor_frame: str | None = None
-    fixed_frame: str = "root_link"
-    model: str | None = None
-    urdf: Path | None = None
-    side: str = "right"
-    gravity: str | None = None
-    payloads_path: Path | None = None
-    serial: str | None = None
-    registers_path: Path | None = None
-    validate_dumper: Path | None = None
-    validate_log: Path | None = None
-    write_firmware_on_fail: bool = False
-    options: InsituOptions = InsituOptions()
-
-    @property
-    def input_paths(self) -> tuple[Path, ...]:
-        """Every input file or folder given (none may lie inside the output folder)."""
-        return tuple(Path(value) for f in fields(self) if isinstance(value := getattr(self, f.name), Path))
-
-def read_payloads(path: Path | None, load) -> dict[str, list]:
-    """Payload file: label -> {mass_kg, frame, com_m}; returns label -> point masses."""
-    payloads: dict[str, list] = {NO_PAYLOAD: []}
-    if path is None:
-        return payloads
-    document = read_yaml(Path(path), "payloads")
-    if not isinstance(document, dict) or not document:
-        raise InputFileError(f"payloads file {path}: expected a mapping label -> {{mass_kg, frame, com_m}}")
-    for label, spec in document.items():
-        label = shown(str(label).strip())
-        if label == NO_PAYLOAD:
-            raise InputFileError(f"payloads file {path}: '{NO_PAYLOAD}' is the label of the rows without a payload; "
-                                 "name the payload otherwise")
-        if not isinstance(spec, dict):
-            raise InputFileError(f"payloads file {path}, payload {label}: expected mass_kg, frame and com_m")
-        unknown = sorted(str(k) for k in spec if k not in ("mass_kg", "frame", "com_m"))
-        if unknown:
-            raise InputFileError(f"payloads file {path}, payload {label}: unknown key '{shown(unknown[0])}'; the keys "
-                                 "are mass_kg, frame, com_m")
-        mass = spec.get("mass_kg")
-        if isinstance(mass, bool) or not isinstance(mass, (int, float)) or not 0 < mass <= 1000:
-            raise InputFileError(f"payloads file {path}, payload {label}: 'mass_kg' must be a positive number (kg, at "
-                                 "most 1000)")
-        frame = spec.get("frame")
-        if not isinstance(frame, str):
-            raise InputFileError(f"payloads file {path}, payload {label}: 'frame' must name a URDF frame")
-        com = spec.get("com_m", [0.0, 0.0, 0.0])
-        try:
-            com = np.asarray(com, dtype=float)
-        except (TypeError, ValueError):
-            com = np.array([])
-        if com.shape != (3,) or not np.all(np.isfinite(com)):
-            raise InputFileError(f"payloads file {path}, payload {label}: 'com_m' must be three numbers (m)")
-        try:
-            payloads[label] = [load.point_mass_in_frame(frame, float(mass), com)]
-        except InputFileError as exc:
-            raise InputFileError(f"payloads file {path}, payload {label}: {exc}") from None
-    return payloads
-
 
 @dataclass
 class InsituLog:

@@ -90,7 +90,7 @@ def screen(source, samples: Samples, prior_matrix: np.ndarray, sensor_model, opt
 
 
 def _refuse_constant(log, expected, where: str, sensor_model) -> None:
-    from .ft_insitu import NO_PAYLOAD
+    from ..sources.payloads import NO_PAYLOAD
 
     if (float(np.ptp(expected, axis=0).max()) == 0 and sensor_model.total_mass_kg == 0
             and np.all(log.payload == NO_PAYLOAD)):
