@@ -146,14 +146,14 @@ def test_the_demo_on_a_terminal_keeps_every_result_line(tmp_path):
     assert "━" in seen  # the bars were drawn meanwhile ...
     screen = _final_screen(seen, 100, 40)
     # ... and are gone: what stays is each procedure's verdict with its summary (from the
-    # index page the same run wrote), the truss line first and the index line last
+    # index page the same run wrote), then the files in place: the truss line and the index line
     index = (out / "index.html").read_text()
     entries = re.findall(r'<a href="([\w-]+)/report.html">.*?</a></td>\n<td class="text"><span[^>]*>(PASS|FAIL)</span>'
                          r'</td>\n<td class="text">(.*?)</td>', index, flags=re.S)
     assert [name for name, _, _ in entries] == ["ft-matrix", "fit-temperature", "check-joints", "ft-insitu", "payload"]
     verdicts = [f"{name}: {verdict}: {html.unescape(summary)}" for name, verdict, summary in entries]
     assert len(screen) == len(verdicts) + 2, screen
-    assert screen[0] == f"truss-loads: wrote {out / 'truss' / 'loads.csv'} from truss_icub_v3.yaml"
-    for line, verdict in zip(screen[1:-1], verdicts):
+    for line, verdict in zip(screen[:-2], verdicts):
         assert line in (verdict, verdict + " (on purpose, see index.html)"), (line, verdict)
+    assert screen[-2] == f"truss-loads: wrote {out / 'truss' / 'loads.csv'} from truss_icub_v3.yaml"
     assert screen[-1] == f"wrote {out / 'index.html'}"

@@ -133,15 +133,7 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
 
     grid_unit = equations.n * float(np.mean(samples.column_scale()[:6] ** 2))
     lam, curve = choose_lambda(folds, fitter, settings.lam, grid_unit)
-    try:
-        betas["new"] = solve(equations, prior.matrix, lam, noise_var_counts=noise_var)
-    except np.linalg.LinAlgError:
-        raise DataError(f"the system of the fit is not positive definite at lambda = {lam:.3g}: the log does not "
-                        "determine the matrix along some direction"
-                        + (", or excites it less than the readings' noise that the fit corrects for" if noise_var
-                           is not None else "")
-                        + "; pass a larger --lambda (or --lambda-sweep) so that the prior fills the gaps"
-                        + (", or --no-noise-correction" if noise_var is not None else "")) from None
+    betas["new"], noise_var = _new_fit(equations, prior, lam, noise_var, settings.evaluate_only)
     rms = {"prior": equations.rms(betas["prior"])}
     if folds is not None:
         offset_fit = lambda train: solve(train, prior.matrix, 0.0, offset_only=True)  # noqa: E731
@@ -158,6 +150,27 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
                      scale, noise, noise_var, folds.n_folds if folds is not None else 0,
                      excitation(samples.expected[rows]), "prior_offset" if settings.evaluate_only else "new",
                      std, data_covariance, condition_number(equations, lam, noise_var))
+
+
+def _new_fit(equations, prior: Prior, lam: float, noise_var, evaluate_only: bool):
+    """The new calibration at `lam`, and the noise variance it corrected for. A system
+    that is not positive definite is refused (a saddle point is no calibration), except
+    for an evaluation's yardstick, which is then the plain least-squares fit (no noise
+    correction): the prior is judged, and a refusal would tell the user nothing of it."""
+    try:
+        return solve(equations, prior.matrix, lam, noise_var_counts=noise_var), noise_var
+    except np.linalg.LinAlgError:
+        if evaluate_only and noise_var is not None:
+            try:
+                return solve(equations, prior.matrix, lam), None
+            except np.linalg.LinAlgError:
+                pass
+        raise DataError(f"the system of the fit is not positive definite at lambda = {lam:.3g}: the log does not "
+                        "determine the matrix along some direction"
+                        + (", or excites it less than the readings' noise that the fit corrects for" if noise_var
+                           is not None else "")
+                        + "; pass a larger --lambda (or --lambda-sweep) so that the prior fills the gaps"
+                        + (", or --no-noise-correction" if noise_var is not None else "")) from None
 
 
 def buffer_rows(time_s: np.ndarray | None, rows: np.ndarray) -> int:
