@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import __version__, progress
 from ..errors import DataError, InputFileError, OptionError
-from ..firmware import board_source, check_serial, choose_serial, format_matrix_txt, quantize, read_firmware_file
+from ..firmware import board_source, choose_serial, format_matrix_txt, quantize, read_firmware_file
 from ..insitu import (
     InsituFit,
     Prior,
@@ -29,7 +29,7 @@ from ..insitu import (
     validity,
     verdict,
 )
-from ..robot.icub import SIDES, arm_short_names
+from ..robot.icub import arm_short_names
 from ..sources.align import AlignOptions
 from ..sources.log import RobotLog, one_payload
 from ..sources.payloads import NO_PAYLOAD, read_payloads
@@ -37,7 +37,6 @@ from ..sources.table import TableRequest, read_table_log
 from ..io import (
     csv_text,
     describe_input,
-    shown,
     write_json,
     write_text,
 )
@@ -73,28 +72,39 @@ def _insitu_log(log: RobotLog) -> InsituLog:
                      paths=log.paths, lost=log.lost)
 
 
-def _open_log(log_path, dumper, bag, topics, ports_path, sensor_model, side, payloads,
-              options: InsituOptions) -> RobotLog:
+@dataclass(frozen=True)
+class LogInput:
+    """One log to read: a table file, a yarpdatadumper folder or a ROS 2 bag (with its
+    wrench and joint topics)."""
+
+    log_path: Path | None = None
+    dumper: Path | None = None
+    bag: Path | None = None
+    topics: tuple[str | None, str | None] = (None, None)
+
+
+def _open_log(run: "InsituRun", given: LogInput) -> RobotLog:
     """The log of the one input given, read by its container's reader."""
     from ..sources.bag import BagRequest, read_bag_log
     from ..sources.dumper import read_dumper_log, read_port_map
 
+    options, sensor_model = run.request.options, run.sensor_model
     streams = AlignOptions(max_gap_s=options.max_gap_s, window=options.window)
-    if dumper is not None or bag is not None:
+    if given.dumper is not None or given.bag is not None:
         if options.temperature:
-            what = "dumper log's FT port" if dumper is not None else "bag's WrenchStamped"
+            what = "dumper log's FT port" if given.dumper is not None else "bag's WrenchStamped"
             raise OptionError(f"--temperature needs a temperature for every sample; a {what} has none "
                               "(use a CSV log with temperature_c)")
-        if dumper is not None:
-            return read_dumper_log(Path(dumper), sensor_model.joints, sensor_model.revolute,
-                                   read_port_map(ports_path), sensor_model.sensor, streams)
-        return read_bag_log(Path(bag), sensor_model.joints, BagRequest(*topics, align=streams))
-    request = TableRequest(space=sensor_model, aliases=arm_short_names(sensor_model.joints, side),
+        if given.dumper is not None:
+            return read_dumper_log(Path(given.dumper), sensor_model.joints, sensor_model.revolute,
+                                   read_port_map(run.request.ports_path), sensor_model.sensor, streams)
+        return read_bag_log(Path(given.bag), sensor_model.joints, BagRequest(*given.topics, align=streams))
+    request = TableRequest(space=sensor_model, aliases=arm_short_names(sensor_model.joints, run.request.side),
                            needed_for=f"the {sensor_model.sensor} reading with the robot held at "
                                       f"{sensor_model.fixed_frame}",
-                           temperature=options.temperature, payloads=tuple(payloads),
+                           temperature=options.temperature, payloads=tuple(run.payloads),
                            allow_saturated=options.allow_saturated)
-    return read_table_log(Path(log_path), request)
+    return read_table_log(Path(given.log_path), request)
 
 
 def _prior(log: InsituLog, prior_path: Path | None, sensor: str) -> tuple[Prior, object]:
@@ -193,15 +203,13 @@ def _open(request: InsituRequest, out_dir: Path) -> InsituRun:
 
     r, options = request, request.options
     run = InsituRun(request, out_dir)
-    run.sensor = _check_request(r.log_path, r.dumper, r.bag, r.model, r.urdf, r.side, r.serial, r.sensor,
-                                r.sensor_frame, options)
+    run.sensor = request.check()
     given = [Path(p) for p in (r.log_path, r.prior_path, r.payloads_path, r.registers_path, r.ports_path,
                                r.validate_log) if p]
-    run.sensor_model = _sensor_model(r.model, r.urdf, run.sensor, r.fixed_frame, r.gravity, r.sensor_frame)
+    run.sensor_model = _sensor_model(r, run.sensor)
     run.payloads = read_payloads(r.payloads_path, run.sensor_model)
     require_carried_load(run.sensor_model, run.payloads)
-    run.source = _read_source(r.log_path, r.dumper, r.bag, (r.wrench_topic, r.joint_topic), r.ports_path,
-                              run.sensor_model, r.side, run.payloads, options)
+    run.source = _read_source(run, LogInput(r.log_path, r.dumper, r.bag, (r.wrench_topic, r.joint_topic)))
     log = run.source.log
     run.hashing = outputs.hash_in_background([*log.paths, *given], [(r.dumper, ""), (r.validate_dumper,
                                                                                       "validation log ")])
@@ -236,8 +244,7 @@ def _validations(run: InsituRun) -> list[Validation]:
     for path, is_dumper in ((r.validate_dumper, True), (r.validate_log, False)):
         if path is None:
             continue
-        other = _read_source(None if is_dumper else path, path if is_dumper else None, None, (None, None),
-                             r.ports_path, run.sensor_model, r.side, run.payloads, options)
+        other = _read_source(run, LogInput(dumper=path) if is_dumper else LogInput(log_path=path))
         if other.log.kind != source.log.kind:
             raise InputFileError(f"{other.where} holds {other.log.kind} readings, the log {source.log.kind}: a "
                                  "validation log must be of the same sensor and kind")
@@ -255,32 +262,13 @@ def _span(log: InsituLog) -> str:
     return f"{float(log.time_s.min()):.3f} to {float(log.time_s.max()):.3f} s"
 
 
-def _check_request(log_path, dumper, bag, model, urdf, side, serial, sensor, sensor_frame,
-                   options: InsituOptions) -> str:
-    """Refuse contradictory or missing options before any work; returns the sensor name."""
-    from ..robot.icub import available_models
-
-    options.validate()
-    if sum(x is not None for x in (log_path, dumper, bag)) != 1:
-        raise OptionError("give one input: a log file (CSV/Parquet), --dumper DIR or --bag DIR")
-    if (dumper is not None or bag is not None) and model is None and urdf is None:
-        raise OptionError(f"--{'dumper' if dumper is not None else 'bag'} needs the robot's model: pass --model NAME "
-                          f"(icub-models: {', '.join(available_models())}) or --urdf FILE")
-    if sensor_frame is not None and sensor is not None:
-        raise OptionError("give either --sensor (a URDF <sensor> tag) or --sensor-frame (a link or joint), not both")
-    if side not in SIDES:
-        raise OptionError(f"--side must be right or left, not '{shown(side)}'")
-    if serial is not None:
-        check_serial(serial)
-    return sensor_frame or sensor or f"{SIDES[side]}_arm_ft"
-
-
-def _sensor_model(model, urdf, sensor, fixed_frame, gravity, sensor_frame):
+def _sensor_model(request: InsituRequest, sensor: str):
     from ..robot.ft_sensor import load_ft_sensor
     from .robot_options import parse_gravity
 
-    return load_ft_sensor(model, urdf, sensor=sensor, fixed_frame=fixed_frame,
-                          gravity=parse_gravity(gravity) if gravity is not None else None, sensor_frame=sensor_frame)
+    gravity = parse_gravity(request.gravity) if request.gravity is not None else None
+    return load_ft_sensor(request.model, request.urdf, sensor=sensor, fixed_frame=request.fixed_frame,
+                          gravity=gravity, sensor_frame=request.sensor_frame)
 
 
 @dataclass(frozen=True)
@@ -291,11 +279,11 @@ class Source:
     where: str
 
 
-def _read_source(log_path, dumper, bag, topics, ports_path, sensor_model, side, payloads, options) -> Source:
-    log = _open_log(log_path, dumper, bag, topics, ports_path, sensor_model, side, payloads, options)
-    where = f"dumper log {dumper}" if dumper is not None else f"bag {bag}" if bag is not None else f"log file {log_path}"
+def _read_source(run: "InsituRun", given: "LogInput") -> Source:
+    log = _open_log(run, given)
+    where = (f"dumper log {given.dumper}" if given.dumper is not None else f"bag {given.bag}" if given.bag is not None
+             else f"log file {given.log_path}")
     return Source(_insitu_log(log), where)
-
 
 
 @writes_output_folder

@@ -89,3 +89,25 @@ class InsituRequest:
     def input_paths(self) -> tuple[Path, ...]:
         """Every input file or folder given (none may lie inside the output folder)."""
         return tuple(Path(value) for f in fields(self) if isinstance(value := getattr(self, f.name), Path))
+
+    def check(self) -> str:
+        """Refuse contradictory or missing options before any work; returns the sensor name
+        (a URDF <sensor>, a frame, or the side's arm sensor)."""
+        from ..firmware import check_serial
+        from ..io import shown
+        from ..robot.icub import SIDES, available_models
+
+        self.options.validate()
+        if sum(x is not None for x in (self.log_path, self.dumper, self.bag)) != 1:
+            raise OptionError("give one input: a log file (CSV/Parquet), --dumper DIR or --bag DIR")
+        if (self.dumper is not None or self.bag is not None) and self.model is None and self.urdf is None:
+            raise OptionError(f"--{'dumper' if self.dumper is not None else 'bag'} needs the robot's model: pass "
+                              f"--model NAME (icub-models: {', '.join(available_models())}) or --urdf FILE")
+        if self.sensor_frame is not None and self.sensor is not None:
+            raise OptionError("give either --sensor (a URDF <sensor> tag) or --sensor-frame (a link or joint), "
+                              "not both")
+        if self.side not in SIDES:
+            raise OptionError(f"--side must be right or left, not '{shown(self.side)}'")
+        if self.serial is not None:
+            check_serial(self.serial)
+        return self.sensor_frame or self.sensor or f"{SIDES[self.side]}_arm_ft"
