@@ -1,0 +1,60 @@
+"""Logs of a robot with a known tool on a wrist FT sensor (calib payload), with truth."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def simulate_payload_log(sensor_model, *, mass_kg: float, com_m, bias, n_poses: int = 12, hold_s: float = 3.0,
+                         move_s: float = 2.0, wrench_rate_hz: float = 500.0, joint_rate_hz: float = 125.0,
+                         noise_n: float = 0.05, noise_nm: float = 0.003, inertial_scale: float = 1.0,
+                         seed: int = 0, postures_deg=None) -> dict:
+    """A log of a robot visiting `n_poses` random postures (held `hold_s`, moved between
+    in `move_s` along a smooth cosine profile) with a tool of known mass, centre of mass
+    (sensor frame) and sensor bias (6). The wrench stream (its own stamps) reads
+    f = m g + f0 + noise, tau = c x m g + t0 + noise while static; while moving, each
+    reading is disturbed by m a of the joints' acceleration (`inertial_scale` N per
+    rad/s^2, a stand-in for the tool's inertia) so that a fit using moving samples is
+    biased. The joint stream is sampled at `joint_rate_hz` with a phase offset: no stamp
+    is shared. Positions in degrees (m for prismatic joints). Returns the arrays and the
+    truth."""
+    rng = np.random.default_rng(seed)
+    n_joints = len(sensor_model.joints)
+    lower = np.where(np.isfinite(sensor_model.lower_rad), sensor_model.lower_rad, -np.pi)
+    upper = np.where(np.isfinite(sensor_model.upper_rad), sensor_model.upper_rad, np.pi)
+    lower, upper = np.maximum(lower, -np.pi), np.minimum(upper, np.pi)
+    revolute = sensor_model.revolute
+    if postures_deg is None:
+        postures = rng.uniform(lower, upper, size=(n_poses, n_joints))
+    else:
+        postures = sensor_model.to_si(np.asarray(postures_deg, dtype=float))
+        n_poses = len(postures)
+    period = hold_s + move_s
+    duration = n_poses * period - move_s
+
+    def trajectory(t):
+        """Positions (SI), accelerations at times t."""
+        index = np.clip((t // period).astype(int), 0, n_poses - 1)
+        phase = t - index * period
+        moving = (phase > hold_s) & (index < n_poses - 1)
+        s = np.where(moving, (phase - hold_s) / move_s, 0.0)
+        blend = 0.5 - 0.5 * np.cos(np.pi * s)
+        nxt = np.minimum(index + 1, n_poses - 1)
+        q = postures[index] + blend[:, None] * (postures[nxt] - postures[index])
+        acc = np.where(moving, 0.5 * (np.pi / move_s) ** 2 * np.cos(np.pi * s), 0.0)[:, None] * (
+            postures[nxt] - postures[index])
+        return q, acc
+
+    joint_time = np.arange(0.0, duration, 1.0 / joint_rate_hz) + 0.37 / joint_rate_hz
+    wrench_time = np.arange(0.0, duration, 1.0 / wrench_rate_hz)
+    joint_q, _ = trajectory(joint_time)
+    wrench_q, wrench_acc = trajectory(wrench_time)
+    payload = sensor_model.point_mass_in_sensor_frame(mass_kg, com_m)
+    wrench = sensor_model.expected_wrench(wrench_q, [[payload]] * len(wrench_q)) + np.asarray(bias, dtype=float)
+    wrench[:, :3] += inertial_scale * mass_kg * wrench_acc[:, :3 if n_joints >= 3 else n_joints].sum(axis=1)[:, None]
+    wrench += rng.normal(0.0, 1.0, wrench.shape) * np.array([noise_n] * 3 + [noise_nm] * 3)
+    joint_user = np.where(revolute, np.rad2deg(joint_q), joint_q)
+    return {"joint_time_s": joint_time, "q": joint_user, "wrench_time_s": wrench_time, "wrench": wrench,
+            "postures": np.where(revolute, np.rad2deg(postures), postures),
+            "truth": {"mass_kg": mass_kg, "com_m": [float(v) for v in com_m],
+                      "force_bias_n": [float(v) for v in bias[:3]], "torque_bias_nm": [float(v) for v in bias[3:]]}}
