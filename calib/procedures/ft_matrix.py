@@ -1,4 +1,5 @@
-"""`calib ft-matrix`, `calib truss-loads`, `calib simulate ft`."""
+"""`calib ft-matrix`, `calib truss-loads`, `calib simulate ft` (ft-matrix's files and report are written by
+ft_matrix_outputs.py)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .. import AXES, AXIS_UNITS, CHANNELS, __version__
-from ..checks import exit_code, verdict_line
+from .. import AXES, CHANNELS, __version__
+from ..checks import exit_code
 from ..errors import DataError, InputFileError, OptionError
 from ..firmware import (
     FirmwareFiles,
@@ -43,7 +44,6 @@ from ..io import (
     read_table,
     row_label,
     shown,
-    write_csv,
     write_json,
     write_text,
 )
@@ -52,6 +52,7 @@ from ..resources import datasets_dir
 from ..truss import TrussLoads, load_truss
 from ..workbench import read_archive, saturation_error
 from . import Outcome, command_line, writes_output_folder
+from . import ft_matrix_outputs as outputs
 
 SCHEMA = "calib.ft-matrix/1"
 
@@ -217,7 +218,7 @@ def run_ft_matrix(
 
     Steps: check the options, read the inputs (:func:`read_source`, :func:`_firmware_context`),
     fit and judge (:func:`_calibrate`), then write result.json, the CSVs, the firmware
-    files and the report (:func:`_write_outputs`, :func:`_write_report`)."""
+    files and the report (:mod:`.ft_matrix_outputs`)."""
     out_dir = Path(out_dir)
     if offset is not None and offset not in OFFSET_MODES:
         raise OptionError(f"--offset must be one of {', '.join(OFFSET_MODES)}, not '{shown(offset)}'")
@@ -235,15 +236,16 @@ def run_ft_matrix(
                              block_samples)
     output_names = ["result.json", "calibration_matrix.csv", "residuals.csv", *calibration.firmware_files.names()]
     if write_report:
-        output_names += ["report.html", *FT_FIGURES, *([PRIOR_FIGURE] if context.prior is not None else [])]
+        prior_figure = [outputs.PRIOR_FIGURE] if context.prior is not None else []
+        output_names += ["report.html", *outputs.FT_FIGURES, *prior_figure]
     result = _result_document(source, calibration, context, prior_summary, input_files, parameters)
-    _write_outputs(out_dir, calibration, source.means.grouped, result)
+    outputs.write_outputs(out_dir, calibration, source.means.grouped, result)
     report_path = None
     if write_report:
-        report_path = _write_report(calibration, source, prior_summary, input_files, parameters, out_dir,
-                                    output_names, context.serial)
+        report_path = outputs.write_report(calibration, source, prior_summary, input_files, parameters, out_dir,
+                                           output_names, context.serial)
     fit = calibration.fit
-    lines = _summary_lines(calibration, context, prior_summary)
+    lines = outputs.summary_lines(calibration, context, prior_summary)
     worst = max(fit.percent_of_range(fit.residual_rms))
     return Outcome(
         exit_code=calibration.exit_code, lines=tuple(lines), out_dir=out_dir, report=report_path,
@@ -406,173 +408,6 @@ def _result_document(source: "FTSource", calibration: Calibration, context: Firm
     }
 
 
-def _write_outputs(out_dir: Path, calibration: Calibration, grouped: bool, result: dict) -> None:
-    """calibration_matrix.csv, residuals.csv, the firmware files and result.json."""
-    fit = calibration.fit
-    matrix_frame = pd.DataFrame(fit.matrix, columns=list(CHANNELS))
-    matrix_frame.insert(0, "component", list(AXES))
-    write_csv(out_dir / "calibration_matrix.csv", matrix_frame)
-    residual_frame = pd.DataFrame({"case": list(fit.cases)})
-    if grouped:
-        residual_frame["group"] = calibration.case_groups
-    for prefix, values in (("applied", fit.loads), ("residual", fit.residual), ("loo_residual", fit.loo_residual)):
-        for k, axis in enumerate(AXES):
-            residual_frame[f"{prefix}_{axis}"] = values[:, k]
-    residual_frame["leverage"] = fit.leverage
-    write_csv(out_dir / "residuals.csv", residual_frame)
-    for name, (text, newline) in calibration.firmware_files.files.items():
-        write_text(out_dir / name, text, newline=newline)
-    write_json(out_dir / "result.json", result)
-
-
-FT_FIGURES = ("loads_residuals.png", "residual_squared.png", "matrix_heatmap.png", "noise.png")
-PRIOR_FIGURE = "matrix_vs_prior.png"
-
-
-def _summary_lines(calibration: Calibration, context: FirmwareContext, prior_summary: dict | None) -> list[str]:
-    fit, firmware, quantization_rms = calibration.fit, calibration.firmware, calibration.quantization_rms
-    lines = [
-        f"{len(fit.cases)} load cases, offset '{fit.offset_mode}', rank(F) = {fit.rank_loads}, "
-        f"cond(V) = {fit.condition_number:.3g}, {'weighted' if np.any(fit.weights != 1) else 'unweighted'} least squares",
-        f"{'axis':<4} {'residual RMS':>14} {'max |res|':>12} {'% range':>8} {'LOO RMS':>12} {'quant. RMS':>12} {'FS':>6}",
-    ]
-    pct = fit.percent_of_range(fit.residual_rms)
-    for k, axis in enumerate(AXES):
-        unit = AXIS_UNITS[k]
-        lines.append(
-            f"{axis:<4} {fit.residual_rms[k]:>10.4g} {unit:<3} {fit.residual_max_abs[k]:>12.4g} {pct[k]:>8.3g} "
-            f"{fit.loo_rms[k]:>12.4g} {quantization_rms[k]:>12.3g} {firmware.full_scale[k]:>6d}"
-        )
-    if prior_summary:
-        diff = prior_summary["prediction_difference_rms"]
-        lines.append("prior vs new, RMS prediction difference: "
-                     + ", ".join(f"{a} {diff[a]:.4g} {u}" for a, u in zip(AXES, AXIS_UNITS)))
-    lines.append(verdict_line(calibration.checks))
-    if context.serial_note:
-        lines.append(f"note: {context.serial_note}")
-    lines.extend(f"note: {text}" for text in calibration.firmware_files.withheld)
-    return lines
-
-
-def _write_report(calibration: Calibration, source: "FTSource", prior_summary: dict | None, input_files: list,
-                  parameters: dict, out_dir: Path, output_names: list[str], serial: str) -> Path:
-    """report.html with its figures: the summary tables, then the per-case tables."""
-    from ..report import ReportDoc, ft_figures, render_report
-
-    fit, means = calibration.fit, calibration.means
-    figures = ft_figures(fit.cases, fit.loads, fit.residual, fit.loo_residual, fit.matrix,
-                         means.pooled_noise_counts, out_dir,
-                         prior_matrix=None if prior_summary is None else np.array(prior_summary["matrix"]))
-    notes = [f"Model f = C (v - o) solved by the weighted Moore-Penrose pseudoinverse over {len(fit.cases)} load cases; "
-             "wrench in the sensor frame, forces in N, torques in N m about the frame origin."]
-    notes += [f"Firmware: {text}" for text in calibration.firmware_files.withheld]
-    doc = ReportDoc(
-        title=f"FT sensor calibration matrix, serial {serial}",
-        command="calib ft-matrix",
-        passed=calibration.exit_code == 0,
-        inputs=input_files,
-        parameters=parameters,
-        checks=calibration.checks,
-        tables=[*_summary_tables(calibration), *_case_tables(calibration, source.kind, prior_summary)],
-        figures=figures,
-        notes=notes,
-        outputs=output_names,
-    )
-    return render_report(doc, out_dir)
-
-
-def _summary_tables(calibration: Calibration) -> list:
-    """Accuracy per component, C and its standard error, the firmware integers, the offsets and noise."""
-    from ..report import Table
-
-    fit, means, firmware, quantization_rms = (calibration.fit, calibration.means, calibration.firmware,
-                                              calibration.quantization_rms)
-    pct = fit.percent_of_range(fit.residual_rms)
-    loo_pct = fit.percent_of_range(fit.loo_rms)
-    axis_rows = [[f"{axis} [{AXIS_UNITS[k]}]", fit.axis_range[k], fit.residual_rms[k], fit.residual_max_abs[k],
-                  pct[k], fit.loo_rms[k], loo_pct[k], quantization_rms[k], int(firmware.full_scale[k]),
-                  firmware.resolution[k]] for k, axis in enumerate(AXES)]
-    verdicts = firmware.verdicts
-    tables = [
-        Table("Accuracy per component",
-              ["component", "range", "residual RMS", "max |residual|", "RMS % range", "LOO RMS", "LOO % range",
-               "quantisation RMS", "full scale", "output LSB"],
-              axis_rows,
-              "Residuals are C v - F over the calibration cases. LOO: each case predicted by the matrix fitted "
-              "without it (cross-validated error). Quantisation RMS: extra error of the Q1.15 matrix in the "
-              "firmware files against C. Output LSB: one count of the board's 16-bit output, FS / 32768."),
-        Table("Calibration matrix C (per count)", ["component", *CHANNELS],
-              [[f"{axis} [{AXIS_UNITS[k]}]", *fit.matrix[k]] for k, axis in enumerate(AXES)]),
-        Table("Standard error of C (per count)", ["component", *CHANNELS],
-              [[f"{axis} [{AXIS_UNITS[k]}]", *fit.matrix_std_error[k]] for k, axis in enumerate(AXES)],
-              f"From the residual variance with {fit.dof} degrees of freedom, assuming exact loads, "
-              "independent errors between cases and noise-free averaged counts."),
-        Table("Firmware matrix (Q1.15 integers) and full scales", ["component", *CHANNELS, "sum |q|", "FS", "overflow"],
-              [[axis, *[int(v) for v in firmware.q[k]], int(firmware.row_abs_sum[k]), int(firmware.full_scale[k]),
-                verdicts[k]] for k, axis in enumerate(AXES)],
-              "Every row of a matrix calib writes has sum |q| <= 32767: its output cannot overflow for any input."),
-    ]
-    if fit.offset_counts.ndim == 1:
-        tables.append(Table("Offset and noise per channel",
-                            ["channel", "offset [counts]", "noise RMS [counts]", "noise bits", "effective bits"],
-                            [[ch, fit.offset_counts[k], means.pooled_noise_counts[k], means.noise_bits[k],
-                              16 - means.noise_bits[k]] for k, ch in enumerate(CHANNELS)]))
-    else:
-        tables.append(Table("Noise per channel", ["channel", "noise RMS [counts]", "noise bits", "effective bits"],
-                            [[ch, means.pooled_noise_counts[k], means.noise_bits[k], 16 - means.noise_bits[k]]
-                             for k, ch in enumerate(CHANNELS)]))
-    return tables
-
-
-def _case_tables(calibration: Calibration, kind: str, prior_summary: dict | None) -> list:
-    """The tares of each file or group, the residual and the samples of each case, the prior."""
-    from ..report import Table
-
-    fit, means, case_groups = calibration.fit, calibration.means, calibration.case_groups
-    grouped = means.grouped
-    case_rows = [means.cases.index(case) for case in fit.cases]
-    effective = means.effective_bits()
-    tables = []
-    if grouped:
-        shift = 32768 if kind == "workbench" else 0
-        unit = "raw counts, unsigned" if kind == "workbench" else "counts"
-        tables.append(Table(
-            "Tare of each file" if kind == "workbench" else "Tare of each group",
-            ["file" if kind == "workbench" else "group", "cases", "samples",
-             *[f"{ch} mean [{unit}]" for ch in CHANNELS], "largest std [counts]"],
-            [[t.group, ", ".join(c for c, g in zip(fit.cases, case_groups) if g == t.group), t.n_samples,
-              *(t.mean_counts + shift), float(np.nanmax(t.std_counts)) if np.isfinite(t.std_counts).any() else None]
-             for t in means.tares],
-            "Each case is tared by the unloaded first block of its own file: the cross loads the sensor differently "
-            "in each mounting, so the tares differ between files; one global tare would bias every orientation."))
-    group_column = ["file" if kind == "workbench" else "group"] if grouped else []
-    tables += [
-        Table("Residual per case", ["case", *group_column, *[f"{a} [{u}]" for a, u in zip(AXES, AXIS_UNITS)],
-                                    "weight", "leverage"],
-              [[case, *([case_groups[i]] if grouped else []), *fit.residual[i], fit.weights[i], fit.leverage[i]]
-               for i, case in enumerate(fit.cases)],
-              "Weight: the case's least-squares weight (it multiplies its squared error)."),
-        Table("Residual per case, % of each component's range", ["case", *[f"{a} [%]" for a in AXES]],
-              [[case, *fit.percent_of_range(fit.residual[i])] for i, case in enumerate(fit.cases)],
-              "The residual of each case as a share of the component's applied range (the pass limits are on "
-              "the RMS of these)."),
-        Table("Samples per case: noise and effective resolution",
-              ["case", "samples", *[f"{ch} std [counts]" for ch in CHANNELS], "worst effective bits"],
-              [[case, int(means.n_samples[k]), *means.std_counts[k], float(np.nanmin(effective[k])) if np.isfinite(effective[k]).any() else None]
-               for case, k in zip(fit.cases, case_rows)],
-              "Standard deviation of the samples of each case and channel; effective resolution 16 - log2(std)."),
-    ]
-    if prior_summary:
-        tables.append(Table(
-            f"Comparison with the prior matrix {prior_summary['file']}",
-            ["component", "RMS prediction difference", "prior residual RMS"],
-            [[f"{a} [{u}]", prior_summary["prediction_difference_rms"][a], prior_summary["prior_residual_rms"][a]]
-             for a, u in zip(AXES, AXIS_UNITS)],
-            "RMS over these cases of (prior - new) predictions, and of the prior's own residual against the loads, "
-            "in the row's unit (N for forces, N m for torques)."))
-    return tables
-
-
 def run_truss_loads(truss_path: Path, out_path: Path | None) -> Outcome:
     """Loads CSV of a truss file: written to `out_path` when given, else printed."""
     truss_path = Path(truss_path)
@@ -601,7 +436,7 @@ def run_simulate_ft(
     """Write synthetic samples from a known matrix and offset, with truth.json: a raw CSV
     with one tare (and loads.csv), or with `workbench` the acquisition archive (one file
     per mounting, each with its own tare from the cross's weight in that orientation)."""
-    from ..synth import format_archive_file, simulate_ft_samples, simulate_workbench_archive
+    from ..synth import simulate_ft_samples
 
     if not 1 <= samples_per_case <= 1_000_000:
         raise OptionError("--samples-per-case must be between 1 and 1000000")
@@ -623,23 +458,7 @@ def run_simulate_ft(
     if workbench:
         if truss.layout is None:
             raise InputFileError(f"truss file {truss_path} gives no 'file'/'block' for its cases: no archive layout")
-        archive = simulate_workbench_archive(truss, block_samples=samples_per_case, noise_lsb=noise_lsb, seed=seed)
-        names = list(archive.files)
-        board_name = f"calibrationData{SIMULATED_SERIAL}.dat"
-        for name, values in archive.files.items():
-            write_text(out_dir / name, format_archive_file(values))
-        board = simulated_board_file(archive.true_matrix, seed)
-        write_text(out_dir / board_name, format_calibration_dat(board, SIMULATED_SERIAL, board))
-        names.append(board_name)
-        truth.update({
-            "format": "workbench archive (unsigned counts, multiples of 8)",
-            "matrix": archive.true_matrix.tolist(),
-            "offset": archive.true_offset_counts.tolist(),
-            "cross_wrench": {name: w.tolist() for name, w in archive.tare_wrench.items()},
-        })
-        write_json(out_dir / "truth.json", truth)
-        return Outcome(exit_code=0, lines=(f"{len(archive.files)} archive files, {board_name} (the sensor's .dat "
-                                           "before calibration) and truth.json",), out_dir=out_dir)
+        return _simulate_workbench(out_dir, truss, truth)
     synthetic = simulate_ft_samples(truss.cases, truss.wrench, samples_per_case=samples_per_case,
                                     noise_lsb=noise_lsb, seed=seed)
     write_text(out_dir / "loads.csv", csv_text(truss.to_frame()))
@@ -650,6 +469,30 @@ def run_simulate_ft(
     write_json(out_dir / "truth.json", truth)
     lines = (f"raw.csv: {len(raw)} samples of the load cases in loads.csv; the truth in truth.json",)
     return Outcome(exit_code=0, lines=lines, out_dir=out_dir)
+
+
+def _simulate_workbench(out_dir: Path, truss: TrussLoads, truth: dict) -> Outcome:
+    """`calib simulate ft --workbench`: the archive files, the sensor's .dat before
+    calibration and truth.json (`truth` holds the seed, samples per block and noise)."""
+    from ..synth import format_archive_file, simulate_workbench_archive
+
+    seed = truth["seed"]
+    archive = simulate_workbench_archive(truss, block_samples=truth["samples_per_case"], noise_lsb=truth["noise_lsb"],
+                                         seed=seed)
+    board_name = f"calibrationData{SIMULATED_SERIAL}.dat"
+    for name, values in archive.files.items():
+        write_text(out_dir / name, format_archive_file(values))
+    board = simulated_board_file(archive.true_matrix, seed)
+    write_text(out_dir / board_name, format_calibration_dat(board, SIMULATED_SERIAL, board))
+    truth.update({
+        "format": "workbench archive (unsigned counts, multiples of 8)",
+        "matrix": archive.true_matrix.tolist(),
+        "offset": archive.true_offset_counts.tolist(),
+        "cross_wrench": {name: w.tolist() for name, w in archive.tare_wrench.items()},
+    })
+    write_json(out_dir / "truth.json", truth)
+    return Outcome(exit_code=0, lines=(f"{len(archive.files)} archive files, {board_name} (the sensor's .dat "
+                                       "before calibration) and truth.json",), out_dir=out_dir)
 
 
 SIMULATED_SERIAL = "SIM"
