@@ -53,23 +53,44 @@ def simulate_insitu_log(
     """
     import pandas as pd
 
-    from ..robot.ft_sensor import load_ft_sensor
-    from ..robot.icub import ARM_JOINTS, SIDES
     from ..firmware import quantize
+    from ..robot.ft_sensor import load_ft_sensor
+    from ..robot.icub import SIDES
 
     payloads = INSITU_PAYLOADS if payloads is None else payloads
     rng = np.random.default_rng(seed)
     prefix = SIDES[side]
     load = load_ft_sensor(model_name, sensor=f"{prefix}_arm_ft", fixed_frame="root_link")
-    arm_columns = [k for k, j in enumerate(load.joints) if j.startswith(prefix + "_")]
-    column_names = [f"q_{j[len(prefix) + 1:]}" if k in arm_columns and j[len(prefix) + 1:] in ARM_JOINTS else f"q_{j}"
-                    for k, j in enumerate(load.joints)]
     matrix = three_spoke_matrix()
     offset = DEFAULT_OFFSET_COUNTS
     k = np.array(INSITU_TEMPERATURE_COEFFICIENTS)
+    recordings, total_time = _insitu_recordings(rng, load, prefix, payloads, rows, dt_s)
+    column_names = _position_columns(load.joints, prefix)
+    tables = []
+    for label, q, wrench, time in recordings:
+        temperature = 28.0 + 6.0 * time / total_time + 0.3 * np.sin(2 * np.pi * time / 600.0)
+        ideal = np.linalg.solve(matrix, (wrench - (temperature - t0_c)[:, None] * k[None, :]).T).T + offset
+        counts = np.clip(np.rint(ideal + noise_lsb * rng.standard_normal(ideal.shape)), -32768, 32767).astype(np.int64)
+        tables.append(_recording_table(column_names, label, q, counts, temperature, time))
+    log = pd.concat(tables, ignore_index=True)
+    prior_matrix = matrix * (1 + prior_error * rng.standard_normal(matrix.shape))
+    prior = quantize(prior_matrix, serial="PRIOR")
+    truth = {"seed": seed, "model": load.label, "side": side, "matrix": matrix.tolist(), "offset": offset.tolist(),
+             "temperature_coefficients": k.tolist(), "t0_c": t0_c, "noise_lsb": noise_lsb, "dt_s": dt_s,
+             "payloads": {label: {"mass_kg": m, "frame": f"{prefix}_{link}", "com_m": list(com)}
+                          for label, (m, link, com) in payloads.items()},
+             "prior_relative_error": prior_error}
+    return log, _payloads_yaml(payloads, prefix), prior, truth
+
+
+def _insitu_recordings(rng: np.random.Generator, load, prefix: str, payloads: dict, rows: int, dt_s: float):
+    """One recording per payload label ('none' first): (label, q rad, expected wrench
+    N and N m, time s) with the torso at 0 and the arm on a smooth random trajectory,
+    5 s pauses between recordings; and the total time (s) including the last pause."""
+    arm_columns = [k for k, j in enumerate(load.joints) if j.startswith(prefix + "_")]
     labels = ["none", *payloads]
     per_recording = rows // len(labels)
-    frames = []
+    recordings = []
     elapsed = 0.0
     for label in labels:
         n = per_recording if label != labels[-1] else rows - per_recording * (len(labels) - 1)
@@ -82,29 +103,35 @@ def simulate_insitu_log(
         wrench = load.expected_wrench(q, [masses] * n)
         time = elapsed + np.arange(n) * dt_s
         elapsed = time[-1] + 5.0  # a pause between recordings
-        frames.append((label, q, wrench, time))
-    total_time = elapsed
-    rows_out = []
-    for label, q, wrench, time in frames:
-        temperature = 28.0 + 6.0 * time / total_time + 0.3 * np.sin(2 * np.pi * time / 600.0)
-        ideal = np.linalg.solve(matrix, (wrench - (temperature - t0_c)[:, None] * k[None, :]).T).T + offset
-        counts = np.clip(np.rint(ideal + noise_lsb * rng.standard_normal(ideal.shape)), -32768, 32767).astype(np.int64)
-        frame = pd.DataFrame(np.round(np.rad2deg(q), 4) + 0.0, columns=column_names)
-        for c in range(6):
-            frame[f"ch{c}"] = counts[:, c]
-        frame["temperature_c"] = np.round(temperature, 3)
-        frame["payload"] = label
-        frame["time_s"] = np.round(time, 4)
-        rows_out.append(frame)
-    log = pd.concat(rows_out, ignore_index=True)
-    prior_matrix = matrix * (1 + prior_error * rng.standard_normal(matrix.shape))
-    prior = quantize(prior_matrix, serial="PRIOR")
-    payload_text = "# Payloads of the simulated in-situ log: label -> mass, URDF frame, COM offset in that frame\n"
+        recordings.append((label, q, wrench, time))
+    return recordings, elapsed
+
+
+def _position_columns(joints, prefix: str) -> list[str]:
+    """q_<joint> column names: the arm's joints by their short names (q_elbow), others in full."""
+    from ..robot.icub import ARM_JOINTS
+
+    return [f"q_{j[len(prefix) + 1:]}" if j.startswith(prefix + "_") and j[len(prefix) + 1:] in ARM_JOINTS else f"q_{j}"
+            for j in joints]
+
+
+def _recording_table(column_names: list[str], label: str, q: np.ndarray, counts: np.ndarray,
+                     temperature: np.ndarray, time: np.ndarray):
+    """One recording's rows: positions (deg, 4 decimals), ch0..ch5, temperature_c, payload, time_s."""
+    import pandas as pd
+
+    frame = pd.DataFrame(np.round(np.rad2deg(q), 4) + 0.0, columns=column_names)
+    for c in range(6):
+        frame[f"ch{c}"] = counts[:, c]
+    frame["temperature_c"] = np.round(temperature, 3)
+    frame["payload"] = label
+    frame["time_s"] = np.round(time, 4)
+    return frame
+
+
+def _payloads_yaml(payloads: dict, prefix: str) -> str:
+    """payloads.yaml: label -> mass, URDF frame and COM offset in that frame."""
+    text = "# Payloads of the simulated in-situ log: label -> mass, URDF frame, COM offset in that frame\n"
     for label, (mass, link, com) in payloads.items():
-        payload_text += f"{label}: {{mass_kg: {mass}, frame: {prefix}_{link}, com_m: [{', '.join(repr(float(c)) for c in com)}]}}\n"
-    truth = {"seed": seed, "model": load.label, "side": side, "matrix": matrix.tolist(), "offset": offset.tolist(),
-             "temperature_coefficients": k.tolist(), "t0_c": t0_c, "noise_lsb": noise_lsb, "dt_s": dt_s,
-             "payloads": {label: {"mass_kg": m, "frame": f"{prefix}_{link}", "com_m": list(com)}
-                          for label, (m, link, com) in payloads.items()},
-             "prior_relative_error": prior_error}
-    return log, payload_text, prior, truth
+        text += f"{label}: {{mass_kg: {mass}, frame: {prefix}_{link}, com_m: [{', '.join(repr(float(c)) for c in com)}]}}\n"
+    return text
