@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -404,3 +405,36 @@ def test_the_secondary_report_labels_each_block_and_leaves_out_a_tare_laden_prio
     assert shown.exit_code == 0, shown.output
     assert any(line.startswith("  prior as given") for line in shown.stdout.splitlines()), shown.stdout
     assert "not shown" not in shown.stdout
+
+
+def test_a_half_written_last_line_is_left_out_with_a_note(run_cli, standing, tmp_path):
+    """A dumper killed while writing leaves its last line half-written (issue 24, item 13):
+    that line is left out, said so, and the fit is the one of the log without it; a bad
+    line before the last still refuses the log."""
+    root, _ = standing
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    shutil.copytree(root, whole)
+    shutil.copytree(root, cut)
+    analog = Path("icub") / "right_leg" / "analog:o" / "data.log"
+    state = Path("icub") / "left_leg" / "stateExt:o" / "data.log"
+    for name in (analog, state):
+        lines = (root / name).read_text().splitlines()
+        _write(whole / name, lines[:-1])
+        (cut / name).write_text("\n".join(lines[:-1] + [lines[-1][:30]]))  # inside the first group, no newline
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert _fit(run_cli, whole, a, "--no-report").exit_code == 0
+    result = _fit(run_cli, cut, b, "--no-report")
+    assert result.exit_code == 0, result.output
+    assert "1 half-written last line of icub/right_leg/analog:o/data.log" in result.stdout
+    assert "1 half-written last line of icub/left_leg/stateExt:o/data.log" in result.stdout
+    first, second = (json.loads((out / "result.json").read_text()) for out in (a, b))
+    assert first["matrix"] == second["matrix"] and first["n_rows"] == second["n_rows"]
+    assert second["dropped"]["half-written last line of icub/right_leg/analog:o/data.log"] == 1
+    # a half-written line before the last is not a killed dumper: refused, by line
+    lines = (root / analog).read_text().splitlines()
+    _write(cut / analog, lines[:4999] + [lines[4999][:30]] + lines[5000:-1] + [lines[-1][:30]])
+    assert_refused(_fit(run_cli, cut, tmp_path / "c"), "analog:o/data.log, line 5000", "expected 8")
+    shutil.copy(root / analog, cut / analog)
+    lines = (root / state).read_text().splitlines()
+    _write(cut / state, lines[:99] + [lines[99][:30]] + lines[100:])
+    assert_refused(_fit(run_cli, cut, tmp_path / "d"), "stateExt:o/data.log, line 100")

@@ -22,12 +22,14 @@ from ..errors import DataError, OptionError
 class Samples:
     """One stream's samples: time stamps (s), values (samples x columns) and, for a joint
     state stream, its named groups (q, dq, torque: samples x joints). `path` names the
-    stream in messages (a dumper port's data.log, a bag's topic)."""
+    stream in messages (a dumper port's data.log, a bag's topic); `notes` say what the
+    reader left out (a half-written last line)."""
 
     path: Path
     time_s: np.ndarray
     values: np.ndarray
     groups: dict[str, np.ndarray] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,8 @@ in N m. Ports run on their own clocks: streams are aligned by their time stamps
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import io
+from dataclasses import dataclass, field, replace
 from itertools import repeat
 from pathlib import Path
 from typing import Sequence
@@ -126,57 +127,121 @@ def _parse_error(path: Path, line: int, why: str) -> InputFileError:
 
 
 def read_analog(path: Path, columns: int = 6) -> Samples:
-    """An `analog:o` data.log: `<seq> <time> v1 .. v6` per line."""
-    import pandas as pd
-
+    """An `analog:o` data.log: `<seq> <time> v1 .. v6` per line. A half-written last line
+    (the dumper was stopped while writing it) is left out with a note; a bad line
+    anywhere else refuses the log."""
     _check_size(path)
     width = columns + 2
-    table = None
-    if path.stat().st_size > 0:
-        try:
-            table = pd.read_csv(path, sep=r"\s+", header=None, dtype=np.float64, engine="c", encoding="ascii").to_numpy()
-        except (ValueError, pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError):
-            table = None
-    if table is not None and table.shape[1] in (width, width + 1) and np.isfinite(table).all():
-        if table.shape[1] == width + 1 and not np.all(np.abs(table[:, 2] - table[:, 1]) < 3600):
-            raise _parse_error(path, 1, f"{width + 1} values per line, and the third is not a sender time "
-                                        f"(yarpdatadumper --txTime): expected sequence, time and {columns} readings")
-        # yarpdatadumper --txTime adds the sender's time after the receive time: one more column
+    table = _analog_table(path, path, columns) if path.stat().st_size > 0 else None
+    if table is not None:
         return Samples(path=path, time_s=table[:, 1], values=table[:, table.shape[1] - columns:])
+    with open(path, "rb") as handle:
+        data = handle.read()
+    head, tail = _last_line(data)
+    table = _analog_table(path, io.BytesIO(head), columns) if head.strip() else None
+    if table is not None and _is_partial(tail, table.shape[1]):
+        return Samples(path=path, time_s=table[:, 1], values=table[:, table.shape[1] - columns:],
+                       notes=(_partial_note(head.count(b"\n") + 1),))
+    raise _analog_error(path, width, columns)
+
+
+def _analog_table(path: Path, source, columns: int) -> np.ndarray | None:
+    """The lines of `source` (the file, or its bytes) as a (samples x 8 or 9) table,
+    parsed in C; None if a line does not fit."""
+    import pandas as pd
+
+    width = columns + 2
+    try:
+        table = pd.read_csv(source, sep=r"\s+", header=None, dtype=np.float64, engine="c",
+                            encoding="ascii").to_numpy()
+    except (ValueError, pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError):
+        return None
+    if table.shape[1] not in (width, width + 1) or not np.isfinite(table).all():
+        return None
+    if table.shape[1] == width + 1 and not np.all(np.abs(table[:, 2] - table[:, 1]) < 3600):
+        raise _parse_error(path, 1, f"{width + 1} values per line, and the third is not a sender time "
+                                    f"(yarpdatadumper --txTime): expected sequence, time and {columns} readings")
+    # yarpdatadumper --txTime adds the sender's time after the receive time: one more column
+    return table
+
+
+def _last_line(data: bytes) -> tuple[bytes, bytes]:
+    """`data` split before its last non-blank line: (the lines before, that line)."""
+    body = data.rstrip()
+    cut = body.rfind(b"\n") + 1
+    return body[:cut], body[cut:]
+
+
+def _is_partial(line: bytes, width: int) -> bool:
+    """A line cut short while it was written: fewer values than a full line (`width`),
+    every one but the last (which may be cut in the middle) a number."""
+    try:
+        parts = line.decode("ascii").split()
+    except UnicodeDecodeError:
+        return False
+    if not 0 < len(parts) < width:
+        return False
+    try:
+        [float(token) for token in parts[:-1]]
+    except ValueError:
+        return False
+    return True
+
+
+def _partial_note(line: int) -> str:
+    return f"line {line} (the last) is half-written (the dumper was stopped while writing it)"
+
+
+def _analog_error(path: Path, width: int, columns: int) -> InputFileError:
+    """The first line of an analog:o data.log that does not fit."""
     first = None
     with open(path, "rb") as handle:
         for number, raw in enumerate(handle, start=1):
             try:
                 parts = raw.decode("ascii").split()
             except UnicodeDecodeError:
-                raise _parse_error(path, number, "not a text line") from None
+                return _parse_error(path, number, "not a text line")
             if not parts:
                 continue
             if len(parts) not in (width, width + 1):
-                raise _parse_error(path, number, f"{len(parts)} values, expected {width} (sequence, time, {columns} "
-                                   f"readings) or {width + 1} (with the sender's time, --txTime)")
+                return _parse_error(path, number, f"{len(parts)} values, expected {width} (sequence, time, {columns} "
+                                    f"readings) or {width + 1} (with the sender's time, --txTime)")
             first = first or len(parts)
             if len(parts) != first:
-                raise _parse_error(path, number, f"{len(parts)} values where the first line has {first}")
+                return _parse_error(path, number, f"{len(parts)} values where the first line has {first}")
             for token in parts:
                 try:
                     value = float(token)
                 except ValueError:
-                    raise _parse_error(path, number, f"'{shown(token)}' is not a number") from None
+                    return _parse_error(path, number, f"'{shown(token)}' is not a number")
                 if not np.isfinite(value):
-                    raise _parse_error(path, number, f"'{shown(token)}' is not a finite number")
-    raise InputFileError(f"dumper log {path} has no samples")
+                    return _parse_error(path, number, f"'{shown(token)}' is not a finite number")
+    return InputFileError(f"dumper log {path} has no samples")
 
 
 def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> Samples:
     """A `stateExt:o` data.log: `<seq> <time> (q) [ok] (dq) [ok] ...`; returns the time,
     the positions (degrees, first group) and the requested groups.
 
-    The whole file is split with string methods (list comprehensions, one numpy
-    conversion per group); a line that does not fit is then found and named.
+    A last line that does not fit and is shorter than the one before (the dumper was
+    stopped while writing it) is left out with a note; a bad line anywhere else
+    refuses the log.
     """
-    wanted = [STATE_GROUPS.index(g) for g in groups]
     lines = _text_lines(path)
+    try:
+        return _state_samples(path, lines, n_joints, groups)
+    except InputFileError:
+        if len(lines) < 2 or len(lines[-1].split()) >= len(lines[-2].split()):
+            raise
+        lines.pop()
+    state = _state_samples(path, lines, n_joints, groups)  # a bad line before the last is still refused
+    return replace(state, notes=(_partial_note(line_of_row(path, len(lines))),))
+
+
+def _state_samples(path: Path, lines: list[str], n_joints: int, groups: tuple[str, ...]) -> Samples:
+    """The whole file is split with string methods (list comprehensions, one numpy
+    conversion per group); a line that does not fit is then found and named."""
+    wanted = [STATE_GROUPS.index(g) for g in groups]
     # positions of each group's parentheses, found in C (map over str.find); only the
     # needed pieces of each line are copied
     starts = list(map(str.find, lines, repeat("(")))
@@ -364,9 +429,17 @@ def read_dumper_log(root: Path, joints: Sequence[str], revolute, port_map: PortM
     with progress.step("Aligning the streams"):
         aligned = align(ft, states, columns, options, "dumper log")
     paths, names = _inputs(root, [ft.path, *(s.path for s in states.values())], port_map)
+    dropped, notes = dict(aligned.dropped), _notes([ft, *states.values()], names)
+    for stream in (s for s in [ft, *states.values()] if s.notes):
+        dropped[f"half-written last line of {names.get(stream.path, stream.path)}"] = 1
     return RobotLog(joints=tuple(joints), position=aligned.position, time_s=aligned.time_s, where=f"dumper log {root}",
                     source="yarpdatadumper log", readings=aligned.readings, kind=KIND_WRENCH, recording=aligned.recording,
-                    dropped=aligned.dropped, lost=aligned.lost, paths=paths, names=names)
+                    dropped=dropped, lost=aligned.lost, paths=paths, names=names, notes=notes)
+
+
+def _notes(streams: Sequence[Samples], names: dict) -> tuple[str, ...]:
+    """What the readers of the port files left out, each note naming its file."""
+    return tuple(f"dumper log {names.get(s.path, s.path)}: {note}" for s in streams for note in s.notes)
 
 
 def read_dumper_states(root: Path, joints: Sequence[str], revolute, port_map: PortMap) -> RobotLog:
@@ -389,4 +462,4 @@ def read_dumper_states(root: Path, joints: Sequence[str], revolute, port_map: Po
     return RobotLog(joints=tuple(joints), position=_to_si(state.groups["q"][:, index], revolute),
                     time_s=state.time_s - state.time_s[0], where=f"dumper log {path}", source="yarpdatadumper log",
                     velocity=_to_si(state.groups["dq"][:, index], revolute), effort=state.groups["torque"][:, index],
-                    paths=paths, names=names)
+                    paths=paths, names=names, notes=_notes([state], names))
