@@ -334,7 +334,7 @@ def check_joints(
 
 @app.command("gravity", cls=_Command)
 def gravity_command(
-    q: Optional[str] = typer.Option(None, "--q", help="Posture by the URDF's joint names, e.g. shoulder_lift_joint=-90,elbow_joint=45 (deg; m for a prismatic joint; an iCub's arm: shoulder_pitch=-30,elbow=45); others 0."),
+    q: Optional[str] = typer.Option(None, "--q", help="Posture by the URDF's joint names, e.g. shoulder_lift_joint=-90,elbow_joint=45 (deg; m for a prismatic joint; an iCub's arm: shoulder_pitch=-30,elbow=45); others 0, or the middle of their limits when 0 is outside them."),
     postures: Optional[Path] = typer.Option(None, "--postures", help="CSV/Parquet of postures: q_<joint> columns (deg; m for a prismatic joint)."),
     out: Optional[Path] = typer.Option(None, "--out", help="With --postures: CSV to write (adds tau_<joint> columns, N m)."),
     model: Optional[str] = typer.Option(None, "--model", help=MODEL_HELP),

@@ -65,11 +65,57 @@ def test_gravity_prismatic_joints_take_metres(run_cli):
     document = json.loads(result.stdout)
     assert document["q_m"]["panda_finger_joint1"] == 0.03
     assert "panda_finger_joint1" in document["prismatic_joints"]
-    reference = _pinocchio_gravity(urdf, {"panda_joint2": np.deg2rad(40), "panda_finger_joint1": 0.03})
+    reference = _pinocchio_gravity(urdf, {"panda_joint2": np.deg2rad(40), "panda_finger_joint1": 0.03,
+                                          "panda_joint4": _middle_of_limits(urdf, "panda_joint4")})
     for joint, value in reference.items():
         assert document["torque_nm"][joint] == pytest.approx(value, abs=1e-9)
     refused = run_cli("gravity", "--urdf", urdf, "--q", "panda_finger_joint1=3")
     assert_refused(refused, "panda_finger_joint1", "metres")
+
+
+def _middle_of_limits(urdf, joint: str) -> float:
+    """The middle of a joint's <limit lower upper> (rad, m), read from the URDF's text."""
+    import xml.etree.ElementTree as ET
+
+    limit = next(j for j in ET.parse(urdf).getroot().iter("joint") if j.get("name") == joint).find("limit")
+    return (float(limit.get("lower")) + float(limit.get("upper"))) / 2
+
+
+def test_joints_left_out_of_q_take_a_position_inside_their_limits(run_cli, tmp_path):
+    """Panda's joint 4 (-176..-4 deg) cannot be 0: left out, it takes the middle of its
+    limits and the output says so; given at 0, it is refused (issue 24, item 14)."""
+    urdf = example_robot(PANDA)
+    middle = _middle_of_limits(urdf, "panda_joint4")
+    result = run_cli("gravity", "--urdf", urdf, "--q", "panda_joint2=10")
+    assert result.exit_code == 0, result.output
+    notes = [line for line in result.stdout.splitlines() if line.startswith("note: joints not in --q")]
+    assert len(notes) == 1, result.stdout
+    assert f"panda_joint4 = {np.rad2deg(middle):.6g} deg" in notes[0] and "panda_joint1 = 0 deg" in notes[0]
+    assert "panda_finger_joint1 = 0 m" in notes[0] and "panda_joint2 =" not in notes[0]
+    document = json.loads(run_cli("gravity", "--urdf", urdf, "--q", "panda_joint2=10", "--json").stdout)
+    assert document["q_deg"]["panda_joint4"] == pytest.approx(np.rad2deg(middle), abs=1e-9)
+    reference = _pinocchio_gravity(urdf, {"panda_joint2": np.deg2rad(10), "panda_joint4": middle})
+    for joint, value in reference.items():
+        assert document["torque_nm"][joint] == pytest.approx(value, abs=1e-9)
+    assert_refused(run_cli("gravity", "--urdf", urdf, "--q", "panda_joint4=0"), "panda_joint4 = 0 deg",
+                   "outside the URDF joint limits")
+    # a file of postures without a joint's column: the same default, the same note
+    postures = tmp_path / "postures.csv"
+    pd.DataFrame({"q_panda_joint2": [10.0]}).to_csv(postures, index=False)
+    written = run_cli("gravity", "--urdf", urdf, "--postures", postures, "--out", tmp_path / "torques.csv")
+    assert written.exit_code == 0, written.output
+    assert f"panda_joint4 = {np.rad2deg(middle):.6g} deg" in written.stdout
+    torques = pd.read_csv(tmp_path / "torques.csv")
+    for joint, value in reference.items():
+        assert torques[f"tau_{joint}"].iloc[0] == pytest.approx(value, abs=1e-9)
+
+
+def test_a_joint_given_twice_in_q_is_refused(run_cli):
+    """`elbow_joint=10,elbow_joint=80` used 80 without a word (issue 24, item 21); an
+    iCub's short and URDF names are the same joint."""
+    assert_refused(run_cli("gravity", "--urdf", example_robot(UR5), "--q", "elbow_joint=10,elbow_joint=80"),
+                   "joint elbow_joint is given twice")
+    assert_refused(run_cli("gravity", "--q", "elbow=45,r_elbow=80"), "joint elbow is given twice", "r_elbow")
 
 
 def test_gravity_refuses_unknown_joint_naming_the_urdf_ones(run_cli):

@@ -52,6 +52,8 @@ def parse_posture(text: str, arm: RobotModel) -> dict[str, float]:
         if name is None:
             raise OptionError(f"--q: unknown joint '{shown(given)}' ({arm.title} has no such joint); use "
                               f"{', '.join(arm.joints)}")
+        if name in posture:
+            raise OptionError(f"--q: joint {shown(name)} is given twice ('{shown(given)}'); give each joint once")
         try:
             posture[name] = float(value)
         except ValueError:
@@ -98,13 +100,22 @@ def check_postures(arm: RobotModel, q_si: np.ndarray, where: str, row_name=lambd
     return notes
 
 
+def _default_note(arm: RobotModel, left: list[int], default: np.ndarray, where: str) -> list[str]:
+    """One note naming the joints `left` out (indices) and the positions they took."""
+    if not left:
+        return []
+    values = ", ".join(f"{arm.joints[k]} = {default[k]:.6g} {arm.unit(arm.joints[k])}" for k in left)
+    return [f"joints {where} are at 0, or at the middle of their URDF limits when 0 is outside them: {values}"]
+
+
 def run_gravity(
     *, q: str | None = None, postures: Path | None = None, out: Path | None = None, model: str | None = None,
     urdf: Path | None = None, side: str = "right", gravity: str | None = None, as_json: bool = False,
     allow_out_of_range: bool = False,
 ) -> Outcome:
     """Gravity torque of every arm joint (of every actuated joint of a non-iCub URDF) for
-    one posture (--q) or a file of postures; joints not given are at 0."""
+    one posture (--q) or a file of postures; joints not given are at 0, or at the middle
+    of their URDF limits when 0 is outside them (:attr:`JointSpace.default_si`)."""
     if (q is None) == (postures is None):
         raise OptionError("give either --q NAME=DEG,... or --postures FILE")
     if postures is not None and out is None:
@@ -112,10 +123,12 @@ def run_gravity(
     arm = load_robot_from_options(model, urdf, side, gravity)
     if q is not None:
         posture = parse_posture(q, arm)
-        q_shown = np.array([[posture.get(j, 0.0) for j in arm.joints]])  # deg; m for a prismatic joint
-        given = [k for k, j in enumerate(arm.joints) if j in posture]  # the joints left at 0 are not the user's
+        default = arm.from_si(arm.default_si)  # deg; m for a prismatic joint: inside the limits
+        q_shown = np.array([[posture.get(j, default[k]) for k, j in enumerate(arm.joints)]])
+        given = [k for k, j in enumerate(arm.joints) if j in posture]  # the defaults are not the user's
         notes = check_postures(arm, arm.to_si(q_shown)[:, given], "--q", lambda row: "the posture", allow_out_of_range,
                                columns=given)
+        notes += _default_note(arm, [k for k in range(len(arm.joints)) if k not in given], default, "not in --q")
         torque = arm.gravity_torques(arm.to_si(q_shown))[0]
         if as_json:
             prismatic = [j for j in arm.joints if arm.unit(j) == "m"]
@@ -123,7 +136,7 @@ def run_gravity(
                         "q_deg": {j: float(d) for j, d in zip(arm.joints, q_shown[0]) if arm.unit(j) == "deg"},
                         "torque_nm": {j: float(t) for j, t in zip(arm.joints, torque)}}
             if prismatic:  # their positions are metres and their "torques" forces in N
-                document.update({"q_m": {j: float(posture.get(j, 0.0)) for j in prismatic},
+                document.update({"q_m": {j: float(d) for j, d in zip(arm.joints, q_shown[0]) if arm.unit(j) == "m"},
                                  "prismatic_joints": prismatic})
             return Outcome(exit_code=0, lines=(dumps_json(document).rstrip("\n"),))
         lines = [f"{arm.title}, gravity torques (N m; N for a prismatic joint):"]
@@ -150,13 +163,17 @@ def run_gravity(
             chunk = frame.iloc[start : start + CSV_CHUNK_ROWS]
             _, q_rad = table_postures(chunk, postures, "postures", arm, arm.aliases)
             present = [k for k, j in enumerate(arm.joints) if joint_column(chunk.columns, j, arm.aliases)]
+            q_rad[:, missing] = arm.default_si[missing]
             check_postures(arm, q_rad[:, present], f"postures file {postures}",
                            lambda row: row_label(postures, start + row), allow_out_of_range, columns=present)
             torque = arm.gravity_torques(q_rad)
             yield chunk.assign(**{f"tau_{joint}": torque[:, k] for k, joint in enumerate(arm.joints)})
 
+    missing = [k for k, j in enumerate(arm.joints) if not joint_column(frame.columns, j, arm.aliases)]
     write_csv_chunks(out, chunks(), single_file=True)
-    return Outcome(exit_code=0, lines=(f"wrote {out} ({len(frame)} postures, {arm.title})",))
+    notes = _default_note(arm, missing, arm.from_si(arm.default_si), f"without a column in {postures}")
+    return Outcome(exit_code=0, lines=(f"wrote {out} ({len(frame)} postures, {arm.title})",
+                                       *(f"note: {note}" for note in notes)))
 
 
 def _static_samples(log: RobotLog, arm: RobotModel, static: StaticOptions) -> _Samples:

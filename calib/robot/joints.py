@@ -100,6 +100,16 @@ class JointSpace:
         values = np.asarray(values, dtype=float)
         return np.where(self.revolute, np.rad2deg(values), values)
 
+    @property
+    def default_si(self) -> np.ndarray:
+        """The position a joint not given takes (rad; m for a prismatic joint): 0 when the
+        URDF limits hold it, else the middle of the limits (the bound itself when only one
+        is finite), so that a default never lies outside them."""
+        lower, upper = np.asarray(self.lower_rad, dtype=float), np.asarray(self.upper_rad, dtype=float)
+        middle = np.where(np.isfinite(lower) & np.isfinite(upper), (lower + upper) / 2,
+                          np.where(np.isfinite(lower), lower, upper))
+        return np.where((lower <= 0) & (upper >= 0), 0.0, middle)
+
     def configuration(self, q_si: np.ndarray) -> np.ndarray:
         """Pinocchio configuration vectors (n x nq) for postures (n x len(joints), rad/m);
         a continuous joint's angle goes in as (cos, sin)."""
