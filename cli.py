@@ -451,7 +451,7 @@ def payload(
     tolerance_n: float = typer.Option(2.0, "--tolerance-n", help="Pass limit: force residual RMS per axis over the poses (N)."),
     tolerance_nm: float = typer.Option(0.2, "--tolerance-nm", help="Pass limit: torque residual RMS per axis over the poses (N m)."),
     plan: Optional[int] = typer.Option(None, "--plan", help="Choose N poses from --candidates by D-optimal design instead of fitting."),
-    candidates: Optional[Path] = typer.Option(None, "--candidates", help="With --plan: CSV/Parquet of candidate postures (q_<joint> deg, or qx..qw, or gx..gz)."),
+    candidates: Optional[Path] = typer.Option(None, "--candidates", help="With --plan: CSV/Parquet of candidate postures (q_<joint> deg, m for a prismatic joint; or qx..qw, or gx..gz)."),
     noise_n: float = typer.Option(0.1, "--noise-n", help="With --plan: force noise of one averaged pose (N), for the predicted errors."),
     noise_nm: float = typer.Option(0.005, "--noise-nm", help="With --plan: torque noise of one averaged pose (N m)."),
     out: Path = typer.Option(Path("reports/payload"), "--out", help="Output folder."),

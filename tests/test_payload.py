@@ -271,6 +271,29 @@ def test_plan_on_the_command_line(run_cli, tmp_path):
     assert len(chosen) == 6 and chosen["candidate_row"].is_unique
 
 
+def test_plan_names_each_missing_columns_unit(run_cli, tmp_path):
+    """Panda's finger joints are prismatic: their columns are metres, not degrees (issue 24,
+    item 15); with them given in metres the plan is made."""
+    urdf = example_robot(PANDA)
+    arm = [f"q_panda_joint{k}" for k in range(1, 8)]
+    fingers = ["q_panda_finger_joint1", "q_panda_finger_joint2"]
+    pd.DataFrame({"q_panda_joint1": [0.0]}).to_csv(tmp_path / "c.csv", index=False)
+    assert_refused(run_cli("payload", "--plan", "6", "--candidates", tmp_path / "c.csv", "--urdf", urdf,
+                           "--sensor-frame", "panda_hand", "--out", tmp_path / "p"),
+                   f"missing column(s) {', '.join(arm[1:])} (degrees); {', '.join(fingers)} (metres, prismatic)")
+    rng = np.random.default_rng(3)
+    frame = pd.DataFrame(rng.uniform(-60, 60, size=(30, 7)), columns=arm)
+    frame["q_panda_joint4"] = rng.uniform(-170, -10, size=30)
+    frame["q_panda_joint6"] = rng.uniform(0, 200, size=30)
+    for finger in fingers:
+        frame[finger] = rng.uniform(0.0, 0.04, size=30)
+    frame.to_csv(tmp_path / "candidates.csv", index=False)
+    result = run_cli("payload", "--plan", "6", "--candidates", tmp_path / "candidates.csv", "--urdf", urdf,
+                     "--sensor-frame", "panda_hand", "--out", tmp_path / "plan")
+    assert result.exit_code == 0, result.output
+    assert len(pd.read_csv(tmp_path / "plan" / "plan.csv")) == 6
+
+
 def test_result_matches_its_schema_and_the_report_is_written(run_cli, tmp_path):
     import jsonschema
 

@@ -364,10 +364,12 @@ def _candidate_gravity(frame, path: Path, sensor_model, world_gravity: np.ndarra
     if sensor_model is None:
         raise InputFileError(f"candidates file {path}: no qx,qy,qz,qw or gx,gy,gz columns; for joint angles "
                              "(q_<joint>) give --urdf and --sensor-frame")
-    missing = [f"q_{j}" for j, c in zip(sensor_model.joints, joint_columns(frame.columns, sensor_model.joints))
-               if c is None]
+    missing = [j for j, c in zip(sensor_model.joints, joint_columns(frame.columns, sensor_model.joints)) if c is None]
     if missing:
-        raise InputFileError(f"candidates file {path}: missing column(s) {', '.join(missing)} (degrees)")
+        by_unit = [(unit, [f"q_{j}" for j in missing if sensor_model.unit(j) == unit]) for unit in ("deg", "m")]
+        listed = "; ".join(f"{', '.join(names)} ({'degrees' if unit == 'deg' else 'metres, prismatic'})"
+                           for unit, names in by_unit if names)
+        raise InputFileError(f"candidates file {path}: missing column(s) {listed}")
     _, posture = table_postures(frame, path, "candidates", sensor_model)
     return sensor_model.gravity_in_sensor(posture)
 
