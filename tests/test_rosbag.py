@@ -108,6 +108,35 @@ def test_not_a_bag_is_refused(run_cli, tmp_path):
     assert_refused(result, "metadata.yaml")
 
 
+def test_the_readmes_simulated_bag_is_read_from_the_folder_above_it(run_cli, tmp_path):
+    """README: `simulate payload --out sim-payload` then `payload --bag sim-payload`; the
+    bag is sim-payload/bag, and a folder whose one subfolder is a bag stands for it
+    (issue 24, item 16). A folder of several bags is refused, naming them."""
+    import json
+    import shutil
+
+    from helpers import UR5, example_robot
+
+    urdf = example_robot(UR5)
+    model = ("--urdf", urdf, "--sensor-frame", "tool0")
+    assert run_cli("simulate", "payload", *model, "--out", tmp_path / "sim-payload").exit_code == 0
+    above = run_cli("payload", "--bag", tmp_path / "sim-payload", *model, "--out", tmp_path / "tool")
+    assert above.exit_code == 0, above.output
+    assert "note: sim-payload/ holds no metadata.yaml but one bag, bag/: it is read" in above.stdout
+    inside = run_cli("payload", "--bag", tmp_path / "sim-payload" / "bag", *model, "--out", tmp_path / "direct")
+    assert inside.exit_code == 0, inside.output
+    first, second = (json.loads((tmp_path / out / "result.json").read_text()) for out in ("tool", "direct"))
+    assert len(first.pop("notes")) == len(second.pop("notes")) + 1
+    first.pop("command_line"), second.pop("command_line")
+    assert first == second  # the same bag, the same fit
+    truth = json.loads((tmp_path / "sim-payload" / "truth.json").read_text())
+    assert abs(first["mass_kg"] - truth["mass_kg"]) < 5 * first["std"]["mass_kg"]
+    shutil.copytree(tmp_path / "sim-payload" / "bag", tmp_path / "sim-payload" / "bag2")
+    assert_refused(run_cli("payload", "--bag", tmp_path / "sim-payload", *model, "--out", tmp_path / "two"),
+                   "no metadata.yaml", "several bags (bag, bag2)", "pass one of them")
+    assert not (tmp_path / "two").exists()
+
+
 @pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
 def test_check_joints_from_a_ur5_bag_effort_as_the_measured_torque(run_cli, tmp_path, storage):
     import json

@@ -171,15 +171,36 @@ class BagRequest:
     align: AlignOptions | None = None
 
 
+def bag_folder(path: Path) -> tuple[Path, tuple[str, ...]]:
+    """The bag a --bag folder names, and a note when it is not the folder itself: a folder
+    without metadata.yaml whose one subfolder is a bag (`simulate payload --out D` writes
+    D/bag) stands for that bag; one holding several bags is refused, naming them."""
+    from ..io import shown
+
+    path = Path(path)
+    if not path.is_dir() or (path / "metadata.yaml").exists():
+        return path, ()
+    folders = sorted(p for p in path.iterdir() if p.is_dir())
+    bags = [p for p in folders if (p / "metadata.yaml").is_file()]
+    if len(folders) == 1 and bags:
+        return bags[0], (f"{shown(path.name)}/ holds no metadata.yaml but one bag, {shown(bags[0].name)}/: it is read",)
+    if bags:
+        raise InputFileError(f"bag {shown(str(path))}: no metadata.yaml, and it holds several bags "
+                             f"({', '.join(shown(p.name) for p in bags[:5])}{', ...' if len(bags) > 5 else ''}); "
+                             "pass one of them")
+    return path, ()
+
+
 def read_bag_log(path: Path, joints: Sequence[str], request: BagRequest = BagRequest()) -> RobotLog:
     """A ROS 2 bag's JointState (the `joints`, matched by name; rad, m) and WrenchStamped
     (N, N m) as one log: rows at the joint stamps with the readings on their own, or, with
     `request.align`, rows at the wrench stamps with the joints interpolated to them."""
-    log = read_bag(Path(path), wrench_topic=request.wrench_topic, joint_topic=request.joint_topic,
+    path, found = bag_folder(Path(path))
+    log = read_bag(path, wrench_topic=request.wrench_topic, joint_topic=request.joint_topic,
                    want_wrench=request.wrench, joints=joints, joint_fields=request.fields)
     files = tuple(sorted(p for p in log.path.iterdir() if p.is_file() and p.suffix in (".yaml", ".db3", ".mcap")))
     stream, wrench = log.joints, log.wrench
-    common = {"joints": tuple(joints), "where": f"bag {log.path}", "paths": files, "notes": log.notes,
+    common = {"joints": tuple(joints), "where": f"bag {log.path}", "paths": files, "notes": (*found, *log.notes),
               "names": {p: f"{log.path.name}/{p.name}" for p in files}}
     if wrench is None:
         return RobotLog(position=stream.position, time_s=stream.time_s, velocity=stream.velocity,
