@@ -25,15 +25,29 @@ from .icub import DEFAULT_MODEL, model_path
 MOVING_TYPES = ("revolute", "continuous", "prismatic")
 
 
-def _origin(element) -> tuple[np.ndarray, np.ndarray]:
+def _floats(text: str, path: Path, where: str, count: int) -> np.ndarray:
+    """`count` numbers of an XML attribute; a refusal naming the file and element otherwise."""
+    from ..io import shown
+
+    try:
+        values = np.array([float(v) for v in text.split()])
+    except ValueError:
+        values = None
+    if values is None or values.shape != (count,) or not np.all(np.isfinite(values)):
+        wanted = "a finite number" if count == 1 else f"{count} finite numbers"
+        raise InputFileError(f"URDF file {path}: {where} is '{shown(text)}', not {wanted}")
+    return values
+
+
+def _origin(element, path: Path, where: str) -> tuple[np.ndarray, np.ndarray]:
     origin = element.find("origin") if element is not None else None
     xyz = np.zeros(3)
     rpy = np.zeros(3)
     if origin is not None:
         if origin.get("xyz"):
-            xyz = np.array([float(v) for v in origin.get("xyz").split()])
+            xyz = _floats(origin.get("xyz"), path, f"{where}: origin xyz", 3)
         if origin.get("rpy"):
-            rpy = np.array([float(v) for v in origin.get("rpy").split()])
+            rpy = _floats(origin.get("rpy"), path, f"{where}: origin rpy", 3)
     return xyz, rpy
 
 
@@ -106,18 +120,18 @@ def _parse(path: Path):
 
 
 def read_urdf_info(path: Path) -> URDFInfo:
+    """The links, joints and FT sensors of a URDF, refusing (one line naming the file and
+    the link or joint) a mass that is not a finite number >= 0 kg, a joint without its
+    parent or child link, and links that do not form a tree (a link that is the child of
+    two joints, a loop), which would make every walk of the tree run forever."""
     root = _parse(path)
-    links = {}
-    for link in root.findall("link"):
-        inertial = link.find("inertial")
-        mass, com = 0.0, np.zeros(3)
-        if inertial is not None:
-            mass_node = inertial.find("mass")
-            mass = float(mass_node.get("value", 0.0)) if mass_node is not None else 0.0
-            com = _origin(inertial)[0]
-        links[link.get("name")] = (mass, com)
-    joints = {joint.get("name"): (joint.get("type"), joint.find("parent").get("link"), joint.find("child").get("link"))
-              for joint in root.findall("joint")}
+    links = {_name(link, "link", path): _link_inertia(link, path) for link in root.findall("link")}
+    joints = {}
+    for joint in root.findall("joint"):
+        name = _name(joint, "joint", path)
+        joints[name] = (joint.get("type"), _joint_link(joint, "parent", name, path),
+                        _joint_link(joint, "child", name, path))
+    _check_tree(joints, path)
     sensors = {}
     for sensor in root.findall("sensor"):
         if sensor.get("type") != "force_torque" or sensor.find("parent") is None:
@@ -126,9 +140,72 @@ def read_urdf_info(path: Path) -> URDFInfo:
         ft = sensor.find("force_torque")
         frame = (ft.findtext("frame") if ft is not None else None) or "child"
         direction = (ft.findtext("measure_direction") if ft is not None else None) or "child_to_parent"
-        xyz, rpy = _origin(sensor)
+        xyz, rpy = _origin(sensor, path, f"sensor {_shown_name(sensor.get('name'))}")
         sensors[sensor.get("name")] = (joint, rpy_matrix(rpy), xyz, frame.strip(), direction.strip())
     return URDFInfo(links=links, joints=joints, ft_sensors=sensors)
+
+
+def _shown_name(name: str | None) -> str:
+    from ..io import shown
+
+    return shown(name)
+
+
+def _name(element, kind: str, path: Path) -> str:
+    name = element.get("name")
+    if not name:
+        raise InputFileError(f"URDF file {path}: a <{kind}> has no name; give every {kind} a name")
+    return name
+
+
+def _link_inertia(link, path: Path) -> tuple[float, np.ndarray]:
+    """(mass kg, COM in the link frame) of a link; no <inertial>: massless."""
+    where = f"link {_shown_name(link.get('name'))}"
+    inertial = link.find("inertial")
+    if inertial is None:
+        return 0.0, np.zeros(3)
+    mass_node = inertial.find("mass")
+    mass = 0.0
+    if mass_node is not None:
+        text = mass_node.get("value")
+        if text is None:
+            raise InputFileError(f"URDF file {path}: {where} has a <mass> without a value; give value=\"KG\"")
+        mass = float(_floats(text, path, f"{where}: mass", 1)[0])
+        if mass < 0:
+            raise InputFileError(f"URDF file {path}: {where} has mass {text.strip()} kg, which is negative; "
+                                 "a link's mass must be >= 0 kg")
+    return mass, _origin(inertial, path, f"{where} <inertial>")[0]
+
+
+def _joint_link(joint, side: str, name: str, path: Path) -> str:
+    node = joint.find(side)
+    link = node.get("link") if node is not None else None
+    if not link:
+        raise InputFileError(f"URDF file {path}: joint {_shown_name(name)} has no <{side} link=\"...\"/>; "
+                             f"every joint needs its {side} link")
+    return link
+
+
+def _check_tree(joints: dict, path: Path) -> None:
+    """Refuse joints that do not form a tree: a link that is the child of two joints, or
+    a loop of joints (each link's walk to the root must end). Linear in the joints."""
+    parent_joint: dict[str, str] = {}
+    for name, (_, _, child) in joints.items():
+        if child in parent_joint:
+            raise InputFileError(f"URDF file {path}: link {_shown_name(child)} is the child of two joints "
+                                 f"({_shown_name(parent_joint[child])} and {_shown_name(name)}); "
+                                 "a URDF's links must form a tree")
+        parent_joint[child] = name
+    rooted: set[str] = set()
+    for start in parent_joint:
+        walked, link = {}, start  # a dict: ordered, O(1) membership
+        while link in parent_joint and link not in rooted:
+            if link in walked:
+                raise InputFileError(f"URDF file {path}: the joints from link {_shown_name(link)} form a loop "
+                                     f"(joint {_shown_name(parent_joint[link])}); a URDF's links must form a tree")
+            walked[link] = None
+            link = joints[parent_joint[link]][1]
+        rooted.update(walked)
 
 
 def robot_urdf(model_name: str | None, urdf: Path | None) -> tuple[Path, str]:
@@ -169,8 +246,12 @@ def _captured_native_output() -> Iterator[list[str]]:
 
 
 def build_model(path: Path):
-    """Pinocchio's model of a URDF (fixed base); urdfdom's complaint as one line on failure."""
+    """Pinocchio's model of a URDF (fixed base); urdfdom's complaint as one line on failure.
+    The XML is checked first (:func:`read_urdf_info`), so that every command refuses a
+    bad mass, a joint without its links or a loop in the same words."""
     import pinocchio as pin
+
+    read_urdf_info(path)
 
     with _captured_native_output() as messages:
         try:
