@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO, Iterable, Sequence
@@ -111,6 +112,11 @@ def row_label(path: Path, index: int) -> str:
     return f"row {index + 1}"
 
 
+# The widest table calib reads: a log of every joint and channel of a humanoid has a few
+# hundred columns; more is a wrong file (each column costs its reading and checks).
+MAX_TABLE_COLUMNS = 10_000
+
+
 def read_table(
     path: Path,
     what: str,
@@ -129,17 +135,21 @@ def read_table(
         raise InputFileError(
             f"{what} file {path}: unknown extension '{path.suffix}'; use .csv or .parquet"
         )
+    columns = _column_count(path, suffix)
+    if columns > MAX_TABLE_COLUMNS:
+        raise InputFileError(f"{what} file {path} has {columns} columns; calib reads tables of at most "
+                             f"{MAX_TABLE_COLUMNS}: is it the right file?")
     with progress.step(f"Reading {shown(path.name)}"):
         frame = _read_frame(path, what, suffix, text_columns)
     frame.columns = [str(name).strip() for name in frame.columns]
-    duplicated = sorted({name for name in frame.columns if list(frame.columns).count(name) > 1})
+    duplicated = sorted(name for name, count in Counter(frame.columns).items() if count > 1)  # linear
     if duplicated:
-        raise InputFileError(f"{what} file {path}: column(s) {', '.join(duplicated)} appear more than once")
+        raise InputFileError(f"{what} file {path}: column(s) {_listed(duplicated)} appear more than once")
     missing = [name for name in required if name not in frame.columns]
     if missing:
         raise InputFileError(
             f"{what} file {path}: missing column(s) {', '.join(missing)}; "
-            f"found {', '.join(frame.columns) or 'none'}; expected at least {', '.join(required)}"
+            f"found {_listed(frame.columns)}; expected at least {', '.join(required)}"
         )
     if len(frame) == 0:
         raise InputFileError(f"{what} file {path} has a header but no data rows")
@@ -147,6 +157,30 @@ def read_table(
         if name in frame.columns:
             frame[name] = _text_column(frame[name], path, what, name)
     return frame
+
+
+def _column_count(path: Path, suffix: str) -> int:
+    """The number of columns of a table, read from its header (CSV: the first record) or
+    metadata (Parquet) before the table is, so a wrong file is refused without reading it;
+    0 when the header cannot be read (the table reader then says why)."""
+    import csv
+
+    try:
+        if suffix == ".csv":
+            with open(path, encoding="utf-8-sig", errors="replace", newline="") as handle:
+                return len(next(csv.reader(handle), []))
+        import pyarrow.parquet as pq
+
+        return pq.ParquetFile(path).metadata.num_columns
+    except Exception:  # any damage: left to the reader, whose errors name it
+        return 0
+
+
+def _listed(names: Sequence[str], most: int = 30) -> str:
+    """Column names for a message: escaped, the first `most` of a long list."""
+    shown_names = [shown(name) for name in list(names)[:most]]
+    more = f", ... ({len(names)} in all)" if len(names) > most else ""
+    return (", ".join(shown_names) or "none") + more
 
 
 def _read_frame(path: Path, what: str, suffix: str, text_columns: Sequence[str]) -> pd.DataFrame:
@@ -288,7 +322,7 @@ def _write_csv(handle: BinaryIO, chunks: Iterable[pd.DataFrame]) -> None:
     """The one CSV style of every file calib writes: Arrow's CSV writer (about 10x pandas'
     on numeric tables), floats in their shortest round-trip form, no -0.0, text quoted
     when needed, empty fields for missing values, booleans true/false, LF line ends, text
-    cells neutralised against formula injection."""
+    cells and header names neutralised against formula injection."""
     import pyarrow as pa
     import pyarrow.csv as pa_csv
 
@@ -296,6 +330,7 @@ def _write_csv(handle: BinaryIO, chunks: Iterable[pd.DataFrame]) -> None:
     writer = None
     for chunk in chunks:
         table = pa.Table.from_pandas(_without_negative_zero(neutralise_text_cells(chunk)), preserve_index=False)
+        table = table.rename_columns([neutralise_cell(str(name)) for name in table.column_names])
         if writer is None:
             writer = pa_csv.CSVWriter(handle, table.schema, write_options=options)
         writer.write_table(table)
