@@ -16,6 +16,7 @@ from ..io import (
     describe_input,
     numeric_columns,
     read_table,
+    shown,
     write_json,
     write_text,
 )
@@ -248,7 +249,7 @@ def _open_log(log_path, bag, topics, dumper, ports_path, sensor_model, world_gra
             log = read_bag_log(Path(bag), sensor_model.joints, BagRequest(*topics))
         frame = (log.frame_id or "").lstrip("/")
         if frame and frame != sensor_model.sensor:
-            return replace(log, notes=(*log.notes, f"{log.where}: the wrench messages' frame_id is '{frame}', not the "
+            return replace(log, notes=(*log.notes, f"{log.where}: the wrench messages' frame_id is '{shown(frame)}', not the "
                                                    f"sensor frame '{sensor_model.sensor}': the readings are taken to "
                                                    f"be in {sensor_model.sensor}'s axes"))
         return log

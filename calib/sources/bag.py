@@ -22,6 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from .. import progress
+from ..io import path_kind, shown
 from ..errors import DataError, InputFileError, OptionError
 from .align import AlignOptions, Samples, align
 from .cdr import CHUNK_MESSAGES, JOINT_STATE, WRENCH, Decoder
@@ -74,6 +75,7 @@ def _open(path: Path):
         bag = path.parent
     if not (bag / "metadata.yaml").is_file():
         raise InputFileError(f"bag {bag}: no metadata.yaml; a ROS 2 bag is the folder `ros2 bag record` writes")
+    _refuse_special_files(bag)
     try:
         # Humble's sqlite3 bags hold no message definitions: the two types read are the same
         # in every ROS 2 distribution, so Humble's serve as the default.
@@ -84,6 +86,16 @@ def _open(path: Path):
     return bag, reader
 
 
+def _refuse_special_files(bag: Path) -> None:
+    """Refuse a bag folder holding a named pipe, socket or device (opening a pipe to read
+    its storage would wait forever for a writer): every entry must be a file or folder."""
+    for entry in sorted(bag.iterdir()):
+        kind = path_kind(entry)
+        if kind not in ("a file", "a folder"):
+            raise InputFileError(f"bag {bag}: {shown(entry.name)} is {kind}, not a regular file; "
+                                 "a bag's files must be regular files")
+
+
 def _topic(reader, bag: Path, topic: str | None, msgtype: str, option: str) -> str:
     by_type = sorted({c.topic for c in reader.connections if c.msgtype == msgtype})
     if topic is None:
@@ -91,14 +103,16 @@ def _topic(reader, bag: Path, topic: str | None, msgtype: str, option: str) -> s
             return by_type[0]
         if not by_type:
             raise DataError(f"bag {bag} has no {msgtype} topic (its topics: "
-                            + ", ".join(sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections})) + ")")
-        raise OptionError(f"bag {bag} has several {msgtype} topics ({', '.join(by_type)}); choose one with {option}")
+                            + ", ".join(sorted({f"{shown(c.topic)} ({shown(c.msgtype)})" for c in reader.connections}))
+                            + ")")
+        raise OptionError(f"bag {bag} has several {msgtype} topics ({', '.join(map(shown, by_type))}); "
+                          f"choose one with {option}")
     found = [c for c in reader.connections if c.topic == topic]
     if not found:
-        raise OptionError(f"{option} {topic}: bag {bag} has no such topic (its {msgtype} topics: "
-                          f"{', '.join(by_type) or 'none'})")
+        raise OptionError(f"{option} {shown(topic)}: bag {bag} has no such topic (its {msgtype} topics: "
+                          f"{', '.join(map(shown, by_type)) or 'none'})")
     if found[0].msgtype != msgtype:
-        raise OptionError(f"{option} {topic}: its messages are {found[0].msgtype}, not {msgtype}")
+        raise OptionError(f"{option} {shown(topic)}: its messages are {shown(found[0].msgtype)}, not {msgtype}")
     return topic
 
 
@@ -183,8 +197,8 @@ def read_bag_log(path: Path, joints: Sequence[str], request: BagRequest = BagReq
               "names": {p: f"{log.path.name}/{p.name}" for p in files}}
     if wrench is None:
         return RobotLog(position=stream.position, time_s=stream.time_s, velocity=stream.velocity,
-                        effort=stream.effort, source=f"ROS 2 bag ({log.storage}): {stream.topic}", **common)
-    common.update(source=f"ROS 2 bag ({log.storage}): {wrench.topic} and {stream.topic}", kind=KIND_WRENCH,
+                        effort=stream.effort, source=f"ROS 2 bag ({log.storage}): {shown(stream.topic)}", **common)
+    common.update(source=f"ROS 2 bag ({log.storage}): {shown(wrench.topic)} and {shown(stream.topic)}", kind=KIND_WRENCH,
                   frame_id=wrench.frame_id)
     if request.align is None:
         return RobotLog(position=stream.position, time_s=stream.time_s, velocity=stream.velocity,

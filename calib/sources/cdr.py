@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError
+from ..io import shown
 
 WRENCH = "geometry_msgs/msg/WrenchStamped"
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -96,6 +97,7 @@ class Decoder:
     def __init__(self, topic: str, msgtype: str, deserialize, wanted: tuple | None, bag: Path,
                  fields: tuple = ("position", "velocity", "effort")):
         self.topic, self.msgtype, self.deserialize, self.wanted, self.bag = topic, msgtype, deserialize, wanted, bag
+        self.label = shown(topic)  # the topic as messages print it (user text: escaped, cut)
         self.keep = (True,) if msgtype == WRENCH else tuple(f in fields for f in ("position", "velocity", "effort"))
         if msgtype == JOINT_STATE and not self.keep[0]:
             raise ValueError("the JointState positions are always read")
@@ -121,7 +123,7 @@ class Decoder:
             return None
         if self.wanted is None:
             if self.name_sets:
-                raise DataError(f"bag {self.bag}, topic {self.topic}: the JointState messages name different "
+                raise DataError(f"bag {self.bag}, topic {self.label}: the JointState messages name different "
                                 "joints; give the model (--urdf) so that the joints it needs are matched by name")
             self.wanted = names
         known = {name: k for k, name in enumerate(names)}
@@ -129,7 +131,7 @@ class Decoder:
         if missing:
             listed = ", ".join(missing[:3]) + (f" and {len(missing) - 3} more" if len(missing) > 3 else "")
             named = ", ".join(names[:8]) + (", ..." if len(names) > 8 else "")
-            raise DataError(f"bag {self.bag}, topic {self.topic}: a JointState message lacks joint(s) {listed} "
+            raise DataError(f"bag {self.bag}, topic {self.label}: a JointState message lacks joint(s) {listed} "
                             f"that the model needs (it names {named or 'no joint'}); the joints are matched by "
                             "name: is this the robot's URDF?")
         index = self.name_sets[names] = np.array([known[name] for name in self.wanted], dtype=int)
@@ -192,7 +194,7 @@ class Decoder:
         if values.shape[1] == 0:
             return np.full((len(values), len(index)), np.nan)
         if values.shape[1] <= index.max():
-            raise DataError(f"bag {self.bag}, topic {self.topic}: a JointState message has fewer {what} values than "
+            raise DataError(f"bag {self.bag}, topic {self.label}: a JointState message has fewer {what} values than "
                             "joint names")
         return values[:, index]
 
@@ -268,33 +270,33 @@ class Decoder:
     def result(self, notes: list[str]) -> dict:
         """The topic's stamps (ns) and values in stamp order; notes on what was done."""
         if not self.parts:
-            raise DataError(f"bag {self.bag}: topic {self.topic} has no message")
+            raise DataError(f"bag {self.bag}: topic {self.label} has no message")
         sec, nanosec, recorded, arrays, skipped = self._gather()
         if skipped:
-            notes.append(f"{self.topic}: {skipped} JointState message(s) name none of the model's joints (another "
+            notes.append(f"{self.label}: {skipped} JointState message(s) name none of the model's joints (another "
                          "publisher on the topic): left out")
         if skipped and not any(len(r) for r in recorded):
-            raise DataError(f"bag {self.bag}, topic {self.topic}: no JointState message names the model's joints "
+            raise DataError(f"bag {self.bag}, topic {self.label}: no JointState message names the model's joints "
                             f"({', '.join(self.wanted[:4])}, ...); is this the robot's URDF?")
         sec_ns = np.concatenate(sec) * 1_000_000_000 + np.concatenate(nanosec)
-        time_ns = _stamps(sec_ns, np.concatenate(recorded), self.topic, notes)
+        time_ns = _stamps(sec_ns, np.concatenate(recorded), self.label, notes)
         values = [np.vstack(a) if self.keep[k] else None for k, a in enumerate(arrays)]
-        order = _sorted_by_stamp(time_ns, self.topic, notes)
+        order = _sorted_by_stamp(time_ns, self.label, notes)
         if order is not None:
             time_ns, values = time_ns[order], [None if v is None else v[order] for v in values]
         if len(self.frames) > 1:
-            notes.append(f"{self.topic}: several frame_ids ({', '.join(sorted(self.frames))})")
+            notes.append(f"{self.label}: several frame_ids ({', '.join(shown(f) for f in sorted(self.frames))})")
         if self.msgtype == WRENCH:
             if not np.all(np.isfinite(values[0])):
                 bad = int(np.flatnonzero(~np.all(np.isfinite(values[0]), axis=1))[0])
-                raise DataError(f"bag {self.bag}, topic {self.topic}: message {bad + 1} (in stamp order) has a "
+                raise DataError(f"bag {self.bag}, topic {self.label}: message {bad + 1} (in stamp order) has a "
                                 "non-finite wrench")
             return {"topic": self.topic, "frame_id": sorted(self.frames)[0] if self.frames else "",
                     "time_ns": time_ns, "values": values[0]}
         position, velocity, effort = values
         if not np.all(np.isfinite(position)):
             row, col = (int(v[0]) for v in np.nonzero(~np.isfinite(position)))
-            raise DataError(f"bag {self.bag}, topic {self.topic}: message {row + 1} (in stamp order) has no finite "
+            raise DataError(f"bag {self.bag}, topic {self.label}: message {row + 1} (in stamp order) has no finite "
                             f"position for joint {self.wanted[col]}")
         return {"topic": self.topic, "names": tuple(self.wanted), "time_ns": time_ns, "position": position,
                 "velocity": velocity, "effort": effort}
