@@ -169,7 +169,9 @@ def test_payload_plan_csv_escapes_formula_headers(tmp_path, arm_bag):
     assert not any(name.startswith(("=", "+", "-", "@")) for name in header)
 
 
-@pytest.mark.parametrize("frame_id", ["tool0\nFAKE: all checks passed", "x" * 100_000])
+# 2,000 characters: far past the 80 shown (a 100,000-character frame_id on every message
+# also makes the bag reader slow and large; see the closing note of this change)
+@pytest.mark.parametrize("frame_id", ["tool0\nFAKE: all checks passed", "x" * 2_000])
 def test_a_bags_frame_id_is_printed_escaped_and_cut(tmp_path, arm_bag, frame_id):
     """The good recording rewritten with a hostile frame_id: the fit is the same (the
     frame_id is only noted), and the note shows it escaped and cut."""
