@@ -8,6 +8,11 @@ whose entries are moved in name by name under a journal that the next run finish
 kill -9 cut the moves short. An exclusive `flock` on the staging folder and on OUT keeps
 two runs into one folder apart. Single files outside a run folder (`truss-loads --out`)
 are written to a temporary file and renamed over the target.
+
+Every file a run writes goes through :func:`output_path`: a path with a `..` part or a NUL,
+or one that resolves (links followed) outside the run's staging folder, is refused; a name
+made of user data (a sensor, frame, joint, topic or serial) goes through
+:func:`file_name` first, so that it can never be a path.
 """
 
 from __future__ import annotations
@@ -26,6 +31,45 @@ MANIFEST = ".calib-run"  # the names of calib's own files in a run folder
 STAGE = ".calib-partial"  # the staging folder: `.OUT.calib-partial` beside OUT, or `OUT/.calib-partial`
 JOURNAL = ".calib-commit"  # the names of the run being moved into OUT, while the moves last
 RESERVED_NAMES = (MANIFEST, STAGE, JOURNAL)
+_STAGES: list[Path] = []  # the staging folders of the runs in progress, innermost last (the demo nests runs)
+
+
+def file_name(name: str, what: str) -> str:
+    """`name`, taken from user data (`what`: "sensor", "serial", ...), checked to be usable
+    as one file name: not empty, no separator ('/' or '\\'), no '..', no NUL. Refused with
+    one line otherwise (exit 2), before anything is written."""
+    from .io import shown
+
+    name = str(name)
+    reason = ("is empty" if not name else "holds a NUL" if "\0" in name
+              else "holds a path separator" if "/" in name or "\\" in name or os.sep in name
+              else "holds '..'" if ".." in name else None)
+    if reason:
+        raise OutputError(f"{what} '{shown(name)}' cannot be part of a file name: it {reason}; rename it "
+                          "(letters, digits, '_', '-' and single '.')")
+    return name
+
+
+def output_path(path: Path) -> Path:
+    """`path`, checked before a run writes it: inside a run, a name under the staging
+    folder with no '..' part and no NUL, resolving (links followed) into the staging
+    folder. Refused with one line (exit 2). Outside a run (a single output file given by
+    --out) only a NUL is refused: the user chose that path."""
+    from .io import shown
+
+    path = Path(path)
+    text = os.fspath(path)
+    if "\0" in text:
+        raise OutputError(f"refused to write '{shown(text)}': a file name must not hold a NUL")
+    if not _STAGES:
+        return path
+    stage = _STAGES[-1]
+    inside = path.is_relative_to(stage) and ".." not in path.relative_to(stage).parts
+    real_stage, resolved = Path(os.path.realpath(stage)), Path(os.path.realpath(path))
+    if not inside or (resolved != real_stage and real_stage not in resolved.parents):
+        raise OutputError(f"refused to write '{shown(text)}': it is not a file of the output folder "
+                          f"(it resolves to {shown(resolved)})")
+    return path
 
 
 def make_dir(folder: Path) -> None:
@@ -40,7 +84,7 @@ def make_dir(folder: Path) -> None:
 
 def write_bytes(path: Path, data: bytes) -> Path:
     """Write a file of a run (inside its staging folder, so plainly)."""
-    path = Path(path)
+    path = output_path(path)
     try:
         path.write_bytes(data)
     except OSError as exc:
@@ -58,7 +102,7 @@ def replaced(path: Path) -> Iterator[BinaryIO]:
     """A handle on a single output file outside a run folder (`truss-loads --out`,
     `gravity --postures --out`): written beside the target, renamed over it when the block
     succeeds, so that a crash never leaves half a file."""
-    path = Path(path)
+    path = output_path(path)
     make_dir(path.parent)
     try:
         fd, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -168,7 +212,11 @@ def staged_output(out_dir: Path, inputs: Iterable[Path], body: Callable[[Path], 
         try:
             check_output_folder(target, inputs, merge)
             _empty(stage)  # what a run that died left
-            outcome = body(stage)
+            _STAGES.append(stage)
+            try:
+                outcome = body(stage)
+            finally:
+                _STAGES.pop()
             with _signals_held():
                 names = _commit(stage, target, inputs, in_place, merge)
         except BaseException:

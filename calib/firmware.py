@@ -319,6 +319,9 @@ def firmware_files(firmware: FirmwareMatrix, serial: str, board: FirmwareMatrix 
                    withhold_reason: str | None = None) -> FirmwareFiles:
     """`matrix_<SERIAL>.txt` always and `calibrationData<SERIAL>.dat` when `board` (the
     sensor's own .dat) gives its registers; nothing when `withhold_reason` is given."""
+    from .files import file_name
+
+    serial = file_name(serial, "serial")
     txt, dat = f"matrix_{serial}.txt", f"calibrationData{serial}.dat"
     if withhold_reason:
         return FirmwareFiles({}, (f"{txt} and {dat} not written: {withhold_reason}",))

@@ -352,10 +352,10 @@ def write_csv_chunks(path: Path, chunks: Iterable[pd.DataFrame], single_file: bo
     """Stream data frames with identical columns into one CSV file of a run folder, or with
     `single_file` into a file outside one (renamed over the target once complete); memory
     stays at one chunk, whatever the table's length (see :func:`_write_csv`)."""
-    from .files import replaced
+    from .files import output_path, replaced
 
     try:
-        with (replaced(path) if single_file else open(path, "wb")) as handle:
+        with (replaced(path) if single_file else open(output_path(path), "wb")) as handle:
             _write_csv(handle, chunks)
     except OSError as exc:
         raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None

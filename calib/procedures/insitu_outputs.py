@@ -10,6 +10,7 @@ import numpy as np
 from .. import AXES, AXIS_UNITS, CHANNELS, __version__
 from ..checks import exit_code, verdict_line
 from ..sources.limits import MEASURED_LIMIT_MARGIN_DEG
+from ..files import file_name, output_path
 from ..firmware import firmware_files
 from ..insitu import MODEL_TITLES, VALIDITY_ADVICE, offset_counts, predict
 from ..io import describe_input, shown, write_json, write_text
@@ -41,7 +42,7 @@ def calibration_files(run) -> tuple[dict, list[str]]:
             files[FAILED_NOTE] = ("These calibration files were written with --write-firmware-on-fail although "
                                   "these checks failed:\n" + "".join(f"- {name}\n" for name in failed), "\n")
         return files, list(written.withheld)
-    name = f"wholebodydynamics_{run.sensor}.xml"
+    name = f"wholebodydynamics_{file_name(run.sensor, 'sensor')}.xml"
     if withhold:
         return {}, [f"{name} not written: {withhold}"]
     comments = [f"calib {__version__} ft-insitu: secondary calibration of {run.sensor}, "
@@ -204,7 +205,7 @@ def write_samples(path: Path, run) -> None:
     table = pa.table(columns).replace_schema_metadata(
         {"calib": f"calib {__version__} ft-insitu samples; forces N, torques N m"})
     # dictionaries only for the two text columns: attempting them on floats costs half the write
-    pq.write_table(table, path, compression="zstd", use_dictionary=["use", "reason"])
+    pq.write_table(table, output_path(path), compression="zstd", use_dictionary=["use", "reason"])
 
 
 def prior_as_given_hidden(kind: str, prior) -> str:

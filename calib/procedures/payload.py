@@ -35,7 +35,7 @@ from ..sources.align import AlignOptions, stale_mask
 from ..sources.log import KIND_WRENCH, RobotLog
 from ..sources.static import StaticOptions, Stretches, average_wrench, find_static, joint_motion, segment_means
 from ..sources.table import (GRAVITY, QUATERNION, TableRequest, joint_columns, postures as table_postures,
-                             quaternion_matrices, read_table_log)
+                             quaternion_matrices, radians_hint, read_table_log)
 from . import Outcome, command_line, writes_output_folder
 from .robot_options import parse_gravity
 
@@ -194,8 +194,9 @@ def run_payload(
                           "and --sensor-frame so that gravity can be found in the sensor frame")
     log = _open_log(log_path, bag, (wrench_topic, joint_topic), dumper, ports_path, sensor_model, world_gravity,
                     options)
-    poses = static_poses(log, sensor_model, options)
-    fit = _fit(poses, log, options)
+    with radians_hint(log):
+        poses = static_poses(log, sensor_model, options)
+        fit = _fit(poses, log, options)
     checks = _checks(fit, options)
     code = exit_code(checks)
     model_mass = float(sensor_model.total_mass_kg) if sensor_model is not None else 0.0

@@ -30,6 +30,8 @@ class Samples:
     values: np.ndarray
     groups: dict[str, np.ndarray] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
+    columns: tuple[str, ...] = ()  # the values' column names with their units, for messages
+    name: str = ""  # how messages name the stream (a bag's topic); default from `path`
 
 
 @dataclass(frozen=True)
@@ -89,9 +91,34 @@ def gap_mask(stream_time: np.ndarray, sample_time: np.ndarray, max_gap_s: float)
     return (outside & ~exact_end) | (gap & ~outside)
 
 
+# Stamps at or after this (2001-09-09, 1e9 s since 1970) are shown as UTC dates.
+EPOCH_STAMP_S = 1e9
+# Readings of one stamp that differ by more than this many times the stream's typical
+# change between consecutive samples come from two sources (two drivers on one topic).
+DUPLICATE_SPREAD_FACTOR = 10.0
+
+
+def stream_name(stream: Samples) -> str:
+    """A stream as messages name it: a dumper port's folder, a bag's topic."""
+    if stream.name:
+        return stream.name
+    return stream.path.parent.name if stream.path.name == "data.log" else str(stream.path.name)
+
+
+def shown_stamp(time_s: float) -> str:
+    """A stamp (s) as a message shows it: a UTC date for epoch times, else seconds."""
+    if EPOCH_STAMP_S <= time_s < 1e11:
+        import datetime
+
+        moment = datetime.datetime.fromtimestamp(time_s, tz=datetime.timezone.utc)
+        return moment.strftime("%Y-%m-%d %H:%M:%S.%f")[:-3] + " UTC"
+    return f"{time_s:.6g} s"
+
+
 def check_overlap(streams, where: str) -> float:
-    """Refuse streams whose time goes backwards or that do not overlap; returns the
-    earliest first stamp (the origin of the log's times)."""
+    """Refuse streams whose time goes backwards or that do not overlap (naming each
+    stream's first and last stamp); returns the earliest first stamp (the origin of the
+    log's times)."""
     for stream in streams:
         if np.any(np.diff(stream.time_s) < 0):
             row = int(np.flatnonzero(np.diff(stream.time_s) < 0)[0]) + 1
@@ -100,9 +127,40 @@ def check_overlap(streams, where: str) -> float:
     latest_start = max(float(s.time_s[0]) for s in streams)
     earliest_end = min(float(s.time_s[-1]) for s in streams)
     if latest_start >= earliest_end:
-        names = ", ".join(str(s.path.parent) for s in streams)
-        raise DataError(f"the streams do not overlap in time ({names}); were they dumped in the same session?")
+        ranges = "; ".join(f"{stream_name(s)} from {shown_stamp(float(s.time_s[0]))} to "
+                           f"{shown_stamp(float(s.time_s[-1]))}" for s in streams)
+        raise DataError(f"{where}: the streams' stamps do not overlap ({ranges}); were they recorded in the same "
+                        "session, on the same clock?")
     return min(float(s.time_s[0]) for s in streams)
+
+
+def check_duplicate_stamps(stream: Samples, where: str) -> None:
+    """Refuse a stream in which one stamp carries readings that disagree (two sensors or
+    drivers publishing on one topic: averaging them would give a reading of neither),
+    naming the first such stamp and the spread. Disagreeing means a spread larger than
+    DUPLICATE_SPREAD_FACTOR times the stream's median change between consecutive samples
+    (per column); exact repeats are harmless and kept."""
+    time_s, values = np.asarray(stream.time_s), np.asarray(stream.values, dtype=float)
+    if len(time_s) < 2:
+        return
+    same = np.flatnonzero(np.diff(time_s) == 0)
+    if not same.size:
+        return
+    spread = np.abs(values[same + 1] - values[same])
+    step = np.median(np.abs(np.diff(values[np.r_[True, np.diff(time_s) != 0]], axis=0)), axis=0) \
+        if np.count_nonzero(np.diff(time_s)) >= 2 else np.zeros(values.shape[1])
+    disagree = np.any(spread > DUPLICATE_SPREAD_FACTOR * step + 1e-12, axis=1)
+    if not disagree.any():
+        return
+    first = int(same[np.flatnonzero(disagree)[0]])
+    column = int(np.argmax(spread[np.flatnonzero(disagree)[0]] / (step + 1e-12)))
+    rows = np.flatnonzero(time_s == time_s[first])
+    label = stream.columns[column] if stream.columns else f"column {column + 1}"
+    values_at = values[rows, column]
+    raise DataError(f"{where} {stream_name(stream)}: {int(disagree.sum())} stamp(s) carry readings that disagree, the "
+                    f"first at {shown_stamp(float(time_s[first]))}{'' if time_s[first] >= EPOCH_STAMP_S else ' from the start'} ({len(rows)} readings, {label} from "
+                    f"{values_at.min():.6g} to {values_at.max():.6g}, a spread of {np.ptp(values_at):.3g}); two "
+                    "sensors or drivers publish on one topic? Record one source")
 
 
 def align(ft: Samples, states: dict[str, Samples], joint_columns: dict[str, tuple[str, int]],
@@ -115,6 +173,7 @@ def align(ft: Samples, states: dict[str, Samples], joint_columns: dict[str, tupl
         raise OptionError("--max-gap-s must be a positive number of seconds")
     streams = [ft, *states.values()]
     start = check_overlap(streams, where)
+    check_duplicate_stamps(ft, where)
     t = ft.time_s
     keep, reason, dropped, inside_window = _drop(ft, states, start, max_gap_s, window)
     ft_gap = np.zeros(len(t), dtype=bool)

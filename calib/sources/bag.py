@@ -15,18 +15,18 @@ dumper (:mod:`calib.sources.align`); the messages are decoded by :mod:`calib.sou
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from .. import progress
+from .. import AXES, AXIS_UNITS, progress
 from ..io import path_kind, shown
 from ..errors import DataError, InputFileError, OptionError
-from .align import AlignOptions, Samples, align
+from .align import AlignOptions, Samples, align, check_duplicate_stamps, check_overlap
 from .cdr import CHUNK_MESSAGES, JOINT_STATE, WRENCH, Decoder
-from .log import KIND_WRENCH, RobotLog
+from .log import KIND_WRENCH, RobotLog, implausible_wrench
 
 
 @dataclass(frozen=True)
@@ -138,6 +138,7 @@ def read_bag(path: Path, *, wrench_topic: str | None = None, joint_topic: str | 
         reader.close()
     streams = {decoder.msgtype: decoder.result(notes) for decoder in decoders.values()}
     origin = min(int(stream["time_ns"][0]) for stream in streams.values())
+    _check_stamps(bag, streams, origin)
     final_wrench = final_joints = None
     if WRENCH in streams:
         w = streams[WRENCH]
@@ -149,6 +150,24 @@ def read_bag(path: Path, *, wrench_topic: str | None = None, joint_topic: str | 
     storage = "mcap" if any(bag.glob("*.mcap")) else "sqlite3"
     return BagLog(path=bag, storage=storage, wrench=final_wrench, joints=final_joints, notes=tuple(notes))
 
+
+
+def _check_stamps(bag: Path, streams: dict, origin: int) -> None:
+    """The streams' stamps overlap, every wrench is one a sensor can read, and no wrench
+    stamp carries disagreeing readings (:mod:`calib.sources.align`)."""
+    stamped = {t: Samples(path=bag / s["topic"].strip("/"), name=shown(s["topic"]), time_s=s["time_ns"] * 1e-9,
+                          values=np.zeros((len(s["time_ns"]), 0))) for t, s in streams.items()}
+    if len(stamped) > 1:
+        check_overlap(list(stamped.values()), f"bag {bag}")
+    if WRENCH in streams:
+        w = streams[WRENCH]
+        found = implausible_wrench(w["values"])
+        if found is not None:
+            raise InputFileError(f"bag {bag}, topic {shown(w['topic'])}: message {found[0] + 1} (in stamp order) has "
+                                 f"{AXES[found[1]]} = {w['values'][found]:.4g} {AXIS_UNITS[found[1]]}, not a plausible "
+                                 "reading (beyond 1e+06): a corrupt message or a unit error")
+        check_duplicate_stamps(replace(stamped[WRENCH], time_s=(w["time_ns"] - origin) * 1e-9, values=w["values"],
+                                       columns=tuple(f"{a} ({u})" for a, u in zip(AXES, AXIS_UNITS))), f"bag {bag}")
 
 
 def _decode(reader, bag: Path, decoders: dict) -> None:
@@ -247,6 +266,10 @@ def write_bag(path: Path, *, storage: str, wrench_topic: str = "/ft_sensor/wrenc
     later (or, for the wrenches, at `wrench_recorded_ns`), in recording order."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
+
+    from ..files import output_path
+
+    path = output_path(path)
 
     typestore = get_typestore(Stores.ROS2_HUMBLE)
     types = typestore.types

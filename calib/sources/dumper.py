@@ -21,12 +21,12 @@ from typing import Sequence
 
 import numpy as np
 
-from .. import progress
+from .. import AXIS_UNITS, progress
 from ..errors import DataError, InputFileError, OptionError
 from ..io import line_of_row, read_yaml, shown
 from ..robot.icub import ICUB_PARTS, ICUB_SENSORS
 from .align import AlignOptions, Samples, align
-from .log import KIND_WRENCH, RobotLog
+from .log import KIND_WRENCH, RobotLog, implausible_wrench
 
 STATE_GROUPS = ("q", "dq", "ddq", "motor_q", "motor_dq", "motor_ddq", "torque")
 MAX_LOG_BYTES = 8 * 1024**3
@@ -415,6 +415,7 @@ def read_dumper_log(root: Path, joints: Sequence[str], revolute, port_map: PortM
     revolute = np.asarray(revolute, dtype=bool)
     with progress.step("Reading the dumper log (port files)", total=1 + len(state_paths)):
         ft = read_analog(folder / "data.log")
+        _check_wrench(ft)
         progress.advance()
         states = {}
         for owner, path in state_paths.items():
@@ -435,6 +436,16 @@ def read_dumper_log(root: Path, joints: Sequence[str], revolute, port_map: PortM
     return RobotLog(joints=tuple(joints), position=aligned.position, time_s=aligned.time_s, where=f"dumper log {root}",
                     source="yarpdatadumper log", readings=aligned.readings, kind=KIND_WRENCH, recording=aligned.recording,
                     dropped=dropped, lost=aligned.lost, paths=paths, names=names, notes=notes)
+
+
+def _check_wrench(ft: Samples) -> None:
+    """Refuse a wrench port whose reading no sensor gives (:func:`calib.sources.log.implausible_wrench`)."""
+    found = implausible_wrench(ft.values)
+    if found is not None:
+        row, column = found
+        raise InputFileError(f"dumper log {ft.path}, line {row + 1}: value {column + 1} of the wrench, "
+                             f"{ft.values[row, column]:.4g} {AXIS_UNITS[column]}, is not a plausible reading (beyond "
+                             "1e+06): a corrupt line or a unit error")
 
 
 def _notes(streams: Sequence[Samples], names: dict) -> tuple[str, ...]:

@@ -12,6 +12,21 @@ from .align import Lost
 
 KIND_WRENCH = "wrench"  # fx fy fz (N), tx ty tz (N m)
 KIND_COUNTS = "counts"  # ch0..ch5, signed 16-bit ADC counts
+# The largest wrench reading taken as a measurement (N, N m): no six-axis FT sensor
+# measures a million newtons (the largest ATI sensors, the Omega series, are rated at
+# some tens of kN), so a reading beyond it is a corrupt value, a unit or a scale error.
+MAX_WRENCH_READING = 1e6
+
+
+def implausible_wrench(values: np.ndarray) -> tuple[int, int] | None:
+    """(row, column) of the first reading (N, N m) that is not finite or beyond
+    MAX_WRENCH_READING in magnitude, or None. Every reader of wrenches checks with it."""
+    values = np.asarray(values, dtype=float)
+    bad = ~(np.abs(values) <= MAX_WRENCH_READING)
+    if not bad.any():
+        return None
+    row, column = (int(v[0]) for v in np.nonzero(bad))
+    return row, column
 
 
 @dataclass(frozen=True)

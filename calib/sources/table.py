@@ -12,16 +12,17 @@ cells are empty).
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 
 from .. import AXES, CHANNELS
 from ..errors import DataError, InputFileError
 from ..ft import ADC_MAX, ADC_MIN
-from .log import KIND_COUNTS, KIND_WRENCH, RobotLog
+from .log import KIND_COUNTS, KIND_WRENCH, MAX_WRENCH_READING, RobotLog, implausible_wrench
 
 QUATERNION = ("qx", "qy", "qz", "qw")
 GRAVITY = ("gx", "gy", "gz")
@@ -98,7 +99,8 @@ def read_table_log(path: Path, request: TableRequest) -> RobotLog:
     time_s = numeric_columns(frame, path, "log", ["time_s"])[:, 0] if "time_s" in frame.columns else None
     return RobotLog(joints=tuple(request.space.joints), position=position, time_s=time_s, where=f"log file {path}",
                     source="log file", readings=readings, kind=kind, temperature_c=temperature,
-                    payload=_payload_labels(frame, path, request.payloads), paths=(path,))
+                    payload=_payload_labels(frame, path, request.payloads), paths=(path,),
+                    notes=radians_note(f"log file {path}", request.space, position))
 
 
 def _joints(frame, path: Path, request: TableRequest, rows=None) -> np.ndarray:
@@ -114,6 +116,35 @@ def _joints(frame, path: Path, request: TableRequest, rows=None) -> np.ndarray:
                                  f"{request.needed_for}; write 0 if it did not move")
     values = numeric_columns(frame, path, "log", columns)
     return space.to_si(values if rows is None else values[rows])
+
+
+RADIANS_NOTE = "these look like radians"
+
+
+@contextlib.contextmanager
+def radians_hint(log: RobotLog) -> Iterator[None]:
+    """A refusal of the data (DataError) inside the block carries the log's radians note
+    (:func:`radians_note`), if it has one: the likely cause of what went wrong."""
+    try:
+        yield
+    except DataError as exc:
+        hint = next((note for note in log.notes if RADIANS_NOTE in note), None)
+        if hint is None:
+            raise
+        raise DataError(f"{exc} (note: {hint})") from None
+
+
+def radians_note(where: str, space, position_si: np.ndarray) -> tuple[str, ...]:
+    """A note when a moving log's angles (given in degrees, here SI) all stay within
+    +-pi degrees while the URDF ranges span tens of degrees: radians typed where degrees
+    are asked (:meth:`calib.sources.limits.LimitScreen.log_looks_like_radians`)."""
+    from .limits import screen_limits
+
+    screen = screen_limits(space.joints, space.lower_rad, space.upper_rad, position_si, space.revolute)
+    if not (screen.rows and screen.log_looks_like_radians()):
+        return ()
+    return (f"{where}: every angle is within +-3.15 deg (largest {screen.largest_angle_deg:.3g}) while the URDF "
+            f"ranges span up to {screen.largest_range_deg:.0f} deg: {RADIANS_NOTE}; the q_ columns are in degrees",)
 
 
 def _readings(frame, path: Path, request: TableRequest) -> tuple[np.ndarray, str]:
@@ -132,7 +163,7 @@ def _readings(frame, path: Path, request: TableRequest) -> tuple[np.ndarray, str
         raise InputFileError(f"log file {path}: give either the raw channels ch0..ch5 or the wrench fx..tz "
                              f"({'both' if has_counts else 'neither'} found)")
     if not has_counts:
-        return numeric_columns(frame, path, "log", AXES), KIND_WRENCH
+        return checked_wrench(numeric_columns(frame, path, "log", AXES), path), KIND_WRENCH
     readings = numeric_columns(frame, path, "log", CHANNELS)
     outside = (readings < ADC_MIN) | (readings > ADC_MAX)
     if outside.any():
@@ -211,6 +242,7 @@ def _payload_log(frame, path: Path, request: TableRequest) -> RobotLog:
     else:
         joints, position = tuple(request.space.joints), _joints(frame, path, request, motion_rows)
         source = "joint angles (q_<joint>) and the URDF"
+        notes += radians_note(f"log file {path}", request.space, position)
     return RobotLog(joints=joints, position=position, time_s=None if time_s is None else time_s[motion_rows],
                     where=f"log file {path}", source=source, readings=wrench, kind=KIND_WRENCH,
                     reading_time_s=None if time_s is None else time_s[wrench_rows], paths=(path,), notes=notes,
@@ -223,13 +255,8 @@ def _attitude(frame, path: Path, rows: np.ndarray, has_q: bool, world_gravity: n
     from ..io import numeric_columns, row_label
 
     if has_q:
-        quaternion = numeric_columns(frame, path, "log", QUATERNION)[rows]
-        norms = np.linalg.norm(quaternion, axis=1)
-        bad = np.flatnonzero(np.abs(norms - 1) > 1e-3)
-        if bad.size:
-            raise InputFileError(f"log file {path}, {row_label(path, int(rows[bad[0]]))}: the quaternion "
-                                 f"qx,qy,qz,qw has norm {norms[bad[0]]:.4g}, not 1")
-        rotation = quaternion_matrices(quaternion / norms[:, None])  # sensor in the world
+        quaternion = unit_quaternions(numeric_columns(frame, path, "log", QUATERNION)[rows], path, rows)
+        rotation = quaternion_matrices(quaternion)  # sensor in the world
         return {"rotation": rotation, "gravity_s": np.einsum("nba,b->na", rotation, world_gravity)}
     gravity_s = numeric_columns(frame, path, "log", GRAVITY)[rows]
     norms = np.linalg.norm(gravity_s, axis=1)
@@ -261,8 +288,42 @@ def _streams(frame, path: Path, motion_columns, timed: bool) -> tuple[np.ndarray
     if motion_empty.any() or wrench_empty.any():  # the frame is this reader's own copy
         frame.loc[motion_empty, motion_columns] = 0.0
         frame.loc[wrench_empty, list(AXES)] = 0.0
-    wrench_all = numeric_columns(frame, path, "log", AXES)
+    wrench_all = checked_wrench(numeric_columns(frame, path, "log", AXES), path)
     return ~motion_empty, ~wrench_empty, wrench_all[~wrench_empty]
+
+
+def checked_wrench(wrench: np.ndarray, path: Path, rows=None) -> np.ndarray:
+    """The readings fx..tz (N, N m) of a table, refused at the first that no sensor reads
+    (:func:`calib.sources.log.implausible_wrench`), naming its row and column. `rows`:
+    the table rows of `wrench`'s rows (default: the same)."""
+    from .. import AXIS_UNITS
+    from ..io import row_label
+
+    found = implausible_wrench(wrench)
+    if found is not None:
+        row, column = found
+        table_row = row if rows is None else int(rows[row])
+        raise InputFileError(f"log file {path}, {row_label(path, table_row)}, column {AXES[column]}: "
+                             f"{wrench[row, column]:.4g} {AXIS_UNITS[column]} is not a plausible reading (beyond "
+                             f"{MAX_WRENCH_READING:.0e}); a corrupt value or a unit error: fix or remove the row")
+    return wrench
+
+
+def unit_quaternions(quaternion: np.ndarray, path: Path, rows, what: str = "log file") -> np.ndarray:
+    """Quaternions qx qy qz qw (n x 4) of table rows `rows`, each refused unless of norm 1
+    (within 1e-3), an all-zero one named as such (a placeholder for "no orientation");
+    returned normalised."""
+    from ..io import row_label
+
+    norms = np.linalg.norm(quaternion, axis=1)
+    bad = np.flatnonzero(~(np.abs(norms - 1) <= 1e-3))
+    if bad.size:
+        where = f"{what} {path}, {row_label(path, int(rows[bad[0]]))}"
+        if norms[bad[0]] == 0:
+            raise InputFileError(f"{where}: the quaternion qx,qy,qz,qw is all zeros, which is no orientation (a "
+                                 "driver's placeholder before its first pose?); give a unit quaternion or remove the row")
+        raise InputFileError(f"{where}: the quaternion qx,qy,qz,qw has norm {norms[bad[0]]:.4g}, not 1")
+    return quaternion / norms[:, None]
 
 
 def quaternion_matrices(quaternion: np.ndarray) -> np.ndarray:
