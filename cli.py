@@ -565,12 +565,14 @@ def simulate_payload(
     poses: int = typer.Option(12, "--poses", help="Static poses visited (held 3 s, 2 s moves between)."),
     force: bool = typer.Option(False, "--force", help="Write into a non-empty --out (same-name files replaced, others kept)."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
+    noise: Optional[str] = typer.Option(None, "--noise", help="FORCE_N,TORQUE_NM: white noise per sample (default 0.25,0.01, an ATI Axia80's)."),
+    pose_error: Optional[str] = typer.Option(None, "--pose-error", help="FORCE_N,TORQUE_NM: error per held pose that averaging keeps (default 0.15,0.002, an ATI Axia80's)."),
 ) -> None:
     """Synthetic ROS 2 bag (or log) of a robot with a known tool on a wrist FT sensor, with truth."""
     from calib.procedures.payload import run_simulate_payload
 
     _run(lambda: run_simulate_payload(out, urdf=urdf, sensor_frame=sensor_frame, storage=storage, seed=seed,
-                                      poses=poses, force=force))
+                                      poses=poses, force=force, noise=noise, pose_error=pose_error))
 
 
 @firmware_app.command("show", cls=_Command)

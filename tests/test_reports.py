@@ -143,7 +143,8 @@ def test_the_insitu_report_reads_as_sentences_and_leaves_out_a_prior_that_remove
 def test_the_demo_identifies_the_shipped_tool(demo):
     """Issue 24.4: the demo also runs payload, on the shipped bag of a Panda with a 1.2 kg
     tool; each identified parameter lies within 5 standard errors of the truth the bag was
-    written from (its noise: 0.05 N, 0.003 N m per sample)."""
+    written from (an ATI Axia80's noise: 0.25 N, 0.01 N m per sample and 0.15 N, 0.002 N m
+    per held pose)."""
     import json
 
     from calib.resources import datasets_dir

@@ -425,15 +425,36 @@ def run_payload_plan(
 # calib simulate payload
 
 
+def _noise_pair(text: str | None, option: str, default: tuple[float, float]) -> tuple[float, float]:
+    """FORCE_N,TORQUE_NM of a noise option: two finite numbers >= 0 (the default when None)."""
+    if text is None:
+        return default
+    try:
+        values = tuple(float(v) for v in str(text).split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 2 or not all(np.isfinite(v) and 0 <= v <= 1e3 for v in values):
+        raise OptionError(f"{option} must be FORCE_N,TORQUE_NM: two numbers from 0 to 1000 (e.g. 0.25,0.01), not "
+                          f"'{shown(text)}'")
+    return values
+
+
 @writes_output_folder
 def run_simulate_payload(out_dir: Path, *, urdf: Path, sensor_frame: str, storage: str = "mcap", seed: int = 0,
-                         poses: int = 12, force: bool = False) -> Outcome:
+                         poses: int = 12, force: bool = False, noise: str | None = None,
+                         pose_error: str | None = None) -> Outcome:
     """A robot with a 1.2 kg tool on a wrist sensor visiting `poses` random postures: a
     ROS 2 bag (WrenchStamped at 500 Hz, JointState at 125 Hz, each on its own stamps) or a
-    CSV log, and truth.json."""
+    CSV log, and truth.json. `noise` and `pose_error` ("N,N m"; default an ATI Axia80's,
+    :data:`calib.synth.payload.SENSOR_NOISE`): the white noise per sample and the error
+    per held pose."""
     from ..robot.ft_sensor import load_ft_sensor
     from ..sources.bag import write_bag
     from ..synth import simulate_payload_log
+    from ..synth.payload import SENSOR_NOISE
+
+    noise_n, noise_nm = _noise_pair(noise, "--noise", (SENSOR_NOISE["sample_n"], SENSOR_NOISE["sample_nm"]))
+    pose_n, pose_nm = _noise_pair(pose_error, "--pose-error", (SENSOR_NOISE["pose_n"], SENSOR_NOISE["pose_nm"]))
 
     out_dir = Path(out_dir)
     if storage not in ("mcap", "sqlite3", "csv"):
@@ -445,7 +466,8 @@ def run_simulate_payload(out_dir: Path, *, urdf: Path, sensor_frame: str, storag
     sensor_model = load_ft_sensor(urdf=Path(urdf), sensor=None, fixed_frame=None, sensor_frame=sensor_frame)
     bias = np.array([1.5, -0.8, 3.2, 0.04, -0.06, 0.02])
     log = simulate_payload_log(sensor_model, mass_kg=1.2, com_m=[0.005, -0.01, 0.07], bias=bias, n_poses=poses,
-                               seed=seed)
+                               seed=seed, noise_n=noise_n, noise_nm=noise_nm, pose_error_n=pose_n,
+                               pose_error_nm=pose_nm)
     if storage == "csv":
         import pandas as pd
 
@@ -465,7 +487,8 @@ def run_simulate_payload(out_dir: Path, *, urdf: Path, sensor_frame: str, storag
                            position=position)
     write_json(out_dir / "truth.json", {"schema": "calib.simulate-payload/1", "version": __version__,
                                                "urdf": Path(urdf).name, "sensor_frame": sensor_frame, "seed": seed,
-                                               **log["truth"]})
+                                               **log["truth"], "noise_n": noise_n, "noise_nm": noise_nm,
+                                               "pose_error_n": pose_n, "pose_error_nm": pose_nm})
     return Outcome(exit_code=0, lines=(f"{target.relative_to(out_dir)}: {poses} static poses of {sensor_model.label} "
                                        f"with a {log['truth']['mass_kg']:g} kg tool on {sensor_frame}; the truth in "
                                        "truth.json",), out_dir=out_dir)

@@ -24,6 +24,13 @@ from .icub import DEFAULT_MODEL, model_path
 # the URDF joint types a model moves; "fixed" joints are merged by Pinocchio
 MOVING_TYPES = ("revolute", "continuous", "prismatic")
 
+# Bounds on a URDF, 20 and 5 times the largest real ones at hand (TIAGo dual 0.21 MB and
+# 220 joints, iCub 0.17 MB and 213 joints, both without meshes, which a URDF only names):
+# past them Pinocchio's parser runs for minutes in native code, deaf to Ctrl-C and SIGTERM,
+# and a chain some thousands of joints deep overflows its stack (a crash, not an error).
+URDF_MAX_BYTES = 4 * 1024 * 1024
+URDF_MAX_JOINTS = 1000
+
 
 def _floats(text: str, path: Path, where: str, count: int) -> np.ndarray:
     """`count` numbers of an XML attribute; a refusal naming the file and element otherwise."""
@@ -111,6 +118,14 @@ def _parse(path: Path):
     import defusedxml.ElementTree as ET
 
     try:
+        size = os.stat(path).st_size
+    except OSError:
+        size = 0  # the parse names what is wrong
+    if size > URDF_MAX_BYTES:
+        raise InputFileError(f"URDF file {path} is {size / 2**20:.1f} MB; calib reads URDFs up to "
+                             f"{URDF_MAX_BYTES // 2**20} MB (a robot's URDF without meshes is well under 1 MB): is it "
+                             "the robot's URDF?")
+    try:
         return ET.parse(path).getroot()
     except (ET.ParseError, OSError) as exc:
         raise InputFileError(f"URDF file {path} could not be parsed: {exc}") from None
@@ -127,6 +142,9 @@ def read_urdf_info(path: Path) -> URDFInfo:
     root = _parse(path)
     links = {_name(link, "link", path): _link_inertia(link, path) for link in root.findall("link")}
     joints = {}
+    if len(root.findall("joint")) > URDF_MAX_JOINTS:
+        raise InputFileError(f"URDF file {path} has {len(root.findall('joint'))} joints; calib reads URDFs of up to "
+                             f"{URDF_MAX_JOINTS} (real robots have some tens to a few hundred): is it the robot's URDF?")
     for joint in root.findall("joint"):
         name = _name(joint, "joint", path)
         joints[name] = (joint.get("type"), _joint_link(joint, "parent", name, path),

@@ -73,8 +73,7 @@ def _open(path: Path):
         if path.suffix not in (".mcap", ".db3"):
             raise InputFileError(f"bag {path}: expected a ROS 2 bag folder (metadata.yaml with a .db3 or .mcap file)")
         bag = path.parent
-    if not (bag / "metadata.yaml").is_file():
-        raise InputFileError(f"bag {bag}: no metadata.yaml; a ROS 2 bag is the folder `ros2 bag record` writes")
+    _check_metadata(bag)
     _refuse_special_files(bag)
     try:
         # Humble's sqlite3 bags hold no message definitions: the two types read are the same
@@ -84,6 +83,24 @@ def _open(path: Path):
     except Exception as exc:  # rosbags raises its own errors for damaged bags
         raise InputFileError(f"bag {bag} could not be opened: {type(exc).__name__}: {str(exc)[:200]}") from None
     return bag, reader
+
+
+def _check_metadata(bag: Path) -> None:
+    """The bag's metadata.yaml is a small YAML file holding rosbag2_bagfile_information
+    (refused in one line naming it otherwise: missing, a folder, not text, not YAML)."""
+    from ..io import read_yaml
+
+    metadata = bag / "metadata.yaml"
+    kind = path_kind(metadata)
+    if kind == "nothing":
+        raise InputFileError(f"bag {bag}: no metadata.yaml; a ROS 2 bag is the folder `ros2 bag record` writes")
+    if kind != "a file":
+        raise InputFileError(f"bag {bag}: metadata.yaml is {kind}, not a file; a ROS 2 bag's metadata.yaml is the "
+                             "file `ros2 bag record` writes")
+    document = read_yaml(metadata, "bag metadata")
+    if not isinstance(document, dict) or not isinstance(document.get("rosbag2_bagfile_information"), dict):
+        raise InputFileError(f"bag metadata file {metadata}: no rosbag2_bagfile_information mapping; it is not the "
+                             "metadata.yaml `ros2 bag record` writes")
 
 
 def _refuse_special_files(bag: Path) -> None:
