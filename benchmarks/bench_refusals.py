@@ -1,7 +1,8 @@
 """Time of each hostile-input refusal (issue 10: every one under 1 s), fresh processes.
 
 Not a test: prints the wall time of each refusal and the largest, against the start-up
-of `calib --version` (the floor any command pays), measured in the same run. Issue 24
+of `calib --version` (the floor any command pays), measured in the same run, and the CPU
+time each used (a shared machine adds waits for a core to the wall time). Issue 24
 (25) added a 9 MB URDF with a log that lacks a joint column (refused before the model is
 built) and the same refusals with the report on and with --no-report (the report's
 imports must not be paid before a refusal).
@@ -11,6 +12,7 @@ imports must not be paid before a refusal).
 
 from __future__ import annotations
 
+import resource
 import subprocess
 import sys
 import tempfile
@@ -67,6 +69,13 @@ def _robot_files(tmp_path: Path) -> None:
     (tmp_path / "missing.csv").write_text("\n".join(rows) + "\n")
 
 
+def _children_cpu_s() -> float:
+    """CPU seconds (user + system) of the finished child processes: on a shared machine
+    the wall time also counts the waits for a core."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def main() -> None:
     calib = str(Path(sys.executable).with_name("calib"))
     data = datasets_dir()
@@ -87,12 +96,12 @@ def main() -> None:
         print(f"calib --version (start-up floor): {floor:.3f} s")
         for case in CASES:
             args = [a.format(**values) for a in case]
-            start = time.perf_counter()
+            start, used = time.perf_counter(), _children_cpu_s()
             result = subprocess.run([calib, *args], capture_output=True, text=True)
-            elapsed = time.perf_counter() - start
+            elapsed, cpu = time.perf_counter() - start, _children_cpu_s() - used
             worst = max(worst, elapsed)
             shown = " ".join(case)
-            print(f"{elapsed:6.3f} s  {elapsed / floor:5.1f}x  exit {result.returncode}  {shown[:110]}")
+            print(f"{elapsed:6.3f} s  {elapsed / floor:5.1f}x  cpu {cpu:6.3f} s  exit {result.returncode}  {shown[:100]}")
         print(f"largest refusal time {worst:.3f} s (goal < 1 s)")
 
 

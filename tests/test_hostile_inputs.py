@@ -194,3 +194,250 @@ def test_a_bags_frame_id_is_printed_escaped_and_cut(tmp_path, arm_bag, frame_id)
     document = json.loads((tmp_path / "out" / "result.json").read_text())
     truth = json.loads((arm_bag / "mcap" / "truth.json").read_text())
     assert abs(document["mass_kg"] - truth["mass_kg"]) <= 4 * document["std"]["mass_kg"]
+
+
+# --------------------------------------------------------------------------------------
+# issue 24, the rest: names from user data, readings no sensor gives, stamps, URDF bounds
+
+HOSTILE_NAME = "x/../../victim"
+
+
+def _hostile_urdf(root: Path) -> Path:
+    """ARM_URDF with its tool link renamed x/../../victim and given the tool's mass (so
+    that ft-insitu has something to weigh beyond the sensor)."""
+    text = ARM_URDF.replace('"tool0"', f'"{HOSTILE_NAME}"').replace(
+        f'<link name="{HOSTILE_NAME}"/>',
+        f'<link name="{HOSTILE_NAME}"><inertial><origin xyz="0.005 -0.01 0.07"/><mass value="1.2"/>'
+        '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>')
+    (root / "hostile.urdf").write_text(text)
+    return root / "hostile.urdf"
+
+
+def _files_under(root: Path) -> set[str]:
+    return {str(p.relative_to(root)) for p in root.rglob("*")}
+
+
+def test_ft_insitu_refuses_a_sensor_name_that_would_leave_the_output_folder(tmp_path, arm_bag):
+    """Issue 24.19: the sensor frame (a URDF link) names wholebodydynamics_<sensor>.xml;
+    x/../../victim is refused with one line and nothing is written anywhere."""
+    work = tmp_path / "a" / "b"
+    work.mkdir(parents=True)
+    urdf = _hostile_urdf(tmp_path)
+    before = _files_under(tmp_path)
+    result = _run_bounded("ft-insitu", arm_bag / "csv" / "log.csv", "--urdf", urdf, "--sensor-frame", HOSTILE_NAME,
+                          "--fixed-frame", "base", "--out", "out", "--no-report", cwd=work)
+    _assert_refused(result, f"sensor '{HOSTILE_NAME}' cannot be part of a file name", "path separator")
+    assert _files_under(tmp_path) == before
+
+
+@pytest.mark.parametrize("command", ["payload", "simulate"])
+def test_commands_that_only_print_a_hostile_frame_name_write_inside_out(tmp_path, arm_bag, command):
+    """payload and simulate payload use the frame name in files' contents, never in their
+    names: the run is correct and every file it writes is inside --out."""
+    urdf = _hostile_urdf(tmp_path)
+    before = _files_under(tmp_path)
+    args = {"payload": ["payload", arm_bag / "csv" / "log.csv", "--no-report"],
+            "simulate": ["simulate", "payload", "--storage", "csv"]}[command]
+    result = _run_bounded(*args, "--urdf", urdf, "--sensor-frame", HOSTILE_NAME, "--out", tmp_path / "out",
+                          cwd=tmp_path)
+    assert result.returncode in (0, 1), result.stderr  # the arm_bag readings lack the renamed link's mass
+    assert {p for p in _files_under(tmp_path) - before if not p.startswith("out")} == set()
+
+
+def test_ft_matrix_refuses_a_serial_with_a_separator(tmp_path, arm_bag):
+    from calib.resources import datasets_dir
+
+    data = datasets_dir() / "ft"
+    result = _run_bounded("ft-matrix", "--truss", data / "truss_icub_v3.yaml", "--raw", data / "raw.csv",
+                          "--serial", "../victim", "--out", tmp_path / "out", cwd=tmp_path)
+    _assert_refused(result, "serial '../victim' is not usable in a file name")
+    assert not (tmp_path / "out").exists() and not (tmp_path / "victim").exists()
+
+
+def test_no_run_writes_outside_its_staging_folder(tmp_path):
+    """calib.files: a written name with '..' or through a link out of the staging folder
+    is refused (OutputError, exit 2 at the command line); the output folder is left as it
+    was and the file outside is not created."""
+    from calib.errors import OutputError
+    from calib.files import file_name, staged_output, write_text
+
+    def climbing(stage):
+        write_text(stage / ".." / "victim.txt", "x")
+
+    def through_a_link(stage):
+        os.symlink(tmp_path, stage / "link")
+        write_text(stage / "link" / "victim.txt", "x")
+
+    for body in (climbing, through_a_link):
+        with pytest.raises(OutputError, match="not a file of the output folder"):
+            staged_output(tmp_path / "out", [], body)
+        assert not (tmp_path / "out").exists() and not (tmp_path / "victim.txt").exists()
+    for name, reason in (("a/b", "path separator"), ("..", "'..'"), ("a\0b", "NUL"), ("", "empty")):
+        with pytest.raises(OutputError, match=reason):
+            file_name(name, "sensor")
+    assert file_name("r_arm_ft.v2", "sensor") == "r_arm_ft.v2"
+
+
+def _rewritten_bag(source: Path, target: Path, *, wrench=None, wrench_time_ns=None, joint_time_ns=None,
+                   recorded_ns=None) -> Path:
+    """The good recording of `source` rewritten with some of its parts replaced."""
+    from calib.sources.bag import read_bag, write_bag
+
+    log = read_bag(source, joints=("j1", "j2", "j3"))
+    origin = 1_700_000_000_000_000_000
+    write_bag(target, storage="mcap", frame_id="tool0", wrench_topic=log.wrench.topic,
+              wrench_time_ns=(origin + np.round(log.wrench.time_s * 1e9).astype(np.int64)
+                              if wrench_time_ns is None else wrench_time_ns),
+              wrench=log.wrench.wrench if wrench is None else wrench, joint_names=list(log.joints.names),
+              position=log.joints.position, wrench_recorded_ns=recorded_ns,
+              joint_time_ns=(origin + np.round(log.joints.time_s * 1e9).astype(np.int64)
+                             if joint_time_ns is None else joint_time_ns))
+    return target
+
+
+def _payload(bag_or_log: Path, arm_bag: Path, out: Path):
+    source = ["--bag", bag_or_log] if bag_or_log.is_dir() else [bag_or_log]
+    return _run_bounded("payload", *source, "--urdf", arm_bag / "arm.urdf", "--sensor-frame", "tool0", "--out", out,
+                        "--no-report", cwd=out.parent)
+
+
+def test_two_wrench_sources_on_one_topic_are_refused_naming_the_stamp_and_the_spread(tmp_path, arm_bag):
+    """Issue 24.21: every wrench stamp twice, the second reading 50 N higher in fx (two
+    drivers on one topic): averaged, the bias was 25 N off with PASS. Now refused;
+    exact repeats of a message (a re-recorded bag) are still read."""
+    from calib.sources.bag import read_bag
+
+    log = read_bag(arm_bag / "mcap" / "bag", joints=("j1", "j2", "j3"))
+    stamps = 1_700_000_000_000_000_000 + np.round(log.wrench.time_s * 1e9).astype(np.int64)
+    twice = np.repeat(stamps, 2)
+    recorded = twice + np.tile([1_000_000, 1_000_001], len(stamps))
+    other = log.wrench.wrench.copy()
+    other[:, 0] += 50.0
+    both = np.empty((2 * len(stamps), 6))
+    both[0::2], both[1::2] = log.wrench.wrench, other
+    bag = _rewritten_bag(arm_bag / "mcap" / "bag", tmp_path / "two", wrench=both, wrench_time_ns=twice,
+                         recorded_ns=recorded)
+    result = _payload(bag, arm_bag, tmp_path / "out")
+    _assert_refused(result, "/ft_sensor/wrench", "stamp(s) carry readings that disagree", "fx (N)",
+                    "a spread of 50", "Record one source")
+    assert not (tmp_path / "out").exists()
+    same = _rewritten_bag(arm_bag / "mcap" / "bag", tmp_path / "same", wrench=np.repeat(log.wrench.wrench, 2, axis=0),
+                          wrench_time_ns=twice, recorded_ns=recorded)
+    result = _payload(same, arm_bag, tmp_path / "out-same")
+    assert result.returncode == 0, result.stderr
+
+
+def test_streams_whose_stamps_do_not_overlap_are_named_with_both_ranges(tmp_path, arm_bag):
+    """Issue 24.24: the wrench stamped in 2037, the joints in 2023: not "0 static poses"."""
+    from calib.sources.bag import read_bag
+
+    log = read_bag(arm_bag / "mcap" / "bag", joints=("j1", "j2", "j3"))
+    late = 2_140_000_000_000_000_000 + np.round(log.wrench.time_s * 1e9).astype(np.int64)
+    bag = _rewritten_bag(arm_bag / "mcap" / "bag", tmp_path / "late", wrench_time_ns=late)
+    result = _payload(bag, arm_bag, tmp_path / "out")
+    _assert_refused(result, "stamps do not overlap", "/ft_sensor/wrench from 2037-10-24", "/joint_states from 2023-11-14")
+
+
+def test_a_reading_no_sensor_gives_is_refused_where_it_is_read(tmp_path, arm_bag):
+    """Issue 24.24: a 1e300 N reading inside a held pose gave "the fitted mass is -8e294
+    kg ... pass --flip-sign"; now the table names its row and column, the bag its message."""
+    frame = pd.read_csv(arm_bag / "csv" / "log.csv")
+    frame.loc[1000, "fy"] = 1e300
+    frame.to_csv(tmp_path / "log.csv", index=False)
+    result = _payload(tmp_path / "log.csv", arm_bag, tmp_path / "out")
+    _assert_refused(result, "row 1001 (line 1002), column fy", "1e+300 N is not a plausible reading")
+    from calib.sources.bag import read_bag
+
+    wrench = read_bag(arm_bag / "mcap" / "bag", joints=("j1", "j2", "j3")).wrench.wrench.copy()
+    wrench[1000, 5] = -1e300
+    bag = _rewritten_bag(arm_bag / "mcap" / "bag", tmp_path / "bag", wrench=wrench)
+    result = _payload(bag, arm_bag, tmp_path / "out")
+    _assert_refused(result, "topic /ft_sensor/wrench: message 1001", "tz = -1e+300 N m, not a plausible reading")
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_all_zero_quaternion_is_named_as_such(tmp_path, arm_bag):
+    frame = pd.DataFrame({"qx": [0.0, 0.0, 1.0], "qy": [0.0, 1.0, 0.0], "qz": [0.0, 0.0, 0.0], "qw": [1.0, 0.0, 0.0],
+                          "fx": [1.0] * 3, "fy": [2.0] * 3, "fz": [3.0] * 3, "tx": [0.1] * 3, "ty": [0.2] * 3,
+                          "tz": [0.3] * 3})
+    frame.loc[1, ["qx", "qy", "qz", "qw"]] = 0.0
+    frame.to_csv(tmp_path / "poses.csv", index=False)
+    result = _run_bounded("payload", tmp_path / "poses.csv", "--out", tmp_path / "out", "--no-report", cwd=tmp_path)
+    _assert_refused(result, "row 2 (line 3)", "the quaternion qx,qy,qz,qw is all zeros, which is no orientation")
+
+
+def test_radians_in_the_degree_columns_are_named_in_the_refusal(tmp_path, arm_bag):
+    """Issue 24.24: the table reader notes angles that all stay within +-pi degrees while
+    the URDF spans hundreds (one reader, every command); payload's refusal carries it."""
+    frame = pd.read_csv(arm_bag / "csv" / "log.csv")
+    for column in ("q_j1", "q_j2", "q_j3"):
+        frame[column] = np.deg2rad(frame[column])
+    frame.to_csv(tmp_path / "log.csv", index=False)
+    result = _payload(tmp_path / "log.csv", arm_bag, tmp_path / "out")
+    _assert_refused(result, "note: log file", "these look like radians; the q_ columns are in degrees")
+
+
+@pytest.mark.parametrize("case", ["folder", "not_yaml", "not_text", "not_a_bag_mapping"])
+def test_a_broken_metadata_yaml_is_named_in_one_line(tmp_path, arm_bag, case):
+    bag = tmp_path / "bag"
+    shutil.copytree(arm_bag / "mcap" / "bag", bag)
+    metadata = bag / "metadata.yaml"
+    metadata.unlink()
+    if case == "folder":
+        metadata.mkdir()
+    else:
+        metadata.write_bytes({"not_yaml": b"{{{: [\n", "not_text": b"\x00\xff\xfe",
+                              "not_a_bag_mapping": b"hello\n"}[case])
+    expected = {"folder": "metadata.yaml is a folder, not a file", "not_yaml": "line 1: not valid YAML",
+                "not_text": "not a text file (byte 0xff)", "not_a_bag_mapping": "no rosbag2_bagfile_information"}
+    result = _payload(bag, arm_bag, tmp_path / "out")
+    _assert_refused(result, expected[case])
+
+
+@pytest.mark.parametrize("case", ["size", "joints"])
+def test_a_urdf_past_the_bounds_is_refused_before_it_is_built(tmp_path, arm_bag, case):
+    """Issue 24.20: a 33 MB URDF parsed for minutes, deaf to SIGTERM; a chain some
+    thousands of joints deep crashes Pinocchio. Both are refused from the XML."""
+    if case == "size":
+        block = '<gazebo reference="a"><material>Gazebo/Grey</material></gazebo>\n'
+        text = ARM_URDF.replace("</robot>", block * (5 * 2**20 // len(block)) + "</robot>")
+        fragments = ("is 5.0 MB; calib reads URDFs up to 4 MB",)
+    else:
+        chain = "".join(f'<link name="e{k}"/><joint name="je{k}" type="fixed"><parent link="{"tool0" if k == 0 else f"e{k - 1}"}"/>'
+                        f'<child link="e{k}"/></joint>' for k in range(1001))
+        text = ARM_URDF.replace("</robot>", chain + "</robot>")
+        fragments = ("has 1004 joints; calib reads URDFs of up to 1000",)
+    (tmp_path / "big.urdf").write_text(text)
+    for args in (["payload", arm_bag / "csv" / "log.csv", "--sensor-frame", "tool0", "--no-report"],
+                 ["gravity", "--q", "j1=10"]):
+        result = _run_bounded(*args, "--urdf", tmp_path / "big.urdf", *(["--out", tmp_path / "out"] if
+                                                                        args[0] == "payload" else []), cwd=tmp_path)
+        _assert_refused(result, f"URDF file {tmp_path / 'big.urdf'}", *fragments)
+
+
+def test_simulate_payload_noise_is_a_real_sensors_and_an_option(tmp_path, arm_bag):
+    """Issue 24.17: by default the readings carry an ATI Axia80's errors, so the fit's
+    residual is near the 0.15 N and 0.002 N m of a real Axia80 payload set (12 poses:
+    32 degrees of freedom per group, the RMS within +-40 %); --noise and --pose-error
+    set them (1e-6 N and N m per sample, no pose error: the fit is exact to about 1e-7;
+    no noise at all is refused: the readings would repeat, which readers drop as stale)."""
+    document = json.loads((arm_bag / "mcap" / "truth.json").read_text())
+    assert (document["noise_n"], document["noise_nm"], document["pose_error_n"], document["pose_error_nm"]) == (
+        0.25, 0.01, 0.15, 0.002)
+    result = _payload(arm_bag / "mcap" / "bag", arm_bag, tmp_path / "default")
+    assert result.returncode == 0, result.stderr
+    fit = json.loads((tmp_path / "default" / "result.json").read_text())
+    dof = np.sqrt((36 - 4) / 36)
+    assert 0.6 < fit["force_rms_n"] / (0.15 * dof) < 1.4 and 0.6 < fit["torque_rms_nm"] / (0.002 * dof) < 1.4
+    done = _run_bounded("simulate", "payload", "--urdf", arm_bag / "arm.urdf", "--sensor-frame", "tool0",
+                        "--noise", "1e-6,1e-6", "--pose-error", "0,0", "--out", tmp_path / "quiet", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    result = _payload(tmp_path / "quiet" / "bag", arm_bag, tmp_path / "exact")
+    assert result.returncode == 0, result.stderr
+    exact = json.loads((tmp_path / "exact" / "result.json").read_text())
+    assert exact["force_rms_n"] < 1e-6 and abs(exact["mass_kg"] - 1.2) < 1e-6
+    for bad in ("0.1", "0,0", "nan,1"):
+        refused = _run_bounded("simulate", "payload", "--urdf", arm_bag / "arm.urdf", "--sensor-frame", "tool0",
+                               "--noise", bad, "--out", tmp_path / "bad", cwd=tmp_path)
+        _assert_refused(refused, "--noise must be FORCE_N,TORQUE_NM: two numbers above 0")
+        assert not (tmp_path / "bad").exists()

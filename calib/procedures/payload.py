@@ -425,17 +425,21 @@ def run_payload_plan(
 # calib simulate payload
 
 
-def _noise_pair(text: str | None, option: str, default: tuple[float, float]) -> tuple[float, float]:
-    """FORCE_N,TORQUE_NM of a noise option: two finite numbers >= 0 (the default when None)."""
+def _noise_pair(text: str | None, option: str, default: tuple[float, float], positive: bool) -> tuple[float, float]:
+    """FORCE_N,TORQUE_NM of a noise option: two finite numbers up to 1000, above 0 when
+    `positive` (a noiseless stream repeats its readings, which readers drop as a stale
+    sensor), else >= 0; the default when None."""
     if text is None:
         return default
     try:
         values = tuple(float(v) for v in str(text).split(","))
     except ValueError:
         values = ()
-    if len(values) != 2 or not all(np.isfinite(v) and 0 <= v <= 1e3 for v in values):
-        raise OptionError(f"{option} must be FORCE_N,TORQUE_NM: two numbers from 0 to 1000 (e.g. 0.25,0.01), not "
-                          f"'{shown(text)}'")
+    low = "above 0" if positive else "from 0"
+    if len(values) != 2 or not all(np.isfinite(v) and (v > 0 if positive else v >= 0) and v <= 1e3 for v in values):
+        raise OptionError(f"{option} must be FORCE_N,TORQUE_NM: two numbers {low} to 1000 (e.g. 0.25,0.01), not "
+                          f"'{shown(text)}'" + ("; a noiseless stream repeats its readings, which calib reads as a "
+                                                "stale sensor" if positive else ""))
     return values
 
 
@@ -453,8 +457,8 @@ def run_simulate_payload(out_dir: Path, *, urdf: Path, sensor_frame: str, storag
     from ..synth import simulate_payload_log
     from ..synth.payload import SENSOR_NOISE
 
-    noise_n, noise_nm = _noise_pair(noise, "--noise", (SENSOR_NOISE["sample_n"], SENSOR_NOISE["sample_nm"]))
-    pose_n, pose_nm = _noise_pair(pose_error, "--pose-error", (SENSOR_NOISE["pose_n"], SENSOR_NOISE["pose_nm"]))
+    noise_n, noise_nm = _noise_pair(noise, "--noise", (SENSOR_NOISE["sample_n"], SENSOR_NOISE["sample_nm"]), True)
+    pose_n, pose_nm = _noise_pair(pose_error, "--pose-error", (SENSOR_NOISE["pose_n"], SENSOR_NOISE["pose_nm"]), False)
 
     out_dir = Path(out_dir)
     if storage not in ("mcap", "sqlite3", "csv"):
