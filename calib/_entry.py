@@ -8,13 +8,21 @@ import signal
 import sys
 
 
+# The default --out of the commands that write a run folder (cli.py), named when an
+# interrupt leaves it as it was; a plain module constant: nothing heavy is imported here.
+DEFAULT_OUT = {"demo": "reports", "ft-matrix": "reports/ft-matrix", "fit-temperature": "reports/fit-temperature",
+               "check-joints": "reports/check-joints", "ft-insitu": "reports/ft-insitu", "payload": "reports/payload"}
+
+
 def _out_argument(argv: list[str]) -> str | None:
+    """The output folder of the command line: its --out, else the command's default."""
     for k, arg in enumerate(argv):
         if arg == "--out" and k + 1 < len(argv):
             return argv[k + 1]
         if arg.startswith("--out="):
             return arg.split("=", 1)[1]
-    return None
+    command = next((arg for arg in argv if not arg.startswith("-")), None)
+    return DEFAULT_OUT.get(command)
 
 
 _INTERRUPTED = False

@@ -164,3 +164,36 @@ def test_an_absurd_angle_is_printed_short(run_cli):
     result = run_cli("gravity", "--q", "shoulder_pitch=1e300")
     assert_refused(result, "shoulder_pitch = 1e+300 deg")
     assert "0000000" not in result.stderr
+
+
+def test_check_joints_prints_the_readers_notes(run_cli, tmp_path):
+    """A dumper log whose joint port ends in a half-written line: the line is left out and
+    check-joints says so (it printed only its own angle notes before)."""
+    from calib.synth import simulate_arm_static_dumper
+
+    simulate_arm_static_dumper(tmp_path / "dump", seed=2, postures=8, gain=1.0, offset_nm=0.0)
+    state = next((tmp_path / "dump").rglob("stateExt:o/data.log"))
+    lines = state.read_text().splitlines()
+    state.write_text("\n".join(lines[:-1] + [lines[-1][:30]]))
+    result = run_cli("check-joints", "--dumper", tmp_path / "dump", "--out", tmp_path / "out", "--no-report")
+    assert result.exit_code in (0, 1), result.output
+    notes = [line for line in result.stdout.splitlines() if line.startswith("note: ")]
+    assert any("stateExt:o" in line and "half-written" in line for line in notes), result.stdout
+
+
+def test_an_interrupted_demo_names_its_default_folder(tmp_path):
+    """`calib demo` without --out, interrupted: the one line names `reports`, left as it was."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    calib = Path(sys.executable).with_name("calib")
+    process = subprocess.Popen([str(calib), "demo"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    time.sleep(3.0)  # well inside the run (it takes tens of seconds), past the handler's installation
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130, stderr
+    assert stderr.decode().strip().splitlines()[-1] == "calib: interrupted; reports left as it was"
+    assert not (tmp_path / "reports").exists()

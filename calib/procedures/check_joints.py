@@ -296,8 +296,9 @@ def run_check_joints(
                 "joints": [r.summary() for r in results], "checks": [c.summary() for c in checks]}
     write_json(out_dir / "result.json", document)
     report = _report(results, checks, inputs, parameters, out_dir, samples, arm) if write_report else None
+    reader_notes = samples.log.notes if samples.log is not None else ()  # a dropped half line, a bag's folder
     lines = [*_summary_lines(results, checks, arm.title, samples, tolerance_nm),
-             *(f"note: {note}" for note in angle_notes), verdict_line(checks)]
+             *(f"note: {note}" for note in dict.fromkeys([*reader_notes, *angle_notes])), verdict_line(checks)]
     failing = [c.name for c in checks if not c.passed]
     return Outcome(exit_code=code, lines=tuple(lines), out_dir=out_dir, report=report, title="Joint torque sensors",
                    summary=f"{len(results)} joints vs {arm.label} gravity; "
