@@ -41,6 +41,7 @@ BAD_URDFS = {
     "mass_not_a_number": (('value="0.7"', 'value="heavy"'), ("link b", "mass", "heavy", "not a finite number")),
     "negative_mass": (('value="0.7"', 'value="-0.7"'), ("link b", "mass -0.7", "negative")),
     "nan_mass": (('value="0.7"', 'value="nan"'), ("link b", "mass", "'nan'", "not a finite number")),
+    "absurd_mass": (('value="0.7"', 'value="1e300"'), ("link b", "mass 1e300 kg", "not a link's mass")),
     "joint_without_parent": (('<parent link="a"/>', ""), ("joint j2", "<parent", "parent link")),
     "joint_without_child": (('<child link="tool0"/>', ""), ("joint j3", "<child", "child link")),
     "link_child_of_two_joints": (("</robot>", '<joint name="j4" type="fixed"><parent link="tool0"/>'

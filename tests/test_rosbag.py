@@ -91,7 +91,7 @@ def test_stamps_out_of_order_and_zero_stamps(tmp_path):
     np.testing.assert_array_equal(log.wrench.wrench, wrench[[0, 2, 1, 3, 4]])
     assert any("stamp order" in note for note in log.notes)
     write_bag(tmp_path / "b", storage="mcap", wrench_time_ns=np.zeros(5, dtype=np.int64), wrench=wrench,
-              record_delay_ns=ORIGIN)
+              wrench_recorded_ns=ORIGIN + np.arange(5) * 1_000_000)  # a recorder's times differ
     log = read_bag(tmp_path / "b", want_joints=False)
     assert any("recording times" in note for note in log.notes)
 

@@ -30,6 +30,9 @@ MOVING_TYPES = ("revolute", "continuous", "prismatic")
 # and a chain some thousands of joints deep overflows its stack (a crash, not an error).
 URDF_MAX_BYTES = 4 * 1024 * 1024
 URDF_MAX_JOINTS = 1000
+# A link heavier than this (kg) is a typing or unit error, not a robot's (a whole
+# industrial robot weighs some tonnes).
+URDF_MAX_MASS_KG = 1e6
 
 
 def _floats(text: str, path: Path, where: str, count: int) -> np.ndarray:
@@ -192,6 +195,9 @@ def _link_inertia(link, path: Path) -> tuple[float, np.ndarray]:
         if mass < 0:
             raise InputFileError(f"URDF file {path}: {where} has mass {text.strip()} kg, which is negative; "
                                  "a link's mass must be >= 0 kg")
+        if mass > URDF_MAX_MASS_KG:
+            raise InputFileError(f"URDF file {path}: {where} has mass {text.strip()} kg, more than "
+                                 f"{URDF_MAX_MASS_KG:.0e} kg: not a link's mass (a unit or a typing error?)")
     return mass, _origin(inertial, path, f"{where} <inertial>")[0]
 
 
