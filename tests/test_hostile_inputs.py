@@ -357,6 +357,22 @@ def test_a_reading_no_sensor_gives_is_refused_where_it_is_read(tmp_path, arm_bag
     assert not (tmp_path / "out").exists()
 
 
+def test_a_dumper_reading_no_sensor_gives_is_refused_by_its_line(tmp_path):
+    done = _run_bounded("simulate", "insitu", "--dumper", "--seconds", "10", "--out", tmp_path / "dump", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    analog = tmp_path / "dump" / "icub" / "right_leg" / "analog:o" / "data.log"
+    lines = analog.read_text().splitlines()
+    fields = lines[499].split()
+    fields[3] = "1e300"  # sequence, time, fx, fy: fy
+    lines[499] = " ".join(fields)
+    analog.write_text("\n".join(lines) + "\n")
+    result = _run_bounded("payload", "--dumper", tmp_path / "dump", "--model", "iCubGenova04", "--sensor", "r_leg_ft",
+                          "--fixed-frame", "l_sole", "--out", tmp_path / "out", "--no-report", cwd=tmp_path)
+    _assert_refused(result, f"dumper log {analog}, line 500: value 2 of the wrench (fy), 1e+300 N",
+                    "not a plausible reading")
+    assert not (tmp_path / "out").exists()
+
+
 def test_an_all_zero_quaternion_is_named_as_such(tmp_path, arm_bag):
     frame = pd.DataFrame({"qx": [0.0, 0.0, 1.0], "qy": [0.0, 1.0, 0.0], "qz": [0.0, 0.0, 0.0], "qw": [1.0, 0.0, 0.0],
                           "fx": [1.0] * 3, "fy": [2.0] * 3, "fz": [3.0] * 3, "tx": [0.1] * 3, "ty": [0.2] * 3,

@@ -21,7 +21,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .. import AXIS_UNITS, progress
+from .. import AXES, AXIS_UNITS, progress
 from ..errors import DataError, InputFileError, OptionError
 from ..io import line_of_row, read_yaml, shown
 from ..robot.icub import ICUB_PARTS, ICUB_SENSORS
@@ -443,7 +443,7 @@ def _check_wrench(ft: Samples) -> None:
     found = implausible_wrench(ft.values)
     if found is not None:
         row, column = found
-        raise InputFileError(f"dumper log {ft.path}, line {row + 1}: value {column + 1} of the wrench, "
+        raise InputFileError(f"dumper log {ft.path}, line {row + 1}: value {column + 1} of the wrench ({AXES[column]}), "
                              f"{ft.values[row, column]:.4g} {AXIS_UNITS[column]}, is not a plausible reading (beyond "
                              "1e+06): a corrupt line or a unit error")
 
