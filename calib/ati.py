@@ -440,8 +440,11 @@ def with_matrix(calibration: AtiCalibration, matrix_si: np.ndarray) -> AtiCalibr
     factors = calibration.row_units_si[:, None]
     half = (0.5 * 10.0**-DECIMALS,) * 6
     user = np.round(matrix_si / factors, DECIMALS)
+    # a 1.1 file's Axis rows follow its printed UserAxis rows (so that the two agree); a 1.0
+    # file's, which are all it has, follow the matrix itself (one rounding, not two)
+    target = user * factors if calibration.user_axes is not None else matrix_si
     disp = displacement_matrix(calibration.transform, DIST_UNITS[calibration.dist_units])
-    working = np.linalg.solve(disp, user * factors) / factors  # file units per V, before the displacement
+    working = np.linalg.solve(disp, target) / factors  # file units per V, before the displacement
     scales = np.array([a.scale for a in calibration.axes])
     axis_values = np.round(working * scales[:, None], DECIMALS)
     axes = tuple(replace(a, values=tuple(map(float, axis_values[i])), half_steps=half)

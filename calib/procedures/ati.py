@@ -1,9 +1,11 @@
 """`calib firmware show FILE.cal` and `calib firmware compare A.cal B.cal`: ATI DAQ
-calibration files (:mod:`calib.ati`)."""
+calibration files (:mod:`calib.ati`); and ft-insitu's .cal prior and the .cal it writes."""
 
 from __future__ import annotations
 
 from pathlib import Path
+
+import numpy as np
 
 from .. import AXES, AXIS_UNITS
 from ..ati import GAUGES, AtiCalibration, ati_differences
@@ -99,3 +101,57 @@ def compare_ati(a, b, path_a: Path, path_b: Path, as_json: bool = False) -> Outc
         lines.extend(wrapped("matrix change per row (largest |M_B - M_A| / largest |M_A| of the row): "
                              + ", ".join(f"{axis} {100 * v:.3g} %" for axis, v in changed)))
     return Outcome(exit_code=code, lines=tuple(lines))
+
+
+# --------------------------------------------------------------------------------------
+# ft-insitu: a .cal file as the prior of a log of gauge voltages, and the .cal it writes
+
+
+def insitu_prior(path: Path):
+    """The prior of a fit of gauge voltages g0..g5 (V): the .cal file's user matrix (N and
+    N m per V) and offset zero (the file has no bias: ATI's software removes the
+    unloaded voltages before multiplying), with the file as read (its identity and rows
+    are what the written .cal keeps)."""
+    from ..ati import calibration_matrix_si, read_cal
+    from ..insitu import Prior
+
+    if Path(path).suffix.lower() != ".cal":
+        raise InputFileError(f"--prior {shown(path, 200)}: gauge voltages (g0..g5) are calibrated by an ATI "
+                             "calibration file; --prior must be the sensor's .cal file")
+    cal = read_cal(Path(path))
+    consistency = cal.consistency()
+    if consistency is not None and not consistency.agrees:
+        raise InputFileError(f"--prior {shown(path, 200)}: its UserAxis rows disagree with its Axis rows "
+                             f"({consistency.entry.lower()}; see calib firmware show): the file was edited or damaged")
+    return Prior(calibration_matrix_si(cal), np.zeros(6), None,
+                 f"{shown(cal.source)} (ATI serial {shown(cal.serial)}); offset zero (a .cal file has no bias)"), cal
+
+
+def insitu_cal_files(run, withhold: str | None, failed: list[str]) -> tuple[dict, list[str]]:
+    """The new calibration as a .cal file of the prior's version, named after the serial
+    as ATI names its files (<serial>.cal): the UserAxis rows updated (a 1.1 file's Axis
+    rows recomputed so that the two agree; a 1.0 file's Axis rows) and a comment saying
+    what calib did. Withheld when a check failed, unless --write-firmware-on-fail."""
+    from .. import __version__
+    from ..ati import format_cal, parse_cal, with_matrix
+
+    name = f"{_file_stem(run.firmware.serial)}.cal"
+    if withhold:
+        return {}, [f"{name} not written: {withhold}"]
+    note = (f"calib {__version__} ft-insitu: in-situ calibration of {run.sensor}, prior {run.firmware.source}; "
+            "the bias (the unloaded gauge voltages) is removed at run time, as for ATI's file")
+    if failed:
+        note += f"; WRITTEN DESPITE FAILED CHECKS (option write-firmware-on-fail): {'; '.join(failed)}"
+    text = format_cal(with_matrix(run.firmware, run.fit.betas["new"][:6].T), note)
+    written = parse_cal(text, Path(name))  # what a consumer will read: the checks of firmware show must pass
+    check = written.consistency()
+    if check is not None and not check.agrees:
+        raise RuntimeError(f"the written {name} fails its own UserAxis/Axis check ({check.entry})")
+    return {name: (text, "\r\n")}, []
+
+
+def _file_stem(serial: str) -> str:
+    """The serial as a file name (letters, digits, '-', '_'; else 'calibration')."""
+    import re
+
+    return serial if re.fullmatch(r"[A-Za-z0-9_-]{1,64}", serial or "") else "calibration"

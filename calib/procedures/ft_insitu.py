@@ -31,7 +31,7 @@ from ..insitu import (
 )
 from ..robot.icub import arm_short_names
 from ..sources.align import AlignOptions
-from ..sources.log import RobotLog, one_payload
+from ..sources.log import KIND_VOLTS, RobotLog, one_payload
 from ..sources.payloads import NO_PAYLOAD, read_payloads
 from ..sources.table import TableRequest, read_table_log
 from ..io import (
@@ -43,6 +43,7 @@ from ..io import (
 from ..wbd import SECONDARY as SECONDARY_GROUP
 from . import Outcome, writes_output_folder
 from . import insitu_outputs as outputs
+from .ati import insitu_prior
 from .insitu_request import InsituOptions, InsituRequest  # noqa: F401 (re-exported: cli.py, demo)
 from .insitu_screen import HOLDOUT, TRAIN, Screen, screen
 
@@ -55,7 +56,7 @@ class InsituLog:
 
     q_rad: np.ndarray
     readings: np.ndarray
-    kind: str  # "counts" or "wrench"
+    kind: str  # "counts", "volts" or "wrench"
     temperature_c: np.ndarray | None
     payload: np.ndarray
     time_s: np.ndarray | None
@@ -108,9 +109,17 @@ def _open_log(run: "InsituRun", given: LogInput) -> RobotLog:
 
 
 def _prior(log: InsituLog, prior_path: Path | None, sensor: str) -> tuple[Prior, object]:
-    """What the fit is regularised towards, and the firmware file it was read from (counts)."""
+    """What the fit is regularised towards, and the file it was read from (counts: the firmware
+    file; volts: the ATI .cal file)."""
     from ..wbd import read_secondary
 
+    if log.kind == KIND_VOLTS:
+        if prior_path is None:
+            raise OptionError("gauge voltages (g0..g5) need --prior: the sensor's ATI calibration file (.cal)")
+        return insitu_prior(Path(prior_path))
+    if prior_path is not None and Path(prior_path).suffix.lower() == ".cal":
+        raise OptionError(f"an ATI .cal prior calibrates gauge voltages: the log must give g0..g5 (V), not "
+                          f"{'ch0..ch5' if log.kind == 'counts' else 'fx..tz'}")
     if log.kind == "counts":
         if prior_path is None:
             raise OptionError("raw counts need --prior: the sensor's current firmware matrix (.txt or .dat)")
@@ -146,7 +155,7 @@ class InsituRun:
     source: Source | None = None
     hashing: object = None  # the future of the inputs' checksums
     prior: Prior | None = None
-    firmware: object = None  # the prior's firmware file (counts)
+    firmware: object = None  # the prior's firmware file (counts) or ATI .cal file (volts)
     board: object = None  # the .dat whose registers a new .dat keeps
     file_serial: str | None = None
     serial_from: str | None = None

@@ -15,9 +15,13 @@ from ..insitu import MODEL_TITLES, VALIDITY_ADVICE, offset_counts, predict
 from ..io import describe_input, shown, write_json, write_text
 from ..wbd import SecondaryCalibration, format_secondary
 from . import Outcome, command_line
+from ..ati import GAUGES
+from ..sources.log import KIND_VOLTS
+from .ati import insitu_cal_files
 from .insitu_screen import EXCLUDED, HOLDOUT, REASONS, USE_NAMES
 
 SCHEMA = "calib.ft-insitu/1"
+READING_UNITS = {"counts": "counts", KIND_VOLTS: "V", "wrench": "N, N m"}  # of the readings, by kind
 FAILED_NOTE = "FAILED_CHECKS.txt"
 SHOWN_INTERVALS = 5
 
@@ -32,6 +36,8 @@ def calibration_files(run) -> tuple[dict, list[str]]:
         return {}, []
     withhold = ("a validation check failed (pass --write-firmware-on-fail to write them anyway)"
                 if failed and not run.request.write_firmware_on_fail else None)
+    if run.source.log.kind == KIND_VOLTS:
+        return insitu_cal_files(run, withhold, failed)
     beta = run.fit.betas["new"]
     files: dict[str, tuple[str, str]] = {}
     if run.source.log.kind == "counts":
@@ -61,6 +67,9 @@ def result_offset(kind: str, beta: np.ndarray) -> tuple[np.ndarray, str]:
     """The offset as the calibration file states it, and what it means."""
     if kind == "counts":
         return offset_counts(beta), "raw-count offset o of f = C (v - o)"
+    if kind == KIND_VOLTS:
+        return offset_counts(beta), ("gauge-voltage bias o (V) of f = C (v - o): the unloaded voltages ATI's software "
+                                     "removes when it biases the sensor (a .cal file has no offset)")
     return -beta[6], "FT_OFFSET o that wholeBodyDynamics subtracts: f = C2 f_board - o + k (T - T0)"
 
 
@@ -112,7 +121,7 @@ def result_document(run) -> dict:
         "dropped": dict(log.dropped), **fit.summary(), "prior_matrix": np.asarray(run.prior.matrix).tolist(),
         "offset": offset.tolist(), "offset_meaning": offset_meaning,
         "validation": [v.summary() for v in run.validations], "validity": run.validity.summary(),
-        "noise_unit": "counts" if log.kind == "counts" else "N, N m", "identifiability": run.identifiability,
+        "noise_unit": READING_UNITS[log.kind], "identifiability": run.identifiability,
         "full_scale": None if firmware is None else firmware.full_scale.tolist(),
         "q15": None if firmware is None else firmware.q.tolist(),
         "overflow_verdicts": None if firmware is None else firmware.verdicts,
@@ -215,6 +224,7 @@ def prior_as_given_hidden(kind: str, prior) -> str:
     if np.any(np.asarray(prior.offset_term) != 0):
         return ""
     what = ("raw counts keep the ADC's offset, and the prior has no tare" if kind == "counts" else
+            "gauge voltages keep their bias, and a .cal file has none" if kind == KIND_VOLTS else
             "wrench readings keep the board's tare, and the prior has no FT_OFFSET")
     return (f"the prior as given is not shown: it removes no offset ({what}), so its error holds that offset and "
             "says little of the matrix; it is in result.json, and the prior with its offset refitted is the comparison")
@@ -235,7 +245,7 @@ def write_report(run) -> Path:
     from ..report import InsituPage, Table, insitu_report
 
     log, prior, screen = run.source.log, run.prior, run.screen
-    reading_kind = ("raw counts" if log.kind == "counts"
+    reading_kind = ("raw counts" if log.kind == "counts" else "gauge voltages g0..g5 (V)" if log.kind == KIND_VOLTS
                     else "wrench readings: the wholeBodyDynamics secondary calibration")
     notes = [f"Model f = C v + b + k (T - T0) ({reading_kind}), least squares regularised towards the prior "
              f"({prior.description}). Expected wrench: {run.sensor} of {run.sensor_model.label} held at "
@@ -253,7 +263,7 @@ def write_report(run) -> Path:
         payload=log.payload, time_s=log.time_s, fit=run.fit, identifiability=run.identifiability, shaded=shaded,
         tables=[Table(*t) for t in _report_tables(run) + _screen_tables(run)], notes=notes,
         outputs=["result.json", "samples.parquet", *run.files],
-        lambda_unit="counts²" if log.kind == "counts" else "N²", hide_prior=bool(hidden))
+        lambda_unit={"counts": "counts²", KIND_VOLTS: "V²"}.get(log.kind, "N²"), hide_prior=bool(hidden))
     return insitu_report(page, run.out_dir)
 
 
@@ -302,14 +312,16 @@ def _report_tables(run) -> list:
     log, prior, options, beta, firmware = run.source.log, run.prior, run.request.options, run.fit.beta, run.firmware_form
     offset, offset_meaning = result_offset(log.kind, beta)
     matrix = beta[:6].T
-    columns = list(CHANNELS) if log.kind == "counts" else [f"{a} (board)" for a in AXES]
+    raw = log.kind in ("counts", KIND_VOLTS)
+    columns = list(CHANNELS) if log.kind == "counts" else list(GAUGES) if raw else [f"{a} (board)" for a in AXES]
+    per = "count" if log.kind == "counts" else "V"
     tables = []
     if not options.evaluate_only:
-        rows = [[f"{axis} [{AXIS_UNITS[k]}/count]" if log.kind == "counts" else
+        rows = [[f"{axis} [{AXIS_UNITS[k]}/{per}]" if raw else
                  f"{axis} [{AXIS_UNITS[k]}/N | {AXIS_UNITS[k]}/(N m)]", *matrix[k]] for k, axis in enumerate(AXES)]
-        tables.append(("New matrix" + (" C (N or N m per count)" if log.kind == "counts" else " C2 (secondary)"),
+        tables.append(("New matrix" + (f" C (N or N m per {per})" if raw else " C2 (secondary)"),
                        ["component", *columns], rows,
-                       "" if log.kind == "counts" else
+                       "" if raw else
                        "Each row's unit per block: on the force columns (fx..fz), then on the torque columns "
                        "(tx..tz); N/(N m) is 1/m and N m/N is m."))
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -319,7 +331,7 @@ def _report_tables(run) -> list:
                        "(new - prior) / max_j |prior_ij|: 0.1 is a 10 % change of the row's scale."))
     temperature = beta[7] if options.temperature else None
     tables.append(("Offset" + (" and temperature coefficients" if options.temperature else ""),
-                   ["component", f"offset [{'counts' if log.kind == 'counts' else 'N or N m'}]",
+                   ["component", f"offset [{ {'counts': 'counts', KIND_VOLTS: 'V'}.get(log.kind, 'N or N m')}]",
                     "temperature coefficient [N/C or N m/C]"],
                    [[axis, offset[k], None if temperature is None else temperature[k]] for k, axis in enumerate(AXES)],
                    offset_meaning))

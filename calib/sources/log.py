@@ -12,6 +12,7 @@ from .align import Lost
 
 KIND_WRENCH = "wrench"  # fx fy fz (N), tx ty tz (N m)
 KIND_COUNTS = "counts"  # ch0..ch5, signed 16-bit ADC counts
+KIND_VOLTS = "volts"  # g0..g5, an ATI DAQ sensor's gauge voltages (V)
 
 
 @dataclass(frozen=True)
@@ -21,7 +22,7 @@ class RobotLog:
     Rows are joint samples at `time_s` (s; None for a table of postures without time).
     `position` is rows x `joints` (URDF names; rad, m for a prismatic joint);
     `velocity` (rad/s, m/s) and `effort` (N m, N) where the log has them. `readings`
-    (six per sample, `kind` KIND_WRENCH or KIND_COUNTS) are on the rows' times, or on their own
+    (six per sample, `kind` KIND_WRENCH, KIND_COUNTS or KIND_VOLTS) are on the rows' times, or on their own
     stamps `reading_time_s` when the container keeps two streams apart (a bag's topics,
     a table merging two streams). A table may give the sensor's attitude instead of
     joints: `gravity_s` (m/s^2 in the sensor frame) and `rotation` (sensor in the world,

@@ -3,7 +3,8 @@
 Joint columns are `q_<joint>` (URDF names, or an alias: an iCub's short names), in
 degrees for revolute and continuous joints and metres for prismatic ones: the one place
 where a table's positions become SI. The readings are the raw channels ch0..ch5 (signed
-16-bit counts) or the wrench fx..tz (N, N m); optional `time_s` (s), `temperature_c`
+16-bit counts), an ATI DAQ sensor's gauge voltages g0..g5 (V) or the wrench fx..tz (N,
+N m); optional `time_s` (s), `temperature_c`
 (C) and `payload` (labels). A payload log may give the sensor's attitude instead of
 joints: its orientation in the world qx qy qz qw, or the gravity in the sensor frame gx
 gy gz (m/s^2), and may merge two streams on their own stamps (rows where one stream's
@@ -19,9 +20,10 @@ from typing import Sequence
 import numpy as np
 
 from .. import AXES, CHANNELS
+from ..ati import GAUGES
 from ..errors import DataError, InputFileError
 from ..ft import ADC_MAX, ADC_MIN
-from .log import KIND_COUNTS, KIND_WRENCH, RobotLog
+from .log import KIND_COUNTS, KIND_VOLTS, KIND_WRENCH, RobotLog
 
 QUATERNION = ("qx", "qy", "qz", "qw")
 GRAVITY = ("gx", "gy", "gz")
@@ -62,7 +64,7 @@ class TableRequest:
 
     `space`: the model whose joints (all needed) the log gives (a JointSpace; None: the
     attitude columns only), `aliases` other column names of them and `needed_for` what
-    they are needed for (messages). `kinds`: the readings accepted (counts, wrench).
+    they are needed for (messages). `kinds`: the readings accepted (counts, volts, wrench).
     `temperature`: temperature_c is needed; `payloads`: the known payload labels (None:
     no payload column). `world_gravity` (m/s^2): the attitude columns are accepted
     instead of joints, and two streams may be merged (a payload log).
@@ -71,7 +73,7 @@ class TableRequest:
     space: object = None
     aliases: dict = field(default_factory=dict)
     needed_for: str = ""
-    kinds: tuple[str, ...] = (KIND_COUNTS, KIND_WRENCH)
+    kinds: tuple[str, ...] = (KIND_COUNTS, KIND_VOLTS, KIND_WRENCH)
     temperature: bool = False
     payloads: Sequence[str] | None = None
     world_gravity: np.ndarray | None = None
@@ -121,18 +123,21 @@ def _readings(frame, path: Path, request: TableRequest) -> tuple[np.ndarray, str
     at a rail unless `allow_saturated`."""
     from ..io import numeric_columns, row_label
 
-    has_counts = KIND_COUNTS in request.kinds and all(c in frame.columns for c in CHANNELS)
-    has_wrench = all(a in frame.columns for a in AXES)
-    for names in (CHANNELS, AXES):
+    groups = [(kind, names) for kind, names in ((KIND_COUNTS, CHANNELS), (KIND_VOLTS, GAUGES), (KIND_WRENCH, AXES))
+              if kind in request.kinds or kind == KIND_WRENCH]
+    found = [(kind, names) for kind, names in groups if all(c in frame.columns for c in names)]
+    for _, names in groups:
         partial = [c for c in names if c not in frame.columns]
-        if 0 < len(partial) < 6 and not (has_counts or has_wrench):
+        if 0 < len(partial) < 6 and not found:
             raise InputFileError(f"log file {path}: missing column(s) {', '.join(partial)}; the readings are "
                                  f"{', '.join(names)}")
-    if has_counts == has_wrench:
-        raise InputFileError(f"log file {path}: give either the raw channels ch0..ch5 or the wrench fx..tz "
-                             f"({'both' if has_counts else 'neither'} found)")
-    if not has_counts:
-        return numeric_columns(frame, path, "log", AXES), KIND_WRENCH
+    if len(found) != 1:
+        given = " or ".join(f"{names[0]}..{names[-1]}" for _, names in groups)
+        raise InputFileError(f"log file {path}: give one set of readings, {given} "
+                             f"({'several' if found else 'none'} found)")
+    kind, names = found[0]
+    if kind != KIND_COUNTS:
+        return numeric_columns(frame, path, "log", names), kind
     readings = numeric_columns(frame, path, "log", CHANNELS)
     outside = (readings < ADC_MIN) | (readings > ADC_MAX)
     if outside.any():
