@@ -203,6 +203,10 @@ def load_ft_sensor(
     if sensor_frame is not None:
         info.ft_sensors[sensor_frame] = _frame_sensor(info, sensor_frame, label)
         sensor = sensor_frame
+    elif sensor is not None:
+        from .icub import urdf_sensor_name
+
+        sensor = urdf_sensor_name(sensor, info.ft_sensors)  # r_leg_ft also finds an older model's r_leg_ft_sensor
     gravity = _check_sensor_request(info, label, sensor, fixed_frame, gravity)
     joint, origin_rotation, origin_translation, frame_kind, direction = info.ft_sensors[sensor]
     if joint not in info.joints:

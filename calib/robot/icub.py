@@ -30,11 +30,27 @@ ICUB_PARTS: dict[str, tuple[str, ...]] = {
        for side, p in (("left", "l"), ("right", "r"))},
     **{f"{side}_arm": tuple(f"{p}_{j}" for j in ARM_JOINTS) for side, p in (("left", "l"), ("right", "r"))},
 }
-ICUB_SENSORS: dict[str, tuple[str, str]] = {
+_SENSORS: dict[str, tuple[str, str]] = {
     **{f"{p}_arm_ft": (f"{side}_arm", "analog:o") for side, p in (("left", "l"), ("right", "r"))},
     **{f"{p}_leg_ft": (f"{side}_leg", "analog:o") for side, p in (("left", "l"), ("right", "r"))},
     **{f"{p}_foot_ft": (f"{side}_foot", "analog:o") for side, p in (("left", "l"), ("right", "r"))},
 }
+# URDFs from before icub-models 2 name the same sensors r_leg_ft_sensor, ...: the port map
+# knows both names, so that a model's sensor finds its port whichever it uses.
+LEGACY_SENSOR_SUFFIX = "_sensor"
+ICUB_SENSORS: dict[str, tuple[str, str]] = {
+    **_SENSORS, **{name + LEGACY_SENSOR_SUFFIX: port for name, port in _SENSORS.items()}}
+
+
+def urdf_sensor_name(name: str, urdf_sensors) -> str:
+    """The name under which a URDF declares the sensor asked for as `name`: itself, or its
+    other iCub spelling (r_leg_ft in icub-models 2 and later, r_leg_ft_sensor before);
+    `name` when the URDF has neither (the caller refuses it)."""
+    if name in urdf_sensors:
+        return name
+    other = (name[:-len(LEGACY_SENSOR_SUFFIX)] if name.endswith("_ft" + LEGACY_SENSOR_SUFFIX)
+             else name + LEGACY_SENSOR_SUFFIX if name.endswith("_ft") else None)
+    return other if other in urdf_sensors else name
 
 
 def available_models() -> list[str]:
