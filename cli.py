@@ -430,7 +430,7 @@ def ft_insitu(
 
 @app.command("payload", cls=_Command)
 def payload(
-    log: Optional[Path] = typer.Argument(None, metavar="LOG", help="Log CSV/Parquet: fx..tz (N, N m) and q_<joint> (deg; m for prismatic joints; needs --urdf, --sensor-frame), or the sensor's orientation qx,qy,qz,qw in the world, or gravity gx,gy,gz in the sensor frame (m/s^2); time_s (s) (without it each row is one static pose)."),
+    log: Optional[Path] = typer.Argument(None, metavar="LOG", help="Log CSV/Parquet: fx..tz (N, N m) and q_<joint> (deg; m for prismatic joints; needs --urdf, --sensor-frame), or the sensor's orientation qx,qy,qz,qw in the world, or gravity gx,gy,gz in the sensor frame (m/s^2); time_s (s) (without it each row is one static pose). Or kth force_torque_tools' ft_calib_meas.txt (found by its '%' header; no URDF needed)."),
     bag: Optional[Path] = typer.Option(None, "--bag", help="ROS 2 bag folder (sqlite3 or mcap) with WrenchStamped and JointState topics (instead of LOG)."),
     wrench_topic: Optional[str] = typer.Option(None, "--wrench-topic", help="Bag: the geometry_msgs/msg/WrenchStamped topic (default: the only one)."),
     joint_topic: Optional[str] = typer.Option(None, "--joint-topic", help="Bag: the sensor_msgs/msg/JointState topic (default: the only one)."),
@@ -448,6 +448,7 @@ def payload(
     max_gap_s: float = typer.Option(0.1, "--max-gap-s", help="A longer gap in the joint stream ends a static stretch (s)."),
     flip_sign: bool = typer.Option(False, "--flip-sign", help="The driver publishes the wrench the sensor applies to the tool: negate every reading."),
     fit_rotation: bool = typer.Option(False, "--fit-rotation", help="Also fit the sensor's mounting rotation relative to the frame (small angles)."),
+    kth_before_2021: bool = typer.Option(False, "--kth-before-2021", help="LOG is a kth ft_calib_meas.txt recorded before kth's PR #18 (2021): its gx,gy,gz is the accelerometer's reading (pointing up), not the gravity."),
     tolerance_n: float = typer.Option(2.0, "--tolerance-n", help="Pass limit: force residual RMS per axis over the poses (N)."),
     tolerance_nm: float = typer.Option(0.2, "--tolerance-nm", help="Pass limit: torque residual RMS per axis over the poses (N m)."),
     plan: Optional[int] = typer.Option(None, "--plan", help="Choose N poses from --candidates by D-optimal design instead of fitting."),
@@ -472,7 +473,7 @@ def payload(
                                     out_dir=out)
         options = PayloadOptions(static_speed_deg_s=static_speed_deg_s, static_min_s=static_min_s, settle_s=settle_s,
                                  max_gap_s=max_gap_s, flip_sign=flip_sign, fit_rotation=fit_rotation,
-                                 tolerance_n=tolerance_n, tolerance_nm=tolerance_nm)
+                                 kth_before_2021=kth_before_2021, tolerance_n=tolerance_n, tolerance_nm=tolerance_nm)
         return run_payload(log, bag=bag, wrench_topic=wrench_topic, joint_topic=joint_topic, dumper=dumper,
                            ports_path=ports, model=model, urdf=urdf, sensor=sensor, sensor_frame=sensor_frame,
                            fixed_frame=fixed_frame, gravity=gravity, options=options, out_dir=out,

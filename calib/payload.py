@@ -341,6 +341,13 @@ def force_torque_tools_parameters(fit: PayloadFit, sensor_frame: str) -> dict:
             "gripper_com_pose": [float(v) for v in fit.com_m] + [0.0, 0.0, 0.0]}
 
 
+# The kth file's first line: its sign convention, since kth's PR #18 (2021) negated the
+# gravity in gravity_compensation (a comment: rosparam load ignores it).
+KTH_SIGN_COMMENT = ("# sign convention of kth force_torque_tools from PR #18 (2021) on: compensated = raw - bias - "
+                    "m g, torque - c x (m g), g the gravity (pointing down) in the sensor frame; a gravity_compensation "
+                    "older than PR #18 adds m g instead (the opposite sign)\n")
+
+
 def parameters_yaml(document: dict) -> str:
     """YAML of a flat mapping of numbers, strings and lists of numbers, in the order given,
     numbers written with 17 significant digits (read back exactly)."""

@@ -69,3 +69,98 @@ def test_a_dumper_log_with_an_old_model_finds_the_port_without_ports(run_cli, ol
 def test_a_sensor_of_neither_name_is_refused(run_cli, old_model, tmp_path):
     assert_refused(run_cli("ft-insitu", "--dumper", tmp_path, "--urdf", old_model, "--sensor", "r_knee_ft",
                            "--out", tmp_path / "o"), "r_knee_ft", "r_leg_ft_sensor")
+
+
+# --------------------------------------------------------------------------------------
+# item 7: kth's measurement file, and the sign convention of the kth YAML
+
+KTH_HEADER = ("% gravity , f/t measurements all expressed in F/T sensor frame\n"
+              "% [gx, gy, gz, fx, fy, fz, tx, ty, tz]\n")  # as ft_calib_node writes it
+TOOL = {"mass_kg": 0.85, "com_m": np.array([0.01, -0.02, 0.06]), "bias": np.array([1.2, -0.7, 2.5, 0.03, -0.05, 0.01])}
+NOISE_N, NOISE_NM = 0.02, 0.001
+
+
+def _kth_poses(n=25, seed=4):
+    """Gravity directions spread over the sphere (sensor frame, m/s^2) and the readings of
+    the tool on them (calib's convention: f = m g + f0, tau = c x m g + t0) with noise."""
+    rng = np.random.default_rng(seed)
+    directions = rng.normal(size=(n, 3))
+    gravity = 9.81 * directions / np.linalg.norm(directions, axis=1)[:, None]
+    weight = TOOL["mass_kg"] * gravity
+    reading = np.hstack([weight, np.cross(TOOL["com_m"], weight)]) + TOOL["bias"]
+    reading += np.hstack([rng.normal(0, NOISE_N, (n, 3)), rng.normal(0, NOISE_NM, (n, 3))])
+    return gravity, reading
+
+
+def _write_kth(path, gravity_column, reading):
+    """ft_calib_meas.txt: the gravity column as given, and minus the readings (kth stores
+    the negated average)."""
+    lines = [" ".join(f"{v:.9g}" for v in (*g, *(-r))) for g, r in zip(gravity_column, reading)]
+    path.write_text(KTH_HEADER + "\n".join(lines) + "\n")
+    return path
+
+
+def test_kths_measurement_file_recovers_the_tool(run_cli, tmp_path):
+    gravity, reading = _kth_poses()
+    path = _write_kth(tmp_path / "ft_calib_meas.txt", gravity, reading)
+    result = run_cli("payload", path, "--out", tmp_path / "out", "--no-report")
+    assert result.exit_code == 0, result.output
+    document = json.loads((tmp_path / "out" / "result.json").read_text())
+    std = document["std"]
+    assert abs(document["mass_kg"] - TOOL["mass_kg"]) < 4 * std["mass_kg"]
+    assert np.all(np.abs(np.array(document["com_m"]) - TOOL["com_m"]) < 4 * np.array(std["com_m"]))
+    bias = np.concatenate([document["force_bias_n"], document["torque_bias_nm"]])
+    bias_std = np.concatenate([std["force_bias_n"], std["torque_bias_nm"]])
+    assert np.all(np.abs(bias - TOOL["bias"]) < 4 * bias_std)
+    assert document["n_poses"] == 25
+    assert any("kth measurement file" in note for note in document["notes"])
+
+
+def test_a_file_from_before_pr_18_means_the_opposite_gravity(run_cli, tmp_path):
+    """Before kth's PR #18 the file's g is the accelerometer's reading (minus the
+    gravity): with --kth-before-2021 the same tool, without it a negative mass, refused."""
+    gravity, reading = _kth_poses()
+    new = _write_kth(tmp_path / "new.txt", gravity, reading)
+    old = _write_kth(tmp_path / "old.txt", -gravity, reading)
+    assert run_cli("payload", new, "--out", tmp_path / "a", "--no-report").exit_code == 0
+    assert run_cli("payload", old, "--kth-before-2021", "--out", tmp_path / "b", "--no-report").exit_code == 0
+    first, second = (json.loads((tmp_path / name / "result.json").read_text()) for name in ("a", "b"))
+    for key in ("mass_kg", "com_m", "force_bias_n", "torque_bias_nm"):
+        np.testing.assert_allclose(first[key], second[key], rtol=1e-9, atol=1e-12)
+    assert_refused(run_cli("payload", old, "--out", tmp_path / "c"), "mass")
+    assert_refused(run_cli("payload", tmp_path / "a" / "poses.csv", "--kth-before-2021", "--out", tmp_path / "d"),
+                   "--kth-before-2021", "ft_calib_meas.txt")
+
+
+def test_bad_kth_files_are_refused_by_line(run_cli, tmp_path):
+    gravity, reading = _kth_poses(n=6)
+    text = _write_kth(tmp_path / "good.txt", gravity, reading).read_text().splitlines()
+    cases = {"short": (text[:3] + [" ".join(text[3].split()[:8])] + text[4:], "line 4", "nine"),
+             "word": (text[:4] + [text[4].replace(text[4].split()[2], "x", 1)] + text[5:], "line 5", "'x'"),
+             "units": (text[:2] + [" ".join(f"{float(v) / 9.81:g}" if k < 3 else v for k, v in
+                                            enumerate(text[2].split()))] + text[3:], "line 3", "m/s^2")}
+    for name, (lines, *fragments) in cases.items():
+        path = tmp_path / f"{name}.txt"
+        path.write_text("\n".join(lines) + "\n")
+        assert_refused(run_cli("payload", path, "--out", tmp_path / name), *fragments)
+    (tmp_path / "empty.txt").write_text(KTH_HEADER)
+    assert_refused(run_cli("payload", tmp_path / "empty.txt", "--out", tmp_path / "e"), "no pose")
+
+
+def test_the_kth_yaml_states_its_convention_and_compensates_the_poses(run_cli, tmp_path):
+    """The written force_torque_tools file: its first line says the sign convention, and
+    gravity_compensation's formula from PR #18 on (raw - bias - m g, torque - c x m g)
+    with its values leaves only the noise of the poses."""
+    import yaml
+
+    gravity, reading = _kth_poses()
+    path = _write_kth(tmp_path / "ft_calib_meas.txt", gravity, reading)
+    assert run_cli("payload", path, "--out", tmp_path / "out", "--no-report").exit_code == 0
+    text = (tmp_path / "out" / "force_torque_tools_calibration.yaml").read_text()
+    first = text.splitlines()[0]
+    assert first.startswith("# sign convention of kth force_torque_tools from PR #18 (2021)") and "older" in first
+    values = yaml.safe_load(text)
+    bias, mass, com = np.array(values["bias"]), values["gripper_mass"], np.array(values["gripper_com_pose"][:3])
+    weight = mass * gravity
+    compensated = reading - bias - np.hstack([weight, np.cross(com, weight)])
+    assert np.abs(compensated[:, :3]).max() < 5 * NOISE_N and np.abs(compensated[:, 3:]).max() < 5 * NOISE_NM

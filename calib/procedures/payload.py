@@ -21,6 +21,7 @@ from ..io import (
     write_text,
 )
 from ..payload import (
+    KTH_SIGN_COMMENT,
     MIN_POSES,
     NonPositiveMass,
     PayloadFit,
@@ -57,6 +58,7 @@ class PayloadOptions:
     max_gap_s: float = 0.1
     flip_sign: bool = False
     fit_rotation: bool = False
+    kth_before_2021: bool = False  # a kth measurement file from before PR #18: its g is the accelerometer's reading
     tolerance_n: float = 2.0  # a wrist sensor's cable pulls by up to about a newton
     tolerance_nm: float = 0.2
 
@@ -256,6 +258,13 @@ def _open_log(log_path, bag, topics, dumper, ports_path, sensor_model, world_gra
     if dumper is not None:
         return read_dumper_log(Path(dumper), sensor_model.joints, sensor_model.revolute, read_port_map(ports_path),
                                sensor_model.sensor, AlignOptions(max_gap_s=options.max_gap_s))
+    from ..sources.kth import is_kth_measurements, read_kth_measurements
+
+    if is_kth_measurements(Path(log_path)):
+        return read_kth_measurements(Path(log_path), options.kth_before_2021, float(np.linalg.norm(world_gravity)))
+    if options.kth_before_2021:
+        raise OptionError(f"--kth-before-2021 is for kth's ft_calib_meas.txt; {shown(log_path, 200)} is not one "
+                          "(its first line is not the node's '%' header)")
     needed_for = "" if sensor_model is None else f"turning {sensor_model.sensor} relative to gravity"
     return read_table_log(Path(log_path), TableRequest(space=sensor_model, needed_for=needed_for,
                                                        kinds=(KIND_WRENCH,), world_gravity=world_gravity))
@@ -304,7 +313,7 @@ def _write_outputs(out_dir: Path, document: dict, poses, fit, frame_name: str) -
     write_text(out_dir / "poses.csv", csv_text(_pose_frame(poses, fit)))
     write_text(out_dir / "ft_tools_calibration.yaml", parameters_yaml(ft_tools_parameters(fit)))
     write_text(out_dir / "force_torque_tools_calibration.yaml",
-                      parameters_yaml(force_torque_tools_parameters(fit, frame_name)))
+                      KTH_SIGN_COMMENT + parameters_yaml(force_torque_tools_parameters(fit, frame_name)))
 
 
 def _report(fit, poses, checks, inputs, parameters, out_dir, passed):

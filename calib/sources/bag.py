@@ -8,7 +8,10 @@ matched by joint name, never by position in the message.
 The two streams come from different drivers: each sample is placed at its header stamp
 (the time it was measured), not at the time the bag recorded it, and the two streams'
 stamps are never assumed equal. A header stamp of zero (a driver that does not fill it)
-falls back to the recording time, and says so. Times are seconds from the earliest stamp.
+falls back to the recording time, and says so. A bag recorded in simulation time
+(use_sim_time: stamps from 0 s) is read as any other: its first samples may be stamped 0
+(:func:`calib.sources.cdr._stamps`); two streams on different clocks are refused. Times
+are seconds from the earliest stamp.
 Stale samples (a driver resending its last reading) and gaps are handled as for the
 dumper (:mod:`calib.sources.align`); the messages are decoded by :mod:`calib.sources.cdr`.
 """
@@ -25,7 +28,7 @@ from .. import progress
 from ..io import path_kind, shown
 from ..errors import DataError, InputFileError, OptionError
 from .align import AlignOptions, Samples, align
-from .cdr import CHUNK_MESSAGES, JOINT_STATE, WRENCH, Decoder
+from .cdr import CHUNK_MESSAGES, JOINT_STATE, WRENCH, Decoder, is_simulation_time
 from .log import KIND_WRENCH, RobotLog
 
 
@@ -137,6 +140,7 @@ def read_bag(path: Path, *, wrench_topic: str | None = None, joint_topic: str | 
     finally:
         reader.close()
     streams = {decoder.msgtype: decoder.result(notes) for decoder in decoders.values()}
+    _one_clock(bag, streams)
     origin = min(int(stream["time_ns"][0]) for stream in streams.values())
     final_wrench = final_joints = None
     if WRENCH in streams:
@@ -149,6 +153,20 @@ def read_bag(path: Path, *, wrench_topic: str | None = None, joint_topic: str | 
     storage = "mcap" if any(bag.glob("*.mcap")) else "sqlite3"
     return BagLog(path=bag, storage=storage, wrench=final_wrench, joints=final_joints, notes=tuple(notes))
 
+
+
+def _one_clock(bag: Path, streams: dict) -> None:
+    """Refuse two streams on different clocks (one in simulation time, from 0 s, the
+    other in wall-clock time: a stream without header stamps falls back to the recording
+    time, which is the wall clock unless the bag was recorded with --use-sim-time): no
+    sample of one could be placed among the other's."""
+    clocks = {stream["topic"]: is_simulation_time(stream["time_ns"][0]) for stream in streams.values()}
+    if len(set(clocks.values())) > 1:
+        simulated = next(topic for topic, sim in clocks.items() if sim)
+        wall = next(topic for topic, sim in clocks.items() if not sim)
+        raise DataError(f"bag {bag}: {shown(simulated)} is stamped in simulation time (from 0 s) and {shown(wall)} in "
+                        "wall-clock time: the two cannot be aligned; record both in simulation time "
+                        "(ros2 bag record --use-sim-time when a driver leaves its stamps at zero)")
 
 
 def _decode(reader, bag: Path, decoders: dict) -> None:

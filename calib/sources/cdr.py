@@ -17,16 +17,37 @@ WRENCH = "geometry_msgs/msg/WrenchStamped"
 JOINT_STATE = "sensor_msgs/msg/JointState"
 
 
-def _stamps(sec_ns: np.ndarray, recorded_ns: np.ndarray, topic: str, notes: list[str]) -> np.ndarray:
-    """Header stamps (ns), the recording time where a driver leaves them at zero."""
+# A header stamp before 2000-01-01 is not the wall clock: simulation time (use_sim_time),
+# which starts at 0 s when the simulator does.
+WALL_CLOCK_MIN_NS = 946_684_800 * 1_000_000_000
+
+
+def is_simulation_time(time_ns: int) -> bool:
+    return int(time_ns) < WALL_CLOCK_MIN_NS
+
+
+def _stamps(sec_ns: np.ndarray, recorded_ns: np.ndarray, topic: str, notes: list[str]
+            ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Header stamps (ns) in message order and the messages kept (None: all): the
+    recording times where a driver leaves every stamp at zero. In simulation time a
+    stamp of zero is also a time: the first sample at 0 s, or, when several messages
+    precede the first non-zero stamp, messages published before the simulation clock
+    started, which are left out (their time is unknown). Zero stamps among non-zero
+    wall-clock ones are two publishers on one topic: refused."""
     missing = sec_ns == 0
     if missing.all():
         notes.append(f"{topic}: the header stamps are zero; the recording times are used instead")
-        return recorded_ns.copy()
-    if missing.any():
-        raise DataError(f"topic {topic}: {int(missing.sum())} of {len(missing)} messages have a zero header stamp "
-                        "and the others do not: two publishers share the topic; record one driver's topic")
-    return sec_ns
+        return recorded_ns.copy(), None
+    if not missing.any():
+        return sec_ns, None
+    first = int(np.argmax(~missing))  # the first message with a non-zero stamp
+    if is_simulation_time(sec_ns[first]) and not missing[first:].any():
+        if first == 1:
+            return sec_ns, None  # one sample at simulation time 0
+        notes.append(f"{topic}: {first} message(s) stamped 0 s before the simulation clock started were left out")
+        return sec_ns[first:], ~missing
+    raise DataError(f"topic {topic}: {int(missing.sum())} of {len(missing)} messages have a zero header stamp "
+                    "and the others do not: two publishers share the topic; record one driver's topic")
 
 
 # Messages are decoded a chunk at a time: memory holds one chunk of raw messages.
@@ -279,8 +300,10 @@ class Decoder:
             raise DataError(f"bag {self.bag}, topic {self.label}: no JointState message names the model's joints "
                             f"({', '.join(self.wanted[:4])}, ...); is this the robot's URDF?")
         sec_ns = np.concatenate(sec) * 1_000_000_000 + np.concatenate(nanosec)
-        time_ns = _stamps(sec_ns, np.concatenate(recorded), self.label, notes)
+        time_ns, kept = _stamps(sec_ns, np.concatenate(recorded), self.label, notes)
         values = [np.vstack(a) if self.keep[k] else None for k, a in enumerate(arrays)]
+        if kept is not None:
+            values = [None if v is None else v[kept] for v in values]
         order = _sorted_by_stamp(time_ns, self.label, notes)
         if order is not None:
             time_ns, values = time_ns[order], [None if v is None else v[order] for v in values]
