@@ -164,3 +164,127 @@ def test_the_kth_yaml_states_its_convention_and_compensates_the_poses(run_cli, t
     weight = mass * gravity
     compensated = reading - bias - np.hstack([weight, np.cross(com, weight)])
     assert np.abs(compensated[:, :3]).max() < 5 * NOISE_N and np.abs(compensated[:, 3:]).max() < 5 * NOISE_NM
+
+
+# --------------------------------------------------------------------------------------
+# item 7: bags recorded in simulation time (use_sim_time: header stamps from 0 s)
+
+WALL = 1_760_000_000_000_000_000  # a wall-clock origin (ns since 1970), for the same bag on the wall clock
+
+
+def _payload_bag(path, origin_ns, before_clock=0):
+    """simulate payload's UR5 tool log as a bag stamped from `origin_ns`; `before_clock`
+    wrench messages stamped 0 before the first (as a driver publishes before /clock)."""
+    from helpers import UR5, example_robot
+
+    from calib.robot import load_ft_sensor
+    from calib.sources.bag import write_bag
+    from calib.synth import simulate_payload_log
+
+    urdf = example_robot(UR5)
+    sensor = load_ft_sensor(urdf=urdf, sensor=None, fixed_frame=None, sensor_frame="tool0")
+    log = simulate_payload_log(sensor, mass_kg=1.2, com_m=[0.005, -0.01, 0.07],
+                               bias=np.array([1.5, -0.8, 3.2, 0.04, -0.06, 0.02]), n_poses=10, seed=6)
+    wrench_ns = origin_ns + np.round(log["wrench_time_s"] * 1e9).astype(np.int64)
+    wrench = log["wrench"]
+    if before_clock:
+        wrench_ns = np.concatenate([np.zeros(before_clock, dtype=np.int64), wrench_ns])
+        wrench = np.vstack([np.full((before_clock, 6), 99.0), wrench])  # nonsense: must be left out
+    write_bag(path, storage="mcap", frame_id="tool0", wrench_time_ns=wrench_ns, wrench=wrench,
+              wrench_recorded_ns=WALL + np.arange(len(wrench_ns)) * 2_000_000,
+              joint_names=list(sensor.joints), position=sensor.to_si(log["q"]),
+              joint_time_ns=origin_ns + np.round(log["joint_time_s"] * 1e9).astype(np.int64))
+    return urdf, log["truth"]
+
+
+def test_payload_reads_a_bag_in_simulation_time_as_on_the_wall_clock(run_cli, tmp_path):
+    """Stamps from exactly 0 s (the first wrench sample at 0): the fit is that of the same
+    bag on the wall clock. With five messages stamped 0 before the clock, those and the
+    sample at 0 s (which cannot be told apart from them) are left out, saying so."""
+    urdf, truth = _payload_bag(tmp_path / "wall", WALL)
+    _payload_bag(tmp_path / "sim", 0)
+    _payload_bag(tmp_path / "early", 0, before_clock=5)
+    model = ("--urdf", urdf, "--sensor-frame", "tool0", "--no-report")
+    results = {}
+    for name in ("wall", "sim", "early"):
+        result = run_cli("payload", "--bag", tmp_path / name, *model, "--out", tmp_path / f"out-{name}")
+        assert result.exit_code == 0, result.output
+        results[name] = json.loads((tmp_path / f"out-{name}" / "result.json").read_text())
+    wall, sim, early = results["wall"], results["sim"], results["early"]
+    for key in ("mass_kg", "com_m", "force_bias_n", "torque_bias_nm", "n_poses"):
+        np.testing.assert_allclose(sim[key], wall[key], rtol=1e-9, atol=1e-12)
+    assert not any("simulation clock" in note for note in sim["notes"])
+    assert any("6 message(s) stamped 0 s before the simulation clock started were left out" in note
+               for note in early["notes"])
+    for result in (sim, early):
+        assert abs(result["mass_kg"] - truth["mass_kg"]) < 4 * result["std"]["mass_kg"]
+    assert abs(early["mass_kg"] - sim["mass_kg"]) < sim["std"]["mass_kg"]  # the 99 N messages are not read
+
+
+def test_ft_insitu_reads_a_bag_in_simulation_time(run_cli, tmp_path):
+    from helpers import UR5, example_robot
+
+    from calib.robot import load_ft_sensor
+    from calib.sources.bag import write_bag
+
+    urdf = example_robot(UR5)
+    sensor = load_ft_sensor(urdf=urdf, sensor=None, fixed_frame=None, sensor_frame="wrist_2_link")
+    joint_t, wrench_t = np.arange(0, 30, 1 / 125), np.arange(0, 30, 1 / 500)  # both from exactly 0 s
+
+    def trajectory(t):
+        phases = np.arange(len(sensor.joints))[None, :]
+        return 1.2 * np.sin(2 * np.pi * t[:, None] / (17 + 3 * phases) + phases)
+
+    offset = np.array([0.5, -0.2, 1.0, 0.01, 0.02, -0.01])
+    wrench = sensor.expected_wrench(trajectory(wrench_t)) + offset
+    wrench += np.random.default_rng(9).normal(0, 1e-3, wrench.shape)
+    bag = write_bag(tmp_path / "bag", storage="sqlite3", wrench_time_ns=np.round(wrench_t * 1e9).astype(np.int64),
+                    wrench=wrench, joint_names=list(sensor.joints), record_delay_ns=WALL,
+                    joint_time_ns=np.round(joint_t * 1e9).astype(np.int64), position=trajectory(joint_t))
+    result = run_cli("ft-insitu", "--bag", bag, "--urdf", urdf, "--sensor-frame", "wrist_2_link", "--evaluate-only",
+                     "--out", tmp_path / "out", "--no-report", "--tolerance-n", "0.02", "--tolerance-nm", "0.005")
+    assert result.exit_code == 0, result.output
+    document = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert document["pass"] and document["n_rows"] >= len(wrench_t) - 3  # the sample at 0 s is read
+    np.testing.assert_allclose(document["offset"], offset, atol=1e-4)  # N, N m: noise 1e-3 over 15000 samples
+
+
+def test_check_joints_reads_a_bag_in_simulation_time(run_cli, tmp_path):
+    from helpers import UR5, example_robot
+
+    from calib.robot import load_robot
+    from calib.sources.bag import write_bag
+
+    urdf = example_robot(UR5)
+    arm = load_robot(urdf=urdf)
+    rng = np.random.default_rng(8)
+    postures = rng.uniform(-2.5, 2.5, size=(12, 6))
+    q = np.repeat(postures, 200, axis=0)  # 2 s per posture at 100 Hz
+    effort = 1.02 * arm.gravity_torques(q) + 0.1 + rng.normal(0, 0.01, q.shape)
+    bag = write_bag(tmp_path / "bag", storage="mcap", joint_names=list(arm.joints), position=q, effort=effort,
+                    joint_time_ns=np.arange(len(q), dtype=np.int64) * 10_000_000, record_delay_ns=WALL)
+    result = run_cli("check-joints", "--bag", bag, "--urdf", urdf, "--out", tmp_path / "out", "--no-report",
+                     "--joints", "shoulder_lift_joint,elbow_joint", "--tolerance-nm", "2")
+    assert result.exit_code == 0, result.output
+    document = json.loads((tmp_path / "out" / "result.json").read_text())
+    for joint in document["joints"]:
+        assert joint["gain"] == pytest.approx(1.02, abs=4 * joint["gain_std"] + 1e-4)
+        assert joint["offset_nm"] == pytest.approx(0.1, abs=4 * joint["offset_std_nm"] + 1e-4)
+
+
+def test_streams_on_two_clocks_are_refused(run_cli, tmp_path):
+    """A driver without stamps (recording time: the wall clock) beside one in simulation
+    time: no sample of one could be placed among the other's."""
+    from helpers import UR5, example_robot
+
+    from calib.sources.bag import write_bag
+
+    urdf = example_robot(UR5)
+    joints = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
+              "wrist_3_joint"]
+    stamps = np.arange(1, 400, dtype=np.int64) * 10_000_000
+    write_bag(tmp_path / "bag", storage="mcap", frame_id="tool0", wrench_time_ns=np.zeros(len(stamps), dtype=np.int64),
+              wrench=np.zeros((len(stamps), 6)), wrench_recorded_ns=WALL + stamps, joint_names=joints,
+              joint_time_ns=stamps, position=np.zeros((len(stamps), 6)))
+    assert_refused(run_cli("payload", "--bag", tmp_path / "bag", "--urdf", urdf, "--sensor-frame", "tool0",
+                           "--out", tmp_path / "o"), "simulation time", "wall-clock", "--use-sim-time")
