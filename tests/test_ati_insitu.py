@@ -51,6 +51,15 @@ def case(tmp_path_factory):
             "payloads": root / "sim" / "payloads.yaml"}
 
 
+def _matches_schema(document: dict) -> None:
+    import jsonschema
+
+    from calib.resources import schema_path
+
+    schema = json.loads(schema_path("ft-insitu").read_text())
+    jsonschema.validate(document, schema, cls=jsonschema.Draft202012Validator)
+
+
 def _insitu(run_cli, case, log_path, prior, out, *extra):
     return run_cli("ft-insitu", log_path, "--prior", prior, "--payloads", case["payloads"], "--out", out,
                    "--no-report", *extra)
@@ -63,6 +72,7 @@ def test_the_written_cal_reads_back_as_the_truth_within_the_noise(run_cli, case,
     document = json.loads((tmp_path / "out" / "result.json").read_text())
     assert document["parameters"]["readings"] == "volts" and document["noise_unit"] == "V"
     assert document["calibration_files"] == ["FT14048.cal"]
+    _matches_schema(document)
     np.testing.assert_allclose(document["prior_matrix"], case["prior"], rtol=0, atol=1e-5)
     # V: the bias the fit removes (correlated with the matrix, the readings being far from zero)
     np.testing.assert_allclose(document["offset"], BIAS_V, atol=1e-2)

@@ -288,3 +288,18 @@ def test_streams_on_two_clocks_are_refused(run_cli, tmp_path):
               joint_time_ns=stamps, position=np.zeros((len(stamps), 6)))
     assert_refused(run_cli("payload", "--bag", tmp_path / "bag", "--urdf", urdf, "--sensor-frame", "tool0",
                            "--out", tmp_path / "o"), "simulation time", "wall-clock", "--use-sim-time")
+
+
+def test_zero_stamps_among_wall_clock_ones_are_still_two_publishers(tmp_path):
+    """The simulation-time reading does not loosen the wall-clock rule: zero stamps among
+    wall-clock ones (first, or between) are two publishers on one topic."""
+    from calib.errors import DataError
+    from calib.sources.bag import read_bag, write_bag
+
+    for name, zeros in (("first", [0, 1]), ("between", [5, 6])):
+        stamps = WALL + np.arange(10, dtype=np.int64) * 1_000_000
+        stamps[zeros] = 0
+        write_bag(tmp_path / name, storage="mcap", wrench_time_ns=stamps, wrench=np.zeros((10, 6)),
+                  wrench_recorded_ns=WALL + np.arange(10) * 1_000_000)
+        with pytest.raises(DataError, match="2 of 10 messages have a zero header stamp.*two publishers"):
+            read_bag(tmp_path / name, want_joints=False)
