@@ -28,7 +28,8 @@ def old_model(tmp_path_factory):
 
     text = model_path("iCubGenova04").read_text()
     renamed, count = re.subn(r'(<sensor\s+name=")([lr]_(?:arm|leg|foot)_ft)(")', r"\1\2_sensor\3", text)
-    assert count >= 6 and 'name="r_leg_ft_sensor"' in renamed and re.search(r'<sensor\s+name="r_leg_ft"', renamed) is None
+    assert count >= 6 and 'name="r_leg_ft_sensor"' in renamed
+    assert re.search(r'<sensor\s+name="r_leg_ft"', renamed) is None
     path = tmp_path_factory.mktemp("old_icub") / "model.urdf"
     path.write_text(renamed)
     return path
