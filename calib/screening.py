@@ -108,12 +108,21 @@ class JointExcursion:
     lower_deg: float
     upper_deg: float
     intervals: tuple[Interval, ...]
+    left_out: tuple[Interval, ...] = ()  # where the residual shows the model failing (ft-insitu)
 
     def summary(self) -> dict:
+        where = lambda i: [i.start_s, i.end_s] if i.start_s is not None else [i.start_row, i.end_row]  # noqa: E731
         return {"joint": self.joint, "samples": self.samples, "largest_excess_deg": self.largest_excess_deg,
-                "limits_deg": [self.lower_deg, self.upper_deg],
-                "intervals": [[i.start_s, i.end_s] if i.start_s is not None else [i.start_row, i.end_row]
-                              for i in self.intervals]}
+                "limits_deg": [self.lower_deg, self.upper_deg], "intervals": [where(i) for i in self.intervals],
+                "left_out_samples": sum(i.samples for i in self.left_out),
+                "left_out_intervals": [where(i) for i in self.left_out]}
+
+    def rows(self, n: int) -> np.ndarray:
+        """Its samples past the limits, as a mask over the `n` rows."""
+        mask = np.zeros(n, dtype=bool)
+        for i in self.intervals:
+            mask[i.start_row: i.end_row + 1] = True
+        return mask
 
 
 def joint_angles(joints, lower_rad, upper_rad, q_rad, time_s, margin_deg: float, revolute=None
@@ -353,17 +362,28 @@ def step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np.
 
 def _step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np.ndarray, usable: np.ndarray,
                     detector: ShiftDetector = ShiftDetector()) -> np.ndarray:
-    """Rows between an abrupt step of the residual and the opposite step that undoes it.
+    """Rows of the pieces of the log that the residual's abrupt steps set apart from the
+    rest: the contact changes.
 
-    A contact, a cable catching or a knocked connector starts and ends abruptly while
-    the misfit of a wrong matrix follows the posture smoothly. Even a fit that a long
-    contact has bent (least squares absorbs much of a shift that lasts 10 % of a log)
-    keeps the steps at its ends: the readings jump there, and the fitted matrix maps
-    the jump to nearly the contact force. Steps are the peaks of the difference
-    between the mean residual over the half-window after and before each row, above
-    `step_threshold` robust spreads of that difference on some axis. A step is closed by
-    the next one pointing the opposite way (cosine below -0.7, size within 2x) in its
-    recording; an unclosed step marks the shorter side of its recording.
+    A contact, a cable catching, a knocked connector or another foot touching down
+    starts and ends abruptly, while the misfit of a wrong matrix follows the posture
+    smoothly. Even a fit that a long contact has bent (least squares absorbs much of a
+    shift that lasts 10 % of a log) keeps the steps at its ends: the readings jump there,
+    and the fitted matrix maps the jump to nearly the contact force. Steps are the peaks
+    of the difference between the mean residual over the half-window after and before
+    each row, above `step_threshold` robust spreads of that difference on some axis.
+
+    The steps cut each recording into pieces (change-point segmentation); each piece's
+    level is its median residual. Two pieces agree when their levels differ on every axis
+    by less than `step_threshold` spreads of the step signal (a smaller difference would
+    not have been seen as a step) or `threshold` robust spreads of the residual about
+    its piece's level (the posture-driven misfit two pieces of different postures may
+    differ by, not a contact). The model's pieces are the largest group in agreement with one
+    piece, counted in rows over all recordings; every other piece is marked. So a
+    contact between two steps, a stretch from the log's start to its first step or from
+    its last step to the end (the double support of a standing log), and several such
+    stretches together, are all found, as long as together they are fewer rows than the
+    pieces the model explains.
     """
     residual = np.asarray(residual, dtype=float)
     n = len(residual)
@@ -397,30 +417,31 @@ def _step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np
         return mask
     # one step per run of rows above the threshold: its strongest row
     starts, ends = runs(above)
-    peaks = [int(a + np.argmax(strength[a:b])) for a, b in zip(starts, ends)]
-    by_segment: dict[int, list[int]] = {}
-    for peak in peaks:
-        by_segment.setdefault(int(segment[peak]), []).append(peak)
-    for peaks_here in by_segment.values():
-        first, last = int(seg_start[peaks_here[0]]), int(seg_end[peaks_here[0]])
-        vectors = {p: edge[p] / spread for p in peaks_here}
-        open_step = None
-        for peak in peaks_here:
-            if open_step is None:
-                open_step = peak
-                continue
-            u, d = vectors[open_step], vectors[peak]
-            cosine = float(u @ d / (np.linalg.norm(u) * np.linalg.norm(d)))
-            ratio = float(np.linalg.norm(d) / np.linalg.norm(u))
-            if cosine < -0.7 and 0.5 <= ratio <= 2.0:
-                mask[open_step:peak] = True
-                open_step = None
-        if open_step is not None:  # a shift that stays: the shorter side of its recording
-            if open_step - first < last - open_step:
-                mask[first:open_step] = True
-            else:
-                mask[open_step:last] = True
-    return mask & usable
+    peaks = np.array([int(a + np.argmax(strength[a:b])) for a, b in zip(starts, ends)])
+    cuts = np.zeros(n, dtype=np.int64)
+    cuts[peaks] = 1
+    piece = np.cumsum(cuts) + np.cumsum(np.concatenate([[0], ~same]))  # a new piece at each step and recording
+    levels, sizes = _piece_levels(residual, usable, piece)
+    within = 1.4826 * np.median(np.abs(residual - levels[piece])[usable], axis=0)  # the pieces' own spread
+    tolerance = np.maximum(detector.step_threshold * spread, detector.threshold * np.nan_to_num(within))
+    apart = np.abs(levels[:, None, :] - levels[None, :, :]) / tolerance  # pieces x pieces x axes
+    agree = np.all(np.nan_to_num(apart, nan=np.inf) < 1.0, axis=2)
+    model_pieces = agree[int(np.argmax(agree @ sizes))]
+    return ~model_pieces[piece] & usable
+
+
+def _piece_levels(residual: np.ndarray, usable: np.ndarray, piece: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per piece (ids 0..k-1 over the rows), the median residual of its usable rows (NaN
+    without one) and their count."""
+    count = int(piece.max()) + 1
+    levels = np.full((count, residual.shape[1]), np.nan)
+    sizes = np.bincount(piece[usable], minlength=count).astype(float)
+    bounds = np.flatnonzero(np.diff(piece)) + 1
+    for k, (lo, hi) in enumerate(zip(np.concatenate([[0], bounds]), np.concatenate([bounds, [len(piece)]]))):
+        rows = residual[lo:hi][usable[lo:hi]]
+        if len(rows):
+            levels[int(piece[lo])] = np.median(rows, axis=0)
+    return levels, sizes
 
 
 COMPRESS_ABOVE = 200_000  # rows; longer logs are screened on bin means

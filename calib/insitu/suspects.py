@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..screening import Shifts, detect_shifts, step_stretches
@@ -9,6 +11,28 @@ from .equations import Samples, regressor, solve
 
 TUKEY_C = 4.685  # Tukey's biweight constant; rows beyond c robust scales get no weight at all
 ROBUST_MAX_ROWS = 50_000
+POSTURE_CELLS = 200  # the robust fit keeps one row per cell of 1/POSTURE_CELLS of each axis' expected range
+
+
+def distinct_postures(expected: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The rows of `rows` (a mask) that the robust fit judges: one per cell of the
+    expected wrench (N, N m; cells 1/POSTURE_CELLS of each axis' range over `rows`), the
+    first row of each cell in time order; at most ROBUST_MAX_ROWS, regularly spaced.
+
+    The robust fit weighs postures, not samples: a robot standing still repeats one
+    posture, six equations however long it stands. Counted sample by sample, 30 s of
+    double support at two still postures outweigh a minute of motion, and the matrix
+    that fits them exactly (one that maps the extra foot's push to nothing) wins the
+    reweighting; counted once per posture, they are two rows among thousands."""
+    index = np.flatnonzero(rows)
+    if not len(index):
+        return index
+    values = np.asarray(expected, dtype=float)[index]
+    span = np.ptp(values, axis=0)
+    cells = np.floor((values - values.min(axis=0)) / np.where(span > 0, span / POSTURE_CELLS, 1.0)).astype(np.int64)
+    _, first = np.unique(cells, axis=0, return_index=True)
+    index = index[np.sort(first)]
+    return index[:: max(1, len(index) // ROBUST_MAX_ROWS)]
 
 
 def robust_fit(samples: Samples, rows: np.ndarray, scale: np.ndarray, prior_matrix: np.ndarray, start: np.ndarray,
@@ -22,13 +46,11 @@ def robust_fit(samples: Samples, rows: np.ndarray, scale: np.ndarray, prior_matr
     with c from 4 x TUKEY_C down to TUKEY_C over the first iterations, so that a poor
     start (a stale prior) does not reject good rows. (Huber weights, tried first, let a
     contact of 10 % of the log bend the fit: each row's influence is bounded, but a
-    thousand bounded influences in one direction are not.) At
-    most ROBUST_MAX_ROWS regularly spaced rows are used: the result only serves to
-    find such stretches (see :mod:`calib.screening`), the final fit is ordinary least
-    squares without them.
+    thousand bounded influences in one direction are not.) Only one row per posture is
+    used (:func:`distinct_postures`): the result only serves to find such stretches
+    (see :mod:`calib.screening`), the final fit is ordinary least squares without them.
     """
-    index = np.flatnonzero(rows)
-    index = index[:: max(1, len(index) // ROBUST_MAX_ROWS)]
+    index = distinct_postures(samples.expected, rows)
     temperature = None if samples.temperature_c is None else samples.temperature_c[index]
     xs = regressor(samples.readings[index], temperature, samples.t0_c) / scale
     y = np.asarray(samples.expected, dtype=float)[index]
@@ -56,18 +78,34 @@ def robust_fit(samples: Samples, rows: np.ndarray, scale: np.ndarray, prior_matr
 
 
 SUSPECT_ITERATIONS = 4
+OUTLIER_SPREADS = 10.0  # a watched row (a joint past its limit) is left out beyond this many robust spreads
 
 
-def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray, prior_matrix: np.ndarray) -> Shifts:
+@dataclass(frozen=True)
+class Suspects:
+    """What :func:`find_suspects` found: the stretches where the residual stays shifted,
+    and the watched rows (joints past their URDF limits) whose own residual lies more
+    than OUTLIER_SPREADS robust spreads off on some axis: the model fails there."""
+
+    shifts: Shifts
+    watched: np.ndarray
+
+
+def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray, prior_matrix: np.ndarray,
+                  watch: np.ndarray | None = None) -> Suspects:
     """Suspect stretches of `samples` among the rows
     `candidates`: a robust provisional fit (:func:`robust_fit`) to the rows `fit_rows`,
-    refitted without the stretches between opposite steps of its residual (what a long
-    contact that bent even that fit leaves, :func:`calib.screening.step_stretches`);
-    then the stretches where the residual of that fit stays shifted
-    (:func:`calib.screening.detect_shifts`), refitted without them until the set no
-    longer changes."""
+    refitted without the pieces its residual's steps set apart (contact changes,
+    :func:`calib.screening.step_stretches`); then the stretches where the residual of
+    that fit stays shifted (:func:`calib.screening.detect_shifts`), refitted without them
+    until the set no longer changes. Rows of `watch` (evidence that the model may fail
+    there: a joint past its URDF limit) are judged one by one as well, against the raw
+    residual's robust spread over the rows not suspect: a posture that the kinematics
+    get wrong, or a hard stop, shows at once; one the model explains is kept."""
+    n = len(candidates)
+    watch = np.zeros(n, bool) if watch is None else np.asarray(watch, dtype=bool)
     if fit_rows.sum() < 8:
-        return Shifts(np.zeros(len(candidates), bool), (), np.zeros(6), 0)
+        return Suspects(Shifts(np.zeros(n, bool), (), np.zeros(6), 0), np.zeros(n, bool))
     scale = samples.column_scale()
     equations = samples.equations(fit_rows, scale)
     tiny = 1e-6 * equations.n * float(np.mean(scale[:6] ** 2))
@@ -94,4 +132,15 @@ def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray
             beta = solve(samples.equations(rows, scale), prior_matrix, tiny)
         except np.linalg.LinAlgError:
             break
-    return shifts
+    return Suspects(shifts, _outliers(residual, candidates & watch, fit_rows & ~shifts.mask))
+
+
+def _outliers(residual: np.ndarray, watched: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Rows of `watched` whose residual lies more than OUTLIER_SPREADS robust spreads
+    (1.4826 MAD over the `reference` rows) from the reference median on some axis."""
+    if not watched.any() or reference.sum() < 8:
+        return np.zeros(len(watched), bool)
+    centre = np.median(residual[reference], axis=0)
+    spread = np.maximum(1.4826 * np.median(np.abs(residual[reference] - centre), axis=0), 1e-12)
+    far = np.max(np.abs(residual - centre) / spread, axis=1) > OUTLIER_SPREADS
+    return far & watched

@@ -44,7 +44,7 @@ from ..wbd import SECONDARY as SECONDARY_GROUP
 from . import Outcome, writes_output_folder
 from . import insitu_outputs as outputs
 from .insitu_request import InsituOptions, InsituRequest  # noqa: F401 (re-exported: cli.py, demo)
-from .insitu_screen import HOLDOUT, TRAIN, Screen, screen
+from .insitu_screen import HOLDOUT, TRAIN, Screen, load_check, screen
 
 @dataclass
 class InsituLog:
@@ -176,6 +176,7 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
     run.validations = _validations(run)
     run.checks = verdict(run.fit, run.validations, run.prior.matrix, (options.tolerance_n, options.tolerance_nm),
                          show_prior=not outputs.prior_as_given_hidden(run.source.log.kind, run.prior))
+    run.checks.append(load_check(run.samples, run.screen, run.prior.matrix))
     run.validity = validity(run.fit, run.samples.expected[run.screen.fit_rows], run.prior.matrix)
     run.identifiability = identifiability(run.fit, run.prior)
     if run.source.log.kind == "counts" and not options.evaluate_only:

@@ -3,7 +3,7 @@ holding static postures (joint torques), with truth."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -49,7 +49,7 @@ def simulate_dumper_log(
     gap: tuple[str, float, float] | None = ("right_leg", 40.0, 40.6), stale: tuple[float, int] | None = (70.0, 25),
     port_map=None, contacts: Sequence[tuple[float, float, Sequence[float]]] = (),
     hold: tuple[str, float, float, float] | None = None, trajectory=None,
-    payload: tuple[float, Sequence[float]] | None = None,
+    payload: tuple[float, Sequence[float]] | None = None, standing: "Standing | None" = None,
 ) -> dict:
     """Write a yarpdatadumper folder (root/icub/<part>/<port>/data.log, info.log) in the
     exact text format of real dumps, and return its truth.
@@ -66,6 +66,7 @@ def simulate_dumper_log(
     measurement from start to end (seconds from the first sample); `hold` = (joint,
     excess_deg, start, end) holds a joint that many degrees past its upper URDF limit
     meanwhile (on a hard stop; give the stop's force as a contact over the same time).
+    `standing` (:class:`Standing`) adds a humanoid's contact changes and more sensors.
     """
     from ..robot.ft_sensor import load_ft_sensor
     from ..sources.dumper import PortMap
@@ -75,23 +76,27 @@ def simulate_dumper_log(
     model = load_ft_sensor(model_name, sensor=sensor, fixed_frame=fixed_frame)
     secondary = far_secondary_matrix() if secondary is None else np.asarray(secondary, dtype=float)
     offset = np.asarray(offset, dtype=float)
-    q_of_t = _dumper_postures(model, _sines(rng, model.lower_rad, model.upper_rad), trajectory, hold)
+    q_of_t = _dumper_postures(model, _sines(rng, model.lower_rad, model.upper_rad), trajectory, hold, standing)
     ft_part, ft_port = port_map.sensors[sensor]
     ft_time = _clock(rng, DUMPER_EPOCH_S + 0.14, DUMPER_EPOCH_S + seconds, 100.0)
-    measured = _measured_wrench(model, q_of_t(ft_time), ft_time, payload, contacts)
+    measured = _measured_wrench(model, q_of_t(ft_time), ft_time, payload, contacts, standing)
     board = np.linalg.solve(secondary, (measured + offset).T).T
     board += rng.standard_normal(board.shape) * np.array([noise_n] * 3 + [noise_nm] * 3)
     stale_rows = _make_stale(board, ft_time, stale)
     scene = _Scene(Path(root), port_map, model, q_of_t, rng, seconds, ft_time)
     _write_ft_port(scene, ft_part, ft_port, board)
     dropped_by_gap = _write_state_ports(scene, gap)
-    return {
+    truth = {
         "sensor": sensor, "fixed_frame": fixed_frame, "model": model.label, "seed": seed,
         "secondary_matrix": secondary.tolist(), "offset": offset.tolist(),
         "noise": [noise_n] * 3 + [noise_nm] * 3, "joints": list(model.joints),
         "n_ft_samples": int(len(ft_time)), "n_stale": int(stale_rows.sum()),
         "n_in_gap": int((dropped_by_gap & ~stale_rows).sum()),
     }
+    if standing is not None:
+        truth["standing"] = _write_extra_sensors(scene, standing, (model_name, fixed_frame, payload, seed, offset),
+                                                 np.array([noise_n] * 3 + [noise_nm] * 3))
+    return truth
 
 
 DUMPER_EPOCH_S = 1457614036.0  # the simulated dumps' clocks start at this Unix time
@@ -112,10 +117,13 @@ class _Scene:
     ft_time: np.ndarray
 
 
-def _dumper_postures(model, sines, trajectory, hold):
+def _dumper_postures(model, sines, trajectory, hold, standing=None):
     """q(t) (rad, t in Unix s): the random sines or `trajectory`, with the `hold` joint on
-    its hard stop meanwhile."""
+    its hard stop meanwhile; still in double support (`standing`)."""
     def q_of_t(t):
+        if standing is not None and standing.double_support is not None:
+            first, last = standing.double_support
+            t = np.clip(np.asarray(t), DUMPER_EPOCH_S + first, DUMPER_EPOCH_S + last)
         q = sines(t) if trajectory is None else trajectory(np.asarray(t) - DUMPER_EPOCH_S)
         if hold is not None:
             joint, excess_deg, start, end = hold
@@ -127,14 +135,88 @@ def _dumper_postures(model, sines, trajectory, hold):
     return q_of_t
 
 
-def _measured_wrench(model, q: np.ndarray, ft_time: np.ndarray, payload, contacts) -> np.ndarray:
+def _measured_wrench(model, q: np.ndarray, ft_time: np.ndarray, payload, contacts, standing=None) -> np.ndarray:
     """The wrench the sensor measures (N, N m, sensor frame): the model's expected wrench
-    at postures `q` with the `payload` tool, plus the unmodelled `contacts` over their times."""
-    tool = [[model.point_mass_in_sensor_frame(payload[0], payload[1])]] * len(ft_time) if payload else None
-    measured = model.expected_wrench(q, tool)
+    at postures `q` with the `payload` tool, plus the unmodelled `contacts` over their times
+    and the ground's push on the free sole (`standing`, :func:`_ground_masses`)."""
+    tool = [model.point_mass_in_sensor_frame(payload[0], payload[1])] if payload else []
+    ground = _ground_masses(model, ft_time, standing, tool)
+    measured = model.expected_wrench(q, ground if ground is not None else [tool] * len(ft_time) if payload else None)
     for start, end, wrench in contacts:
         measured[(ft_time >= DUMPER_EPOCH_S + start) & (ft_time <= DUMPER_EPOCH_S + end)] += np.asarray(wrench, float)
     return measured
+
+
+@dataclass(frozen=True)
+class Standing:
+    """A humanoid's contact changes, and more sensors in one dump (times in s from
+    DUMPER_EPOCH_S, as the other options').
+
+    Before `double_support[0]` and after `double_support[1]` the robot stands on both
+    feet: the posture is still and the ground pushes `support_n` N up (against gravity)
+    on `free_sole`; each of `touches` (start, end, N) is the free sole touching down while
+    the legs move (a step). Neither is in the model: the free side's sensors read them.
+    `extra_sensors` get their own analog:o, each with a secondary matrix
+    far_secondary_matrix(DUMPER_SECONDARY_SEED + k + 1), the same offset and noise.
+    """
+
+    double_support: tuple[float, float] | None = None
+    support_n: float = 150.0
+    touches: tuple[tuple[float, float, float], ...] = ()
+    free_sole: str = "r_sole"
+    extra_sensors: tuple[str, ...] = ()
+
+    def pushes(self, seconds: float) -> list[tuple[float, float, float, str]]:
+        """(start, end, N up, kind) of every contact of the free sole."""
+        found = []
+        if self.double_support is not None:
+            found += [(-1.0, self.double_support[0], self.support_n, "double support"),
+                      (self.double_support[1], seconds + 1.0, self.support_n, "double support")]
+        return found + [(a, b, f, "touch") for a, b, f in self.touches]
+
+
+def _ground_masses(model, ft_time: np.ndarray, standing, tool: list):
+    """Per FT sample, the point masses beyond the sensor besides the model's: the `tool`,
+    and while the free sole touches the ground a negative mass there (m g = the ground's
+    push: -F / |g| kg at the sole's origin); None without `standing`."""
+    if standing is None:
+        return None
+    g = float(np.linalg.norm(model.gravity_m_per_s2))
+    rows = [tool] * len(ft_time)
+    for start, end, force_n, _ in standing.pushes(float(ft_time[-1] - DUMPER_EPOCH_S)):
+        with_push = tool + [model.point_mass_in_frame(standing.free_sole, -force_n / g, (0.0, 0.0, 0.0))]
+        for k in np.flatnonzero((ft_time >= DUMPER_EPOCH_S + start) & (ft_time <= DUMPER_EPOCH_S + end)):
+            rows[k] = with_push
+    return rows
+
+
+def _write_extra_sensors(scene: "_Scene", standing: Standing, given: tuple, noise: np.ndarray) -> dict:
+    """The analog:o of `standing.extra_sensors` (each with its own generator, drawn after
+    every other port so that the rest of the dump does not change), and the truth: the
+    contacts (times from DUMPER_EPOCH_S) and each extra sensor's matrix and offset."""
+    from ..robot.ft_sensor import load_ft_sensor
+
+    model_name, fixed_frame, payload, seed, offset = given
+    seconds = float(scene.ft_time[-1] - DUMPER_EPOCH_S)
+    sensors = {}
+    q_main = scene.q_of_t(scene.ft_time)
+    for k, name in enumerate(standing.extra_sensors):
+        model = load_ft_sensor(model_name, sensor=name, fixed_frame=fixed_frame)
+        q = np.zeros((len(scene.ft_time), len(model.joints)))
+        for j, joint in enumerate(model.joints):
+            if joint in scene.model.joints:
+                q[:, j] = q_main[:, list(scene.model.joints).index(joint)]
+        secondary = far_secondary_matrix(DUMPER_SECONDARY_SEED + k + 1)
+        rng = np.random.default_rng([seed, k + 1])
+        measured = _measured_wrench(model, q, scene.ft_time, payload, (), standing)
+        board = np.linalg.solve(secondary, (measured + offset).T).T + rng.standard_normal((len(q), 6)) * noise
+        part, port = scene.port_map.sensors[name]
+        _write_ft_port(replace(scene, rng=rng), part, port, board)
+        sensors[name] = {"secondary_matrix": secondary.tolist(), "offset": offset.tolist(),
+                         "carried_kg": model.total_mass_kg}
+    contacts = [{"start_s": max(a, 0.0), "end_s": min(b, seconds), "force_n": f, "kind": kind, "frame": standing.free_sole}
+                for a, b, f, kind in standing.pushes(seconds)]
+    return {"contacts": contacts, "sensors": sensors}
 
 
 def _make_stale(board: np.ndarray, ft_time: np.ndarray, stale) -> np.ndarray:
