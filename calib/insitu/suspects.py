@@ -79,6 +79,7 @@ def robust_fit(samples: Samples, rows: np.ndarray, scale: np.ndarray, prior_matr
 
 SUSPECT_ITERATIONS = 4
 OUTLIER_SPREADS = 10.0  # a watched row (a joint past its limit) is left out beyond this many robust spreads
+TRUSTED_SHARE = 0.1  # the fits that judge the watched rows leave them out, unless fewer than this share remain
 
 
 @dataclass(frozen=True)
@@ -99,13 +100,19 @@ def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray
     :func:`calib.screening.step_stretches`); then the stretches where the residual of
     that fit stays shifted (:func:`calib.screening.detect_shifts`), refitted without them
     until the set no longer changes. Rows of `watch` (evidence that the model may fail
-    there: a joint past its URDF limit) are judged one by one as well, against the raw
-    residual's robust spread over the rows not suspect: a posture that the kinematics
-    get wrong, or a hard stop, shows at once; one the model explains is kept."""
+    there: a joint past its URDF limit) take no part in these fits (unless nearly every
+    row is watched) and are judged by them: as stretches like any other row, and one by
+    one, against the raw residual's robust spread over the rows not suspect: a posture
+    that the kinematics get wrong, or a hard stop, shows at once; one the model explains
+    is kept."""
     n = len(candidates)
     watch = np.zeros(n, bool) if watch is None else np.asarray(watch, dtype=bool)
     if fit_rows.sum() < 8:
         return Suspects(Shifts(np.zeros(n, bool), (), np.zeros(6), 0), np.zeros(n, bool))
+    trusted = fit_rows & ~watch
+    if trusted.sum() < TRUSTED_SHARE * fit_rows.sum():
+        trusted = fit_rows  # nearly every row is watched: they are all the evidence there is
+    fit_rows = trusted
     scale = samples.column_scale()
     equations = samples.equations(fit_rows, scale)
     tiny = 1e-6 * equations.n * float(np.mean(scale[:6] ** 2))
@@ -132,7 +139,7 @@ def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray
             beta = solve(samples.equations(rows, scale), prior_matrix, tiny)
         except np.linalg.LinAlgError:
             break
-    return Suspects(shifts, _outliers(residual, candidates & watch, fit_rows & ~shifts.mask))
+    return Suspects(shifts, _outliers(residual, candidates & watch, trusted & ~shifts.mask))
 
 
 def _outliers(residual: np.ndarray, watched: np.ndarray, reference: np.ndarray) -> np.ndarray:
