@@ -415,11 +415,12 @@ def _step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np
     above = strength > detector.step_threshold
     if not above.any():
         return mask
-    # one step per run of rows above the threshold: its strongest row
-    starts, ends = runs(above)
-    peaks = np.array([int(a + np.argmax(strength[a:b])) for a, b in zip(starts, ends)])
-    cuts = np.zeros(n, dtype=np.int64)
-    cuts[peaks] = 1
+    # a step at each row above the threshold that is the strongest within a window on
+    # either side (a contact whose wrench turns with the posture stays above it throughout)
+    from scipy.ndimage import maximum_filter1d
+
+    peaks = above & (strength >= maximum_filter1d(strength, size=4 * half + 1, mode="nearest"))
+    cuts = peaks.astype(np.int64)
     piece = np.cumsum(cuts) + np.cumsum(np.concatenate([[0], ~same]))  # a new piece at each step and recording
     levels, sizes = _piece_levels(residual, usable, piece)
     within = 1.4826 * np.median(np.abs(residual - levels[piece])[usable], axis=0)  # the pieces' own spread
