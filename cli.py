@@ -394,7 +394,7 @@ def ft_insitu(
     validate_dumper: Optional[Path] = typer.Option(None, "--validate-dumper", help="Another yarpdatadumper log of the same sensor to judge the fit on."),
     validate_log: Optional[Path] = typer.Option(None, "--validate-log", help="Another CSV/Parquet log of the same sensor to judge the fit on."),
     allow_saturated: bool = typer.Option(False, "--allow-saturated", help="Use samples at the ADC rails."),
-    allow_out_of_range: bool = typer.Option(False, "--allow-out-of-range", help="Keep samples with joints more than 2 deg past their URDF limits in the fit (default: left out, reported)."),
+    allow_out_of_range: bool = typer.Option(False, "--allow-out-of-range", help="Keep samples with joints more than 2 deg past their URDF limits in the fit even where the residual shows the model failing there (default: those left out; all reported)."),
     keep_suspect: bool = typer.Option(False, "--keep-suspect", help="Keep the stretches where the residual shifts (contacts, cables) in the fit."),
     noise_correction: bool = typer.Option(True, "--noise-correction/--no-noise-correction",
                                           help="Correct the fit for the noise of the readings (errors in variables)."),

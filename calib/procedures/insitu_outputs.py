@@ -273,9 +273,10 @@ def _screen_tables(run) -> list:
                        "Shifts: the median residual inside the stretch minus the rest of the log's (N, N m). Left-out "
                        "stretches lose 0.1 s more on each side (the transients), except those excluded by hand."))
     if screen.excursions:
-        tables.append(("Joints past their URDF limits", ["joint", "samples", "largest excess [deg]", "limits [deg]"],
-                       [[e.joint, e.samples, e.largest_excess_deg, f"{e.lower_deg:.1f}..{e.upper_deg:.1f}"]
-                        for e in screen.excursions]))
+        tables.append(("Joints past their URDF limits", ["joint", "samples", "largest excess [deg]", "limits [deg]",
+                                                         "left out (model failing there)"],
+                       [[e.joint, e.samples, e.largest_excess_deg, f"{e.lower_deg:.1f}..{e.upper_deg:.1f}",
+                         sum(i.samples for i in e.left_out)] for e in screen.excursions]))
     hidden = prior_as_given_hidden(run.source.log.kind, run.prior)
     for validation in run.validations:
         rms = shown_rms(hidden, validation.rms)
