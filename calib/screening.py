@@ -243,23 +243,29 @@ def _robust_spread(values: np.ndarray, limit: int = 100_000) -> tuple[np.ndarray
 
 
 def detect_shifts(residual: np.ndarray, time_s: np.ndarray | None, segment: np.ndarray, usable: np.ndarray,
-                  detector: ShiftDetector = ShiftDetector()) -> Shifts:
+                  detector: ShiftDetector = ShiftDetector(), reference: np.ndarray | None = None) -> Shifts:
     """Suspect stretches: the residual (N, N m) shifts on some axis and stays shifted.
 
     `segment` numbers the contiguous recordings (no window straddles two); `usable`
-    marks the rows to judge (others, already excluded, are ignored and never flagged).
+    marks the rows to judge (others, already excluded, are ignored and never flagged);
+    `reference` the rows whose residual sets the level and spread that a shift is judged
+    from (default: the usable rows; ft-insitu: those outside the pieces the steps set
+    apart, which may be most of a standing log).
     A log longer than COMPRESS_ABOVE rows is judged on the means of bins of a few rows
     (see :class:`Bins`): the windows hold several bins, and the ends are found to a bin.
     """
+    usable = np.asarray(usable, dtype=bool)
+    reference = usable if reference is None else usable & np.asarray(reference, dtype=bool)
     if len(residual) > COMPRESS_ABOVE and time_s is not None:
         bins = Bins.of(segment, len(residual))
-        found = _detect_shifts(*bins.compress(residual, time_s, usable), detector)
+        compressed = bins.compress(residual, time_s, usable)
+        found = _detect_shifts(*compressed, detector, bins.compress(residual, time_s, reference)[3])
         return Shifts(bins.expand(found.mask) & usable, tuple(bins.interval(i, time_s) for i in found.stretches),
                       found.scale, found.window_samples * bins.size, found.notes)
-    return _detect_shifts(residual, time_s, segment, usable, detector)
+    return _detect_shifts(residual, time_s, segment, usable, detector, reference)
 
 
-def _detect_shifts(residual, time_s, segment, usable, detector: ShiftDetector) -> Shifts:
+def _detect_shifts(residual, time_s, segment, usable, detector: ShiftDetector, reference=None) -> Shifts:
     residual = np.asarray(residual, dtype=float)
     n = len(residual)
     usable = np.asarray(usable, dtype=bool) & np.all(np.isfinite(residual), axis=1)
@@ -287,7 +293,8 @@ def _detect_shifts(residual, time_s, segment, usable, detector: ShiftDetector) -
     with np.errstate(invalid="ignore", divide="ignore"):
         level = _window_sums(cumulative, lo, hi) / count[:, None]
     level[(count < half) | ~usable] = np.nan
-    centre, spread = _robust_spread(level[usable])
+    reference = usable if reference is None else usable & np.asarray(reference, dtype=bool)
+    centre, spread = _robust_spread(level[reference if reference.sum() >= 4 * half else usable])
     # White-noise floor of a window mean: first differences of the raw residual.
     consecutive = usable[1:] & usable[:-1] & same
     diffs = (residual[1:] - residual[:-1])[consecutive]
@@ -352,16 +359,20 @@ def _refine_edge(cumulative, counts, edge, half, axes_hit, scale, seg_start, seg
 
 
 def step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np.ndarray, usable: np.ndarray,
-                   detector: ShiftDetector = ShiftDetector()) -> np.ndarray:
-    """See :func:`_step_stretches`; a long log is judged on bin means, as in :func:`detect_shifts`."""
+                   detector: ShiftDetector = ShiftDetector(), counted: np.ndarray | None = None) -> np.ndarray:
+    """See :func:`_step_stretches`; a long log is judged on bin means, as in :func:`detect_shifts`.
+    `counted` marks the rows that count towards a piece's size (default: every usable row;
+    ft-insitu: one row per posture)."""
+    counted = np.asarray(usable if counted is None else counted, dtype=float)
     if len(residual) > COMPRESS_ABOVE and time_s is not None:
         bins = Bins.of(segment, len(residual))
-        return bins.expand(_step_stretches(*bins.compress(residual, time_s, usable), detector)) & usable
-    return _step_stretches(residual, time_s, segment, usable, detector)
+        return bins.expand(_step_stretches(*bins.compress(residual, time_s, usable), detector,
+                                           np.add.reduceat(counted, bins.starts))) & usable
+    return _step_stretches(residual, time_s, segment, usable, detector, counted)
 
 
 def _step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np.ndarray, usable: np.ndarray,
-                    detector: ShiftDetector = ShiftDetector()) -> np.ndarray:
+                    detector: ShiftDetector = ShiftDetector(), counted: np.ndarray | None = None) -> np.ndarray:
     """Rows of the pieces of the log that the residual's abrupt steps set apart from the
     rest: the contact changes.
 
@@ -422,7 +433,7 @@ def _step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np
     peaks = above & (strength >= maximum_filter1d(strength, size=4 * half + 1, mode="nearest"))
     cuts = peaks.astype(np.int64)
     piece = np.cumsum(cuts) + np.cumsum(np.concatenate([[0], ~same]))  # a new piece at each step and recording
-    levels, sizes = _piece_levels(residual, usable, piece)
+    levels, sizes = _piece_levels(residual, usable, piece, usable if counted is None else counted)
     within = 1.4826 * np.median(np.abs(residual - levels[piece])[usable], axis=0)  # the pieces' own spread
     tolerance = np.maximum(detector.step_threshold * spread, detector.threshold * np.nan_to_num(within))
     apart = np.abs(levels[:, None, :] - levels[None, :, :]) / tolerance  # pieces x pieces x axes
@@ -431,12 +442,13 @@ def _step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np
     return ~model_pieces[piece] & usable
 
 
-def _piece_levels(residual: np.ndarray, usable: np.ndarray, piece: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _piece_levels(residual: np.ndarray, usable: np.ndarray, piece: np.ndarray, counted: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Per piece (ids 0..k-1 over the rows), the median residual of its usable rows (NaN
-    without one) and their count."""
+    without one) and its size: the sum of `counted` over them."""
     count = int(piece.max()) + 1
     levels = np.full((count, residual.shape[1]), np.nan)
-    sizes = np.bincount(piece[usable], minlength=count).astype(float)
+    sizes = np.bincount(piece[usable], weights=np.asarray(counted, dtype=float)[usable], minlength=count)
     bounds = np.flatnonzero(np.diff(piece)) + 1
     for k, (lo, hi) in enumerate(zip(np.concatenate([[0], bounds]), np.concatenate([bounds, [len(piece)]]))):
         rows = residual[lo:hi][usable[lo:hi]]

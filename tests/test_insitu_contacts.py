@@ -12,18 +12,20 @@ import numpy as np
 import pytest
 
 SECONDS = 90.0
-DOUBLE_SUPPORT = (15.0, 75.0)  # both feet on the ground before 15 s and after 75 s: a third of the log
+# both feet on the ground before the first time and after the second: a third of the log,
+# and three fifths (the robot still meanwhile: one posture each)
+DOUBLE_SUPPORTS = [(15.0, 75.0), (27.0, 63.0)]
 TOUCH = (30.0, 34.0, 60.0)  # the free foot touches down mid-log with 60 N
 EXCURSION = ("r_knee", 10.0, 52.0, 62.0)  # 10 deg past the URDF limit, the model right there
 END_TOLERANCE_S = 0.35  # the detector's window and the ports' clock offsets (up to 0.2 s)
 
 
-@pytest.fixture(scope="module")
-def standing(tmp_path_factory):
+@pytest.fixture(scope="module", params=DOUBLE_SUPPORTS, ids=["a third in double support", "three fifths"])
+def standing(tmp_path_factory, request):
     from calib.synth import Standing, simulate_dumper_log
 
     root = tmp_path_factory.mktemp("standing")
-    scene = Standing(double_support=DOUBLE_SUPPORT, touches=(TOUCH,), extra_sensors=("r_foot_ft",))
+    scene = Standing(double_support=request.param, touches=(TOUCH,), extra_sensors=("r_foot_ft",))
     truth = simulate_dumper_log(root, seed=3, seconds=SECONDS, hold=EXCURSION, standing=scene)
     clean = tmp_path_factory.mktemp("clean")
     simulate_dumper_log(clean, seed=3, seconds=SECONDS)
@@ -64,9 +66,14 @@ def test_the_whole_log_gives_the_hand_picked_windows_result(run_cli, standing, t
     assert len(past) > 900 and (past["use"] == "train").all()
     # the leg's matrix: as good as the clean log's and the hand-picked single-support window's
     true = truth["secondary_matrix"]
-    window = f"{DOUBLE_SUPPORT[0] + 0.5:g}:{DOUBLE_SUPPORT[1] - 0.5:g}"
+    first, last = truth["standing"]["contacts"][0]["end_s"], truth["standing"]["contacts"][1]["start_s"]
+    window = f"{first + 0.5:g}:{last - 0.5:g}"
     picked = _insitu(run_cli, root, tmp_path / "window", "r_leg_ft", "--window", window)[1]
-    clean_result, clean_document = _insitu(run_cli, clean, tmp_path / "clean")
+    # the clean log (no contact, no excursion): whole, or with as much motion as the
+    # single support when that is under half the log (the error grows as 1/sqrt(motion))
+    short = last - first < SECONDS / 2
+    clean_result, clean_document = _insitu(run_cli, clean, tmp_path / "clean", "r_leg_ft",
+                                           *(("--window", window) if short else ()))
     assert clean_result.exit_code == 0 and clean_document["suspect_intervals"] == []
     error, clean_error, picked_error = _error(document, true), _error(clean_document, true), _error(picked, true)
     assert error <= 1.5 * clean_error and error <= 1.5 * picked_error, (error, clean_error, picked_error)

@@ -14,10 +14,10 @@ ROBUST_MAX_ROWS = 50_000
 POSTURE_CELLS = 200  # the robust fit keeps one row per cell of 1/POSTURE_CELLS of each axis' expected range
 
 
-def distinct_postures(expected: np.ndarray, rows: np.ndarray) -> np.ndarray:
+def distinct_postures(expected: np.ndarray, rows: np.ndarray, limit: int | None = ROBUST_MAX_ROWS) -> np.ndarray:
     """The rows of `rows` (a mask) that the robust fit judges: one per cell of the
     expected wrench (N, N m; cells 1/POSTURE_CELLS of each axis' range over `rows`), the
-    first row of each cell in time order; at most ROBUST_MAX_ROWS, regularly spaced.
+    first row of each cell in time order; at most `limit`, regularly spaced.
 
     The robust fit weighs postures, not samples: a robot standing still repeats one
     posture, six equations however long it stands. Counted sample by sample, 30 s of
@@ -30,9 +30,10 @@ def distinct_postures(expected: np.ndarray, rows: np.ndarray) -> np.ndarray:
     values = np.asarray(expected, dtype=float)[index]
     span = np.ptp(values, axis=0)
     cells = np.floor((values - values.min(axis=0)) / np.where(span > 0, span / POSTURE_CELLS, 1.0)).astype(np.int64)
-    _, first = np.unique(cells, axis=0, return_index=True)
+    key = cells @ (POSTURE_CELLS + 1) ** np.arange(cells.shape[1], dtype=np.int64)  # one integer per cell
+    _, first = np.unique(key, return_index=True)
     index = index[np.sort(first)]
-    return index[:: max(1, len(index) // ROBUST_MAX_ROWS)]
+    return index if limit is None else index[:: max(1, len(index) // limit)]
 
 
 def robust_fit(samples: Samples, rows: np.ndarray, scale: np.ndarray, prior_matrix: np.ndarray, start: np.ndarray,
@@ -121,13 +122,15 @@ def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray
         start[7] = 0.0
     beta = robust_fit(samples, fit_rows, scale, prior_matrix, start, tiny)
     residual = samples.expected - samples.predict(beta)
-    stepped = step_stretches(residual, samples.time_s, samples.recording, candidates)
+    counted = np.zeros(n, dtype=bool)
+    counted[distinct_postures(samples.expected, candidates, limit=None)] = True
+    stepped = step_stretches(residual, samples.time_s, samples.recording, candidates, counted=counted)
     if stepped.any():
         beta = solve(samples.equations(fit_rows & ~stepped, scale), prior_matrix, tiny)
     suspect = None
     for _ in range(SUSPECT_ITERATIONS):
         residual = samples.expected - samples.predict(beta)
-        shifts = detect_shifts(residual, samples.time_s, samples.recording, candidates)
+        shifts = detect_shifts(residual, samples.time_s, samples.recording, candidates, reference=~stepped)
         if (suspect is not None and np.array_equal(shifts.mask, suspect)) or (
                 suspect is None and not stepped.any() and not shifts.mask.any()):
             break  # stable, or a clean log whose robust fit is already the least-squares one
