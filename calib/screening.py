@@ -5,12 +5,15 @@ that the model cannot explain pulls the matrix towards the wrong answer. Three k
 kept out of the fit by default and reported, each as a list of :class:`Interval`:
 
 - **joints past their URDF limits** (:func:`joint_angles`): encoders in service pass the
-  software limits by a little, but a joint several degrees past its limit sits on a hard
-  stop, a cable or a contact: forces no rigid-body model of the free side holds;
-- **suspect stretches** (:func:`detect_shifts`): where the residual of the best linear
-  calibration shifts on some axis and stays shifted (a contact, a cable catching, a
-  connector knocked): an abrupt, persistent level change, unlike the smooth,
-  posture-driven misfit of a wrong matrix;
+  software limits by a little, and a URDF limit is a number someone typed; the samples
+  past it are reported, and left out only where the residual shows the model failing
+  there (a hard stop, a cable, wrong kinematics: ft-insitu's policy,
+  :mod:`calib.procedures.insitu_screen`);
+- **suspect stretches** (:func:`step_stretches`, :func:`detect_shifts`): where the
+  residual of the best linear calibration steps or shifts on some axis and stays
+  shifted (a contact, another foot touching down, a cable catching, a connector
+  knocked): an abrupt, persistent level change, unlike the smooth, posture-driven
+  misfit of a wrong matrix;
 - **stretches excluded by hand** (:func:`manual_exclusions`, ``--exclude START:END``).
 
 A log is refused only on evidence that its angles are in the wrong unit or order
