@@ -120,10 +120,11 @@ def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray
     start = solve(equations, prior_matrix, 0.0, offset_only=True)
     if samples.temperature_c is not None and start.shape[0] > 7:
         start[7] = 0.0
-    beta = robust_fit(samples, fit_rows, scale, prior_matrix, start, tiny)
-    residual = samples.expected - samples.predict(beta)
-    counted = np.zeros(n, dtype=bool)
+    counted = np.zeros(n, dtype=bool)  # one row per posture
     counted[distinct_postures(samples.expected, candidates, limit=None)] = True
+    beta = robust_fit(samples, fit_rows & counted if (fit_rows & counted).sum() >= 8 else fit_rows, scale,
+                      prior_matrix, start, tiny)
+    residual = samples.expected - samples.predict(beta)
     stepped = step_stretches(residual, samples.time_s, samples.recording, candidates, counted=counted)
     if stepped.any():
         beta = solve(samples.equations(fit_rows & ~stepped, scale), prior_matrix, tiny)

@@ -118,6 +118,7 @@ def _past_limits(found, outside: np.ndarray) -> tuple[np.ndarray, list]:
 
 
 BARELY_LOADED_SHARE = 0.1  # the model must explain at least this share of the force range the sensor reads
+LOAD_RANGE_ROWS = 100_000
 
 
 def load_check(samples: Samples, screen_: Screen, prior_matrix: np.ndarray) -> Check:
@@ -133,13 +134,15 @@ def load_check(samples: Samples, screen_: Screen, prior_matrix: np.ndarray) -> C
     ones scales the readings towards zero. Forces only: a contact's torques grow with a
     lever arm that the free side's own weight does not share."""
     def force_range(values: np.ndarray) -> float:
+        values = values[:: max(1, len(values) // LOAD_RANGE_ROWS)]  # percentiles of a regular subsample
         values = values[np.all(np.isfinite(values), axis=1)]
         if len(values) < 2:
             return 0.0
         return float(np.linalg.norm(np.percentile(values, 99, axis=0) - np.percentile(values, 1, axis=0)))
 
     expected = force_range(np.asarray(samples.expected, dtype=float)[screen_.fit_rows, :3])
-    read = force_range(np.asarray(samples.readings, dtype=float) @ np.asarray(prior_matrix, dtype=float)[:3].T)
+    readings = np.asarray(samples.readings, dtype=float)
+    read = force_range(readings[:: max(1, len(readings) // LOAD_RANGE_ROWS)] @ np.asarray(prior_matrix, dtype=float)[:3].T)
     share = expected / read if read > 0 else 1.0
     detail = (f"the model's force range over the fitted rows {expected:.3g} N, the readings' (through the prior) over "
               f"the whole log {read:.3g} N")
