@@ -459,7 +459,8 @@ def payload(
 ) -> None:
     """Identify a tool's mass, centre of mass and the FT sensor's bias from static poses; write the ft_tools and force_torque_tools files."""
     from calib.errors import OptionError
-    from calib.procedures.payload import PayloadOptions, run_payload, run_payload_plan
+    from calib.procedures.payload import PayloadOptions, run_payload
+    from calib.procedures.payload_plan import run_payload_plan
 
     def action():
         if plan is not None or candidates is not None:

@@ -256,68 +256,6 @@ def fit_payload_with_rotation(gravity_s: np.ndarray, wrench: np.ndarray,
 
 
 # --------------------------------------------------------------------------------------
-# D-optimal pose selection
-
-
-@dataclass(frozen=True)
-class Plan:
-    """Chosen candidate rows and the predicted standard errors of [m, m c, f0, t0]."""
-
-    chosen: np.ndarray  # candidate indices, in the order chosen
-    predicted_std: np.ndarray  # 10
-    log_det: float
-
-
-def information_matrix(gravity_s: np.ndarray, noise_n: float, noise_nm: float) -> np.ndarray:
-    a = regressor(gravity_s)
-    weights = np.tile([1 / noise_n**2] * 3 + [1 / noise_nm**2] * 3, len(np.atleast_2d(gravity_s)))
-    return a.T @ (weights[:, None] * a)
-
-
-def plan_poses(candidates_gravity_s: np.ndarray, n: int, noise_n: float = 0.1, noise_nm: float = 0.005) -> Plan:
-    """Choose `n` of the candidate poses (gravity k x 3 in the sensor frame) maximising
-    det of the ten-parameter information matrix (D-optimal): greedy forward choice, then
-    exchanges (Fedorov) until none raises the determinant. The force and torque blocks
-    decouple, so the choice does not depend on the noise levels; the predicted standard
-    errors (noise per averaged pose: `noise_n` N, `noise_nm` N m) do."""
-    g = np.atleast_2d(np.asarray(candidates_gravity_s, dtype=float))
-    if not MIN_POSES <= n <= len(g):
-        raise ValueError(f"plan_poses: {n} poses asked of {len(g)} candidates; from {MIN_POSES} to the candidates")
-    blocks = np.stack([information_matrix(row[None, :], noise_n, noise_nm) for row in g])  # k x 10 x 10
-    ridge = 1e-9 * np.trace(blocks.sum(axis=0)) / 10 * np.eye(10)
-
-    def log_det(indices) -> float:
-        sign, value = np.linalg.slogdet(blocks[list(indices)].sum(axis=0) + ridge)
-        return float(value) if sign > 0 else -np.inf
-
-    chosen: list[int] = []
-    for _ in range(n):
-        scores = [(log_det(chosen + [c]), -c) for c in range(len(g)) if c not in chosen]
-        chosen.append(-max(scores)[1])
-    improved = True
-    best = log_det(chosen)
-    while improved:
-        improved = False
-        for position in range(n):
-            for candidate in range(len(g)):
-                if candidate in chosen:
-                    continue
-                trial = chosen.copy()
-                trial[position] = candidate
-                value = log_det(trial)
-                if value > best + 1e-9:
-                    chosen, best, improved = trial, value, True
-    information = blocks[chosen].sum(axis=0)
-    try:
-        covariance = np.linalg.inv(information)
-        check_directions(g[chosen], "the planned poses")
-    except (np.linalg.LinAlgError, DataError):
-        raise DataError("the candidate postures do not contain three independent gravity directions of the sensor "
-                        "frame; add candidates that tilt the sensor about two horizontal axes") from None
-    return Plan(chosen=np.array(chosen), predicted_std=np.sqrt(np.diag(covariance)), log_det=best)
-
-
-# --------------------------------------------------------------------------------------
 # parameter files of other tools
 
 

@@ -14,8 +14,8 @@ import yaml
 from helpers import PANDA, UR5, assert_refused, example_robot
 
 from calib.errors import DataError
-from calib.payload import (fit_payload, fit_payload_with_rotation, information_matrix, plan_poses, predicted_wrench,
-                           rotation_matrix)
+from calib.payload import fit_payload, fit_payload_with_rotation, predicted_wrench, rotation_matrix
+from calib.payload_plan import information_matrix, plan_poses
 
 TRUE = np.array([1.7, 1.7 * 0.01, 1.7 * -0.02, 1.7 * 0.09, 0.8, -1.5, 2.0, 0.05, -0.03, 0.01])  # [m, m c, f0, t0]
 BIAS = [0.8, -1.5, 2.0, 0.05, -0.03, 0.01]

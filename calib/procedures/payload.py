@@ -1,5 +1,6 @@
 """`calib payload`: the mass, centre of mass and force/torque bias of a tool on an FT
-sensor from static poses, and (--plan) the choice of poses to record."""
+sensor from static poses (the choice of poses to record, --plan, is in
+:mod:`.payload_plan`)."""
 
 from __future__ import annotations
 
@@ -10,18 +11,15 @@ import numpy as np
 
 from .. import AXES, __version__, progress
 from ..checks import Check, exit_code, verdict_line
-from ..errors import DataError, InputFileError, OptionError
+from ..errors import DataError, OptionError
 from ..io import (
     csv_text,
     describe_input,
-    numeric_columns,
-    read_table,
     shown,
     write_json,
     write_text,
 )
 from ..payload import (
-    MIN_POSES,
     NonPositiveMass,
     PayloadFit,
     fit_payload,
@@ -29,13 +27,11 @@ from ..payload import (
     force_torque_tools_parameters,
     ft_tools_parameters,
     parameters_yaml,
-    plan_poses,
 )
 from ..sources.align import AlignOptions, stale_mask
 from ..sources.log import KIND_WRENCH, RobotLog
 from ..sources.static import StaticOptions, Stretches, average_wrench, find_static, joint_motion, segment_means
-from ..sources.table import (GRAVITY, QUATERNION, TableRequest, joint_columns, postures as table_postures,
-                             quaternion_matrices, read_table_log)
+from ..sources.table import TableRequest, read_table_log
 from . import Outcome, command_line, writes_output_folder
 from .robot_options import parse_gravity
 
@@ -347,77 +343,6 @@ def _summary_lines(fit: PayloadFit, poses: PoseTable, log: RobotLog, model_mass:
                      "(sensor axes relative to the model frame, rotation vector)")
     lines += [f"note: {note}" for note in log.notes]
     return lines
-
-
-# --------------------------------------------------------------------------------------
-# --plan
-
-
-def _candidate_gravity(frame, path: Path, sensor_model, world_gravity: np.ndarray) -> np.ndarray:
-    """Gravity in the sensor frame (m/s^2) of each candidate: from qx..qw, gx..gz or the
-    joints' q_<joint> columns (deg; m for a prismatic joint) and the model."""
-    if all(c in frame.columns for c in QUATERNION):
-        quaternion = numeric_columns(frame, path, "candidates", QUATERNION)
-        rotation = quaternion_matrices(quaternion / np.linalg.norm(quaternion, axis=1)[:, None])
-        return np.einsum("nba,b->na", rotation, world_gravity)
-    if all(c in frame.columns for c in GRAVITY):
-        return numeric_columns(frame, path, "candidates", GRAVITY)
-    if sensor_model is None:
-        raise InputFileError(f"candidates file {path}: no qx,qy,qz,qw or gx,gy,gz columns; for joint angles "
-                             "(q_<joint>) give --urdf and --sensor-frame")
-    missing = [j for j, c in zip(sensor_model.joints, joint_columns(frame.columns, sensor_model.joints)) if c is None]
-    if missing:
-        by_unit = [(unit, [f"q_{j}" for j in missing if sensor_model.unit(j) == unit]) for unit in ("deg", "m")]
-        listed = "; ".join(f"{', '.join(names)} ({'degrees' if unit == 'deg' else 'metres, prismatic'})"
-                           for unit, names in by_unit if names)
-        raise InputFileError(f"candidates file {path}: missing column(s) {listed}")
-    _, posture = table_postures(frame, path, "candidates", sensor_model)
-    return sensor_model.gravity_in_sensor(posture)
-
-
-@writes_output_folder
-def run_payload_plan(
-    candidates_path: Path,
-    n: int,
-    *,
-    model: str | None = None,
-    urdf: Path | None = None,
-    sensor: str | None = None,
-    sensor_frame: str | None = None,
-    fixed_frame: str | None = None,
-    gravity: str | None = None,
-    noise_n: float = 0.1,
-    noise_nm: float = 0.005,
-    out_dir: Path = Path("reports/payload-plan"),
-) -> Outcome:
-    """Choose `n` poses of a candidates file by D-optimal design and write them (plan.csv)."""
-    out_dir = Path(out_dir)
-    if not (np.isfinite(noise_n) and noise_n > 0 and np.isfinite(noise_nm) and noise_nm > 0):
-        raise OptionError("--noise-n and --noise-nm must be positive numbers")
-    if n < MIN_POSES:
-        raise OptionError(f"--plan {n}: at least {MIN_POSES} poses are needed")
-    candidates_path = Path(candidates_path)
-    world_gravity = np.asarray(parse_gravity(gravity), dtype=float)
-    sensor_model = _load_sensor(model, urdf, sensor, sensor_frame, fixed_frame, gravity)
-    frame = read_table(candidates_path, "candidates", [])
-    gravity_s = _candidate_gravity(frame, candidates_path, sensor_model, world_gravity)
-    if n > len(gravity_s):
-        raise OptionError(f"--plan {n}: the candidates file has only {len(gravity_s)} postures")
-    with progress.step("Choosing the poses (D-optimal)"):
-        plan = plan_poses(gravity_s, n, noise_n, noise_nm)
-    chosen = frame.iloc[plan.chosen].reset_index(drop=True)
-    chosen.insert(0, "pose", np.arange(1, len(chosen) + 1))
-    chosen.insert(1, "candidate_row", plan.chosen + 1)
-    write_text(out_dir / "plan.csv", csv_text(chosen))
-    s = plan.predicted_std
-    lines = [f"chose {n} of {len(frame)} candidate poses (D-optimal; noise per averaged pose {noise_n:g} N, "
-             f"{noise_nm:g} N m); predicted standard errors:",
-             f"  mass            {s[0]:.3g} kg",
-             f"  mass x COM      ({s[1]:.3g}, {s[2]:.3g}, {s[3]:.3g}) kg m (divide by the mass for the COM in m)",
-             f"  force bias      ({s[4]:.3g}, {s[5]:.3g}, {s[6]:.3g}) N",
-             f"  torque bias     ({s[7]:.3g}, {s[8]:.3g}, {s[9]:.3g}) N m",
-             "plan.csv: the candidate rows in the order to record"]
-    return Outcome(exit_code=0, lines=tuple(lines), out_dir=out_dir)
 
 
 # --------------------------------------------------------------------------------------
