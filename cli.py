@@ -450,7 +450,13 @@ def payload(
     fit_rotation: bool = typer.Option(False, "--fit-rotation", help="Also fit the sensor's mounting rotation relative to the frame (small angles)."),
     tolerance_n: float = typer.Option(2.0, "--tolerance-n", help="Pass limit: force residual RMS per axis over the poses (N)."),
     tolerance_nm: float = typer.Option(0.2, "--tolerance-nm", help="Pass limit: torque residual RMS per axis over the poses (N m)."),
-    plan: Optional[int] = typer.Option(None, "--plan", help="Choose N poses from --candidates by D-optimal design instead of fitting."),
+    expect_mass: Optional[float] = typer.Option(None, "--expect-mass", help="Known-weight check: the known mass (kg) of what the fit identifies (the tool beyond the URDF's links); fails (exit 1) beyond 3 standard errors + --mass-tol-kg."),
+    expect_com: Optional[str] = typer.Option(None, "--expect-com", help="Known-weight check: the known centre of mass x,y,z (m, sensor frame); fails per axis beyond 3 standard errors + --com-tol-m."),
+    mass_tol_kg: float = typer.Option(0.05, "--mass-tol-kg", help="Known-weight check: tolerance added to 3 standard errors (kg; local gravity, sensor gain error)."),
+    com_tol_m: float = typer.Option(0.005, "--com-tol-m", help="Known-weight check: tolerance added to 3 standard errors per axis (m)."),
+    allow_out_of_range: bool = typer.Option(False, "--allow-out-of-range", help="Use joint angles that look like radians or lie far (30 deg) past the URDF limits in most poses, instead of refusing the log."),
+    write_firmware_on_fail: bool = typer.Option(False, "--write-firmware-on-fail", help="Write the ft_tools and force_torque_tools files even when a check fails (their first line names the failed checks)."),
+    plan: Optional[int] = typer.Option(None, "--plan", help="Choose N poses from --candidates by D-optimal design instead of fitting (candidates outside the URDF joint limits are dropped)."),
     candidates: Optional[Path] = typer.Option(None, "--candidates", help="With --plan: CSV/Parquet of candidate postures (q_<joint> deg, m for a prismatic joint; or qx..qw, or gx..gz)."),
     noise_n: float = typer.Option(0.1, "--noise-n", help="With --plan: force noise of one averaged pose (N), for the predicted errors."),
     noise_nm: float = typer.Option(0.005, "--noise-nm", help="With --plan: torque noise of one averaged pose (N m)."),
@@ -460,6 +466,7 @@ def payload(
     """Identify a tool's mass, centre of mass and the FT sensor's bias from static poses; write the ft_tools and force_torque_tools files."""
     from calib.errors import OptionError
     from calib.procedures.payload import PayloadOptions, run_payload
+    from calib.procedures.payload_checks import parse_com
     from calib.procedures.payload_plan import run_payload_plan
 
     def action():
@@ -473,7 +480,9 @@ def payload(
                                     out_dir=out)
         options = PayloadOptions(static_speed_deg_s=static_speed_deg_s, static_min_s=static_min_s, settle_s=settle_s,
                                  max_gap_s=max_gap_s, flip_sign=flip_sign, fit_rotation=fit_rotation,
-                                 tolerance_n=tolerance_n, tolerance_nm=tolerance_nm)
+                                 tolerance_n=tolerance_n, tolerance_nm=tolerance_nm, expect_mass_kg=expect_mass,
+                                 expect_com_m=parse_com(expect_com), mass_tol_kg=mass_tol_kg, com_tol_m=com_tol_m,
+                                 allow_out_of_range=allow_out_of_range, write_files_on_fail=write_firmware_on_fail)
         return run_payload(log, bag=bag, wrench_topic=wrench_topic, joint_topic=joint_topic, dumper=dumper,
                            ports_path=ports, model=model, urdf=urdf, sensor=sensor, sensor_frame=sensor_frame,
                            fixed_frame=fixed_frame, gravity=gravity, options=options, out_dir=out,

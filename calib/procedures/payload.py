@@ -33,6 +33,8 @@ from ..sources.log import KIND_WRENCH, RobotLog
 from ..sources.static import StaticOptions, Stretches, average_wrench, find_static, joint_motion, segment_means
 from ..sources.table import TableRequest, read_table_log
 from . import Outcome, command_line, writes_output_folder
+from .payload_checks import (COM_TOL_M, MASS_TOL_KG, expectation_checks, expectation_lines, screen_pose_limits,
+                             validate_expectation, withheld_files)
 from .robot_options import parse_gravity
 
 SCHEMA = "calib.payload/1"
@@ -55,6 +57,13 @@ class PayloadOptions:
     fit_rotation: bool = False
     tolerance_n: float = 2.0  # a wrist sensor's cable pulls by up to about a newton
     tolerance_nm: float = 0.2
+    # the known-weight check, the joint-limit policy and the files a failed check withholds (payload_checks.py)
+    expect_mass_kg: float | None = None
+    expect_com_m: tuple[float, float, float] | None = None
+    mass_tol_kg: float = MASS_TOL_KG
+    com_tol_m: float = COM_TOL_M
+    allow_out_of_range: bool = False
+    write_files_on_fail: bool = False
 
     def validate(self) -> None:
         for name, value in (("--static-speed-deg-s", self.static_speed_deg_s), ("--static-min-s", self.static_min_s),
@@ -64,6 +73,7 @@ class PayloadOptions:
                 raise OptionError(f"{name} must be a positive number")
         if not (np.isfinite(self.settle_s) and self.settle_s >= 0):
             raise OptionError("--settle-s must be zero or a positive number of seconds")
+        validate_expectation(self.expect_mass_kg, self.expect_com_m, self.mass_tol_kg, self.com_tol_m)
 
     @property
     def static(self) -> StaticOptions:
@@ -191,9 +201,12 @@ def run_payload(
     log = _open_log(log_path, bag, (wrench_topic, joint_topic), dumper, ports_path, sensor_model, world_gravity,
                     options)
     poses = static_poses(log, sensor_model, options)
+    limit_notes, joint_limits = screen_pose_limits(poses.posture, sensor_model, options.allow_out_of_range, log.where)
+    log = replace(log, notes=(*log.notes, *limit_notes))
     fit = _fit(poses, log, options)
     checks = _checks(fit, options)
     code = exit_code(checks)
+    comment, withheld = withheld_files(checks, options.write_files_on_fail)
     model_mass = float(sensor_model.total_mass_kg) if sensor_model is not None else 0.0
     inputs = [describe_input(p, log.names.get(p)) for p in dict.fromkeys([*log.paths, *given])]
     parameters = _parameters(log, sensor_model, sensor, sensor_frame, world_gravity, model_mass, options,
@@ -202,11 +215,12 @@ def run_payload(
         "schema": SCHEMA, "version": __version__, "command_line": command_line(),
         "inputs": [i.summary() for i in inputs], "parameters": parameters, "pass": code == 0,
         **fit.summary(), "poses": _pose_rows(poses, fit), "dropped": poses.dropped, "notes": list(log.notes),
-        "checks": [c.summary() for c in checks],
+        "checks": [c.summary() for c in checks], "joint_limits": joint_limits, "withheld": withheld,
     }
-    _write_outputs(out_dir, document, poses, fit, sensor_frame or sensor or "sensor")
+    _write_outputs(out_dir, document, poses, fit, sensor_frame or sensor or "sensor", comment, withheld)
     report = _report(fit, poses, checks, inputs, parameters, out_dir, code == 0) if write_report else None
     lines = _summary_lines(fit, poses, log, model_mass)
+    lines += expectation_lines(fit, options, checks) + withheld
     lines.append(verdict_line(checks))
     return Outcome(exit_code=code, lines=tuple(lines), out_dir=out_dir, report=report, title="Tool payload",
                    summary=f"{fit.mass_kg:.4g} kg from {fit.n_poses} poses")
@@ -258,11 +272,13 @@ def _open_log(log_path, bag, topics, dumper, ports_path, sensor_model, world_gra
 
 
 def _checks(fit, options: PayloadOptions) -> list[Check]:
+    """The residual checks, and the known-weight checks when asked for."""
     return [
         Check("force residual RMS", fit.force_rms_n, options.tolerance_n, "N", bool(fit.force_rms_n <= options.tolerance_n),
               f"over {fit.n_poses} static poses, per axis"),
         Check("torque residual RMS", fit.torque_rms_nm, options.tolerance_nm, "N m",
               bool(fit.torque_rms_nm <= options.tolerance_nm), f"over {fit.n_poses} static poses, per axis"),
+        *expectation_checks(fit, options),
     ]
 
 
@@ -279,6 +295,10 @@ def _parameters(log, sensor_model, sensor, sensor_frame, world_gravity, model_ma
         "settle_s": options.settle_s, "max_gap_s": options.max_gap_s, "flip_sign": options.flip_sign,
         "fit_rotation": options.fit_rotation, "tolerance_n": options.tolerance_n,
         "tolerance_nm": options.tolerance_nm, "sign_convention": SIGN_CONVENTION,
+        "expect_mass_kg": options.expect_mass_kg,
+        "expect_com_m": list(options.expect_com_m) if options.expect_com_m is not None else None,
+        "mass_tol_kg": options.mass_tol_kg, "com_tol_m": options.com_tol_m,
+        "allow_out_of_range": options.allow_out_of_range, "write_firmware_on_fail": options.write_files_on_fail,
         "wrench_topic": wrench_topic, "joint_topic": joint_topic,
     }
 
@@ -295,12 +315,17 @@ def _pose_rows(poses, fit) -> list[dict]:
     } for k in range(len(poses.gravity_s))]
 
 
-def _write_outputs(out_dir: Path, document: dict, poses, fit, frame_name: str) -> None:
+def _write_outputs(out_dir: Path, document: dict, poses, fit, frame_name: str, comment: str | None = None,
+                   withheld: list[str] = ()) -> None:
+    """result.json and poses.csv; the files a consumer loads only when every check passed,
+    or with `comment` (the failed checks) first (payload_checks.withheld_files)."""
     write_json(out_dir / "result.json", document)
     write_text(out_dir / "poses.csv", csv_text(_pose_frame(poses, fit)))
-    write_text(out_dir / "ft_tools_calibration.yaml", parameters_yaml(ft_tools_parameters(fit)))
+    if withheld:
+        return
+    write_text(out_dir / "ft_tools_calibration.yaml", (comment or "") + parameters_yaml(ft_tools_parameters(fit)))
     write_text(out_dir / "force_torque_tools_calibration.yaml",
-                      parameters_yaml(force_torque_tools_parameters(fit, frame_name)))
+               (comment or "") + parameters_yaml(force_torque_tools_parameters(fit, frame_name)))
 
 
 def _report(fit, poses, checks, inputs, parameters, out_dir, passed):

@@ -217,26 +217,27 @@ def _payload_log(frame, path: Path, request: TableRequest) -> RobotLog:
                     **attitude)
 
 
-def _attitude(frame, path: Path, rows: np.ndarray, has_q: bool, world_gravity: np.ndarray) -> dict:
+def _attitude(frame, path: Path, rows: np.ndarray, has_q: bool, world_gravity: np.ndarray, what: str = "log") -> dict:
     """The gravity in the sensor frame (m/s^2) of each motion row, and with a quaternion
-    the sensor's rotation in the world."""
+    the sensor's rotation in the world. `what` names the file in messages ("log",
+    "candidates")."""
     from ..io import numeric_columns, row_label
 
     if has_q:
-        quaternion = numeric_columns(frame, path, "log", QUATERNION)[rows]
+        quaternion = numeric_columns(frame, path, what, QUATERNION)[rows]
         norms = np.linalg.norm(quaternion, axis=1)
         bad = np.flatnonzero(np.abs(norms - 1) > 1e-3)
         if bad.size:
-            raise InputFileError(f"log file {path}, {row_label(path, int(rows[bad[0]]))}: the quaternion "
+            raise InputFileError(f"{what} file {path}, {row_label(path, int(rows[bad[0]]))}: the quaternion "
                                  f"qx,qy,qz,qw has norm {norms[bad[0]]:.4g}, not 1")
         rotation = quaternion_matrices(quaternion / norms[:, None])  # sensor in the world
         return {"rotation": rotation, "gravity_s": np.einsum("nba,b->na", rotation, world_gravity)}
-    gravity_s = numeric_columns(frame, path, "log", GRAVITY)[rows]
+    gravity_s = numeric_columns(frame, path, what, GRAVITY)[rows]
     norms = np.linalg.norm(gravity_s, axis=1)
     expected = float(np.linalg.norm(world_gravity))
     bad = np.flatnonzero(np.abs(norms - expected) > 0.2 * expected)
     if bad.size:
-        raise InputFileError(f"log file {path}, {row_label(path, int(rows[bad[0]]))}: gravity gx,gy,gz has "
+        raise InputFileError(f"{what} file {path}, {row_label(path, int(rows[bad[0]]))}: gravity gx,gy,gz has "
                              f"norm {norms[bad[0]]:.4g} m/s^2, not about {expected:.3g}; give it in m/s^2")
     return {"gravity_s": gravity_s}
 
