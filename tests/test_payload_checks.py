@@ -75,6 +75,16 @@ def test_a_ten_percent_wrong_mass_fails_and_withholds_the_consumer_files(run_cli
     assert (tmp_path / "out" / "poses.csv").is_file()
 
 
+def test_the_report_shows_the_comparison(run_cli, tmp_path):
+    table = _pose_table(tmp_path / "poses.csv", seed=1)
+    result = run_cli("payload", table, "--expect-mass", f"{1.1 * TRUE_MASS}", "--out", tmp_path / "out")
+    assert result.exit_code == 1, result.output
+    html = (tmp_path / "out" / "report.html").read_text()
+    document = json.loads((tmp_path / "out" / "result.json").read_text())
+    mass = next(c for c in document["checks"] if c["name"] == "difference from the expected mass")
+    assert "difference from the expected mass" in html and mass["detail"] in html
+
+
 def test_write_firmware_on_fail_writes_them_with_a_note(run_cli, tmp_path):
     table = _pose_table(tmp_path / "poses.csv", seed=1)
     result = run_cli("payload", table, "--expect-mass", f"{1.1 * TRUE_MASS}", "--write-firmware-on-fail",
@@ -286,6 +296,14 @@ def test_the_plan_shows_progress_and_an_interrupt_leaves_no_folder(run_cli, tmp_
     result = run_cli("payload", "--plan", "10", "--candidates", tmp_path / "c.csv", "--out", tmp_path / "p")
     assert result.exit_code == 130 and len(calls) == 3
     assert not (tmp_path / "p").exists()
+
+
+@pytest.mark.parametrize("option", [["--noise-n", "1e-300"], ["--noise-nm", "nan"], ["--noise-n", "1e9"]])
+def test_plan_noise_out_of_range_is_refused(run_cli, tmp_path, option):
+    pd.DataFrame(_directions(20, np.random.default_rng(3)), columns=["gx", "gy", "gz"]).to_csv(tmp_path / "c.csv",
+                                                                                             index=False)
+    assert_refused(run_cli("payload", "--plan", "6", "--candidates", tmp_path / "c.csv", *option, "--out",
+                           tmp_path / "p"), "--noise-n and --noise-nm must be numbers from 1e-06 to 10000")
 
 
 @pytest.mark.parametrize("rows, fragment", [
