@@ -28,8 +28,9 @@ from . import progress
 from .errors import DataError, OptionError
 from .payload import MIN_POSES, check_directions, regressor, skew
 
-# Work bound: candidates x poses. 20,000 candidates x 500 poses take about 15 s on one
-# core; a larger request is refused at once rather than left running.
+# Work bound: candidates x poses. 20,000 candidates x 150 poses take 3.6 s of CPU, x 500
+# poses 7 s (benchmarks/bench_payload_plan.py); a larger request is refused at once rather
+# than left running.
 MAX_WORK = 10_000_000
 MAX_CANDIDATES = 200_000  # the whitened rows take 240 bytes per candidate, temporaries a few times more
 MAX_EXCHANGE_PASSES = 25  # each pass tries every position; in practice 2 to 5 passes end the exchanges

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..checks import Check
 from ..errors import DataError, OptionError
+from ..io import shown
 from ..sources.limits import FAR_OUTSIDE_DEG, MEASURED_LIMIT_MARGIN_DEG, screen_limits
 
 MASS_TOL_KG = 0.05  # about 1 % of an arm payload of a few kg, plus the 0.3 % of the local gravity
@@ -37,7 +38,7 @@ def parse_com(text: str | None) -> tuple[float, float, float] | None:
     except ValueError:
         values = ()
     if len(values) != 3 or not all(np.isfinite(values)) or max(abs(v) for v in values) > 10:
-        raise OptionError(f"--expect-com '{str(text)[:80]}': expected three numbers x,y,z in metres (sensor frame), "
+        raise OptionError(f"--expect-com '{shown(str(text))}': expected three numbers x,y,z in metres (sensor frame), "
                           "each within +-10 m")
     return values  # type: ignore[return-value]
 
