@@ -32,7 +32,7 @@ from .payload import MIN_POSES, check_directions, regressor, skew
 # poses 7 s (benchmarks/bench_payload_plan.py); a larger request is refused at once rather
 # than left running.
 MAX_WORK = 10_000_000
-MAX_CANDIDATES = 200_000  # the whitened rows take 240 bytes per candidate, temporaries a few times more
+MAX_CANDIDATES = 200_000  # ten monomials (80 bytes) per candidate, and a step's temporaries: under 1 kB each
 MAX_EXCHANGE_PASSES = 25  # each pass tries every position; in practice 2 to 5 passes end the exchanges
 TIE = 1e-9  # log det differences below this are ties (the first candidate in the file wins)
 

@@ -125,9 +125,9 @@ def test_a_wrong_centre_of_mass_fails(run_cli, tmp_path):
 
 
 @pytest.mark.parametrize("options, fragment", [
-    (["--expect-mass", "-1"], "--expect-mass -1.0: give the known mass in kg"),
+    (["--expect-mass", "-1"], "--expect-mass -1: give the known mass in kg"),
     (["--expect-mass", "nan"], "--expect-mass nan: give the known mass in kg"),
-    (["--expect-mass", "0"], "--expect-mass 0.0: give the known mass in kg"),
+    (["--expect-mass", "0"], "--expect-mass 0: give the known mass in kg"),
     (["--expect-com", "0.01,0.02"], "--expect-com '0.01,0.02': expected three numbers x,y,z in metres"),
     (["--expect-com", "0.01,0.02,0.03,0.04"], "expected three numbers x,y,z in metres"),
     (["--expect-com", "a,b,c"], "--expect-com 'a,b,c': expected three numbers"),

@@ -46,11 +46,11 @@ def parse_com(text: str | None) -> tuple[float, float, float] | None:
 def validate_expectation(expect_mass_kg, expect_com_m, mass_tol_kg: float, com_tol_m: float) -> None:
     """Refuse expected values and tolerances that are not numbers in range (OptionError)."""
     if expect_mass_kg is not None and not (np.isfinite(expect_mass_kg) and 0 < expect_mass_kg <= 10_000):
-        raise OptionError(f"--expect-mass {expect_mass_kg}: give the known mass in kg, a positive number (at most "
+        raise OptionError(f"--expect-mass {expect_mass_kg:g}: give the known mass in kg, a positive number (at most "
                           "10000)")
     for name, value in (("--mass-tol-kg", mass_tol_kg), ("--com-tol-m", com_tol_m)):
         if not (np.isfinite(value) and value >= 0):
-            raise OptionError(f"{name} {value}: must be zero or a positive number")
+            raise OptionError(f"{name} {value:g}: must be zero or a positive number")
     if expect_com_m is not None:
         parse_com(",".join(str(v) for v in expect_com_m))
 
