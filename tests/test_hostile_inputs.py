@@ -385,13 +385,14 @@ def test_an_all_zero_quaternion_is_named_as_such(tmp_path, arm_bag):
 
 def test_radians_in_the_degree_columns_are_named_in_the_refusal(tmp_path, arm_bag):
     """Issue 24.24: the table reader notes angles that all stay within +-pi degrees while
-    the URDF spans hundreds (one reader, every command); payload's refusal carries it."""
+    the URDF spans hundreds (one reader, every command); payload refuses them (its limit
+    screen) or, when too few poses are found first, its refusal carries the note."""
     frame = pd.read_csv(arm_bag / "csv" / "log.csv")
     for column in ("q_j1", "q_j2", "q_j3"):
         frame[column] = np.deg2rad(frame[column])
     frame.to_csv(tmp_path / "log.csv", index=False)
     result = _payload(tmp_path / "log.csv", arm_bag, tmp_path / "out")
-    _assert_refused(result, "note: log file", "these look like radians; the q_ columns are in degrees")
+    _assert_refused(result, "log file", "these look like radians")
 
 
 @pytest.mark.parametrize("case", ["folder", "not_yaml", "not_text", "not_a_bag_mapping"])
