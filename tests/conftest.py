@@ -3,13 +3,17 @@ the source tree: the CLI module only exists inside the installed package."""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import subprocess
 from pathlib import Path
+from typing import NamedTuple
 
 import pytest
 from hypothesis import settings
 from typer.testing import CliRunner
 
-from helpers import Result
+from helpers import Result, final_screen, run_on_terminal
 
 import calib
 
@@ -60,16 +64,52 @@ def sim_ft_dir(tmp_path_factory, truss_path) -> Path:
     return out
 
 
-@pytest.fixture(scope="session")
-def demo_run(tmp_path_factory):
-    """`calib demo --out DIR` run once per test session by the installed console script:
-    (exit code, stdout, the reports folder). Tests that only read the demo's outputs share it;
-    tests of the demo's own behaviour (interrupts, mount points, a terminal) run their own."""
-    from helpers import run_console_script
+DEMO_COLUMNS, DEMO_ROWS = 100, 40
 
+
+class DemoRun(NamedTuple):
+    exit_code: int
+    received: str  # everything the terminal received: bars, verdicts, escape sequences
+    screen: list[str]  # the lines left on the terminal once the demo ended (helpers.final_screen)
+    reports: Path
+
+
+@contextlib.contextmanager
+def _reports_folder(work: Path):
+    """The folder the session's demo writes into: a fresh tmpfs mounted at work/reports
+    when root (as in CI: a mount point cannot be renamed, so the demo must fill it in
+    place), a plain folder otherwise; either way holding a file of the user's
+    (README.md, as the repository's reports/ does), which the demo must leave."""
+    reports = work / "reports"
+    reports.mkdir()
+    mounted = os.geteuid() == 0
+    if mounted:
+        subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64m", "tmpfs", str(reports)], check=True)
+    try:
+        (reports / "README.md").write_text("mine")
+        yield reports
+    finally:
+        if mounted:
+            subprocess.run(["umount", "-l", str(reports)], check=False)
+
+
+@pytest.fixture(scope="session")
+def demo_terminal(tmp_path_factory):
+    """`calib demo --out REPORTS` run once per test session by the installed console script
+    on a pseudo-terminal of 100 x 40 columns, as a person runs it (the tests reading it
+    share one pytest-xdist worker: pytest_collection_modifyitems below). REPORTS is
+    described in :func:`_reports_folder`. Tests that only read the demo's outputs share it;
+    tests of the demo's own behaviour (interrupts, a folder of foreign files) run their own."""
     work = tmp_path_factory.mktemp("demo")
-    result = run_console_script("demo", "--out", work / "reports", cwd=work)
-    return result.returncode, result.stdout, work / "reports"
+    with _reports_folder(work) as reports:
+        code, received = run_on_terminal(["demo", "--out", reports], cwd=work, columns=DEMO_COLUMNS, rows=DEMO_ROWS)
+        yield DemoRun(code, received, final_screen(received, DEMO_COLUMNS, DEMO_ROWS), reports)
+
+
+@pytest.fixture(scope="session")
+def demo_run(demo_terminal):
+    """(exit code, the lines the demo left on the terminal, the reports folder)."""
+    return demo_terminal.exit_code, "\n".join(demo_terminal.screen), demo_terminal.reports
 
 
 @pytest.fixture(scope="session")
@@ -79,3 +119,11 @@ def demo(demo_run):
     assert code == 0, stdout
     return reports
 
+
+def pytest_collection_modifyitems(config, items):
+    """The tests of the session's demo run on one pytest-xdist worker (--dist loadgroup in
+    pyproject.toml): each worker has its own session, so the demo runs once, not once per
+    worker."""
+    for item in items:
+        if "demo_terminal" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("demo"))

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import os
+import pty
+import struct
 import subprocess
 import sys
+import termios
 from pathlib import Path
 
 import pandas as pd
@@ -36,6 +40,45 @@ def run_console_script(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     executable = Path(sys.executable).with_name("calib")
     return subprocess.run([str(executable), *map(str, args)], cwd=cwd, capture_output=True, text=True,
                           env={**os.environ, "PYTHONWARNINGS": "ignore"})
+
+
+def run_on_terminal(args: list[str], cwd: Path, columns: int = 100, rows: int = 40) -> tuple[int, str]:
+    """Run the installed calib with stdout and stderr on a pseudo-terminal of `columns` x
+    `rows`: (exit code, everything the terminal received)."""
+    executable = str(Path(sys.executable).with_name("calib"))
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, columns, 0, 0))
+    process = subprocess.Popen([executable, *map(str, args)], cwd=cwd, stdin=slave, stdout=slave, stderr=slave,
+                               close_fds=True, env={**os.environ, "COLUMNS": str(columns), "LINES": str(rows),
+                                                    "PYTHONWARNINGS": "ignore"})
+    os.close(slave)
+    received = b""
+    while True:
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:  # the child closed the terminal
+            break
+        if not chunk:
+            break
+        received += chunk
+    os.close(master)
+    return process.wait(), received.decode("utf-8", "replace")
+
+
+def final_screen(received: str, columns: int, rows: int) -> list[str]:
+    """The lines a person reads once the command has ended: `received` replayed through a
+    VT100 emulator (pyte), rows that the terminal wrapped joined again."""
+    import pyte
+
+    screen = pyte.Screen(columns, rows)
+    pyte.Stream(screen).feed(received)
+    lines, current = [], ""
+    for row in screen.display:
+        current += row.rstrip()
+        if len(row.rstrip()) < columns:  # a full row is continued by the next one
+            lines.append(current)
+            current = ""
+    return [line for line in lines + [current] if line]
 
 
 def assert_refused(result: Result, *fragments: str) -> None:

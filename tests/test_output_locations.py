@@ -78,12 +78,15 @@ def test_a_read_only_mount_point_is_refused_before_any_work(run_cli, tmp_path):
         assert_refused(result, f"cannot write into {mount_point}: Read-only file system")
 
 
-def test_the_demo_into_a_mount_point_is_one_run(run_cli, tmpfs):
-    (tmpfs / "README.md").write_text("mine")
-    result = run_cli("demo", "--out", tmpfs)
-    assert result.exit_code == 0, result.output
-    assert {"index.html", "ft-matrix", "truss", "README.md"} <= set(_names(tmpfs))
-    assert (tmpfs / "README.md").read_text() == "mine"
+def test_the_demo_into_a_mount_point_is_one_run(demo_run):
+    """The session's demo (tests/conftest.py) writes, as root, into a fresh tmpfs mount
+    point holding the user's README.md."""
+    code, stdout, reports = demo_run
+    if not os.path.ismount(reports):
+        pytest.skip("needs root: mounting a tmpfs (CI runs as root; the mount-point logic is also tested without)")
+    assert code == 0, stdout
+    assert {"index.html", "ft-matrix", "truss", "README.md"} <= set(_names(reports))
+    assert (reports / "README.md").read_text() == "mine"
 
 
 @pytest.mark.parametrize("relative", [False, True])
@@ -208,7 +211,7 @@ def test_an_interrupt_while_staging_in_place_leaves_the_mount_point_as_it_was(ru
 
 
 def test_a_demo_killed_half_way_leaves_the_folder_as_it_was(tmp_path, monkeypatch):
-    import calib.procedures.check_joints as check_joints
+    import calib.procedures.fit_temperature as fit_temperature
     from calib.procedures.demo import run_demo
 
     out = tmp_path / "reports"
@@ -218,7 +221,7 @@ def test_a_demo_killed_half_way_leaves_the_folder_as_it_was(tmp_path, monkeypatc
     def killed(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(check_joints, "run_check_joints", killed)  # ft-matrix and truss are done by then
+    monkeypatch.setattr(fit_temperature, "run_fit_temperature", killed)  # ft-matrix and truss are done by then
     said = []
     with pytest.raises(KeyboardInterrupt):
         run_demo(out, on_line=said.append)

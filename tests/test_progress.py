@@ -3,19 +3,15 @@ only (issue 11), and nothing when the output is a pipe or with --quiet."""
 
 from __future__ import annotations
 
-import fcntl
 import html
-import os
-import pty
 import re
-import struct
 import subprocess
 import sys
-import termios
 from pathlib import Path
 
 from calib import progress
 from calib.resources import datasets_dir
+from helpers import run_on_terminal
 
 
 class Recorder:
@@ -79,32 +75,10 @@ def test_ft_matrix_announces_reading_and_each_figure(tmp_path):
     assert ("finish", "Writing report.html") in recorder.events
 
 
-def _run_on_terminal(args: list[str], cwd: Path, columns: int = 100, rows: int = 40) -> tuple[int, str]:
-    """Run the installed calib with stdout and stderr on a pseudo-terminal of `columns` x `rows`."""
-    executable = str(Path(sys.executable).with_name("calib"))
-    master, slave = pty.openpty()
-    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, columns, 0, 0))
-    process = subprocess.Popen([executable, *args], cwd=cwd, stdin=slave, stdout=slave, stderr=slave, close_fds=True,
-                               env={**os.environ, "COLUMNS": str(columns), "LINES": str(rows),
-                                    "PYTHONWARNINGS": "ignore"})
-    os.close(slave)
-    received = b""
-    while True:
-        try:
-            chunk = os.read(master, 65536)
-        except OSError:  # the child closed the terminal
-            break
-        if not chunk:
-            break
-        received += chunk
-    os.close(master)
-    return process.wait(), received.decode("utf-8", "replace")
-
-
 def test_a_terminal_shows_bars_a_pipe_and_quiet_show_nothing(tmp_path):
     archive = datasets_dir() / "ft" / "workbench"
     args = ["ft-matrix", "--workbench", str(archive), "--out", str(tmp_path / "out")]
-    code, seen = _run_on_terminal(args, tmp_path)
+    code, seen = run_on_terminal(args, tmp_path)
     assert code == 0, seen
     plain = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", seen)
     assert re.search(r"Reading the workbench archive \(files\)\s+━+.*\d+/13", plain), plain[-2000:]
@@ -116,35 +90,18 @@ def test_a_terminal_shows_bars_a_pipe_and_quiet_show_nothing(tmp_path):
     assert piped.returncode == 0
     assert "Drawing" not in piped.stdout + piped.stderr and "\x1b" not in piped.stdout + piped.stderr
 
-    code, seen = _run_on_terminal(["--quiet", *args], tmp_path)
+    code, seen = run_on_terminal(["--quiet", *args], tmp_path)
     assert code == 0 and seen.strip() == "", seen
 
 
-def _final_screen(received: str, columns: int, rows: int) -> list[str]:
-    """The lines a person reads once the command has ended: `received` replayed through a
-    VT100 emulator (pyte), rows that the terminal wrapped joined again."""
-    import pyte
-
-    screen = pyte.Screen(columns, rows)
-    pyte.Stream(screen).feed(received)
-    lines, current = [], ""
-    for row in screen.display:
-        current += row.rstrip()
-        if len(row.rstrip()) < columns:  # a full row is continued by the next one
-            lines.append(current)
-            current = ""
-    return [line for line in lines + [current] if line]
-
-
-def test_the_demo_on_a_terminal_keeps_every_result_line(tmp_path):
+def test_the_demo_on_a_terminal_keeps_every_result_line(demo_terminal):
     """Issue 24: the transient bars used to erase the verdict lines printed while they
     were drawn (only fragments glued to a bar remained). After the run, the screen holds
-    exactly the demo's lines, in order, each whole (100 columns: the long ones wrap)."""
-    out = tmp_path / "reports"
-    code, seen = _run_on_terminal(["demo", "--out", str(out)], tmp_path, columns=100, rows=40)
+    exactly the demo's lines, in order, each whole (100 columns: the long ones wrap).
+    The session's one demo runs on a pseudo-terminal of 100 x 40 (tests/conftest.py)."""
+    code, seen, screen, out = demo_terminal  # screen: helpers.final_screen of what the terminal received
     assert code == 0, seen[-2000:]
     assert "━" in seen  # the bars were drawn meanwhile ...
-    screen = _final_screen(seen, 100, 40)
     # ... and are gone: what stays is each procedure's verdict with its summary (from the
     # index page the same run wrote), then the files in place: the truss line and the index line
     index = (out / "index.html").read_text()

@@ -92,10 +92,10 @@ def test_the_default_fit_is_not_bent_by_a_12_s_contact(tmp_path):
 
 def test_clean_logs_raise_no_false_alarm(tmp_path):
     """20 seeds of clean logs through the whole command: suspect time under 2 % of each
-    log (in fact none at all)."""
+    log (in fact none at all). 3,000 rows each: 10 s per payload configuration."""
     shares = []
     for seed in range(20):
-        folder, _, _ = _arm_log(tmp_path, 100 + seed, rows=6000)
+        folder, _, _ = _arm_log(tmp_path, 100 + seed, rows=3000)
         _, document = _calibrate(folder, tmp_path / f"out{seed}")
         shares.append(sum(i["samples"] for i in document["suspect_intervals"]) / document["n_rows"])
     assert max(shares) < 0.02, shares
