@@ -111,18 +111,24 @@ def _shunt_ratios(group, a_is_upper, rs_series, rp_series, topology: str) -> lis
     return ratios
 
 
-MONTE_CARLO_BLOCK = 100_000  # draws x points x channels computed at once (0.8 MB arrays: in the cache)
+MONTE_CARLO_BLOCK = 100_000  # channels x points x draws computed at once (0.8 MB arrays: in the cache)
 
 
 def _monte_carlo_drift(t, r_a, r_b, a_is_upper, rs_series, rp_series, spec: CompensationSpec) -> np.ndarray:
     """Drift (uV/V/C; rows: channels, columns: draws) of boards built with parts drawn
     uniformly within +-tolerance of the standard values. Every channel's generator starts
     from spec.seed (first Rs's deviations, then Rp's): each channel gets the draws it gets
-    when computed alone, so the same deviations for all."""
+    when computed alone, so the same deviations for all.
+
+    The arrays are channels x points x draws, so that numpy's inner loops run over the
+    2,000 draws rather than over a sweep's few points; the sum over the points is taken
+    on a channels x draws x points copy, as numpy sums a contiguous last axis (the same
+    bits as computing in that layout throughout: element-wise operations do not depend
+    on the layout)."""
     rng = np.random.default_rng(spec.seed)
     tolerance, draws = spec.tolerance_pct / 100.0, spec.monte_carlo_draws
-    rs_deviation = 1 + tolerance * rng.uniform(-1, 1, (draws, 1))
-    rp_deviation = 1 + tolerance * rng.uniform(-1, 1, (draws, 1))
+    rs_deviation = 1 + tolerance * rng.uniform(-1, 1, draws)
+    rp_deviation = 1 + tolerance * rng.uniform(-1, 1, draws)
     rp = np.array([np.nan if value is None else value for value in rp_series])
     m, n = r_a.shape
     drift = np.empty((m, draws))
@@ -132,9 +138,10 @@ def _monte_carlo_drift(t, r_a, r_b, a_is_upper, rs_series, rp_series, spec: Comp
         rows = slice(start, start + block)
         rs_draw = rs_series[rows, None, None] * rs_deviation
         gp_draw = np.where(np.isnan(rp[rows, None, None]), 0.0, 1.0 / (rp[rows, None, None] * rp_deviation))
-        output = _twice_bridge_in_place(r_a[rows, None, :], r_b[rows, None, :], rs_draw, gp_draw, spec.topology)
-        output *= centred[rows, None, :]
-        drift[rows] = 0.5 * output.sum(axis=-1) / (centred[rows] ** 2).sum(axis=-1)[:, None] * UV
+        output = _twice_bridge_in_place(r_a[rows, :, None], r_b[rows, :, None], rs_draw, gp_draw, spec.topology)
+        output *= centred[rows, :, None]
+        total = np.ascontiguousarray(output.transpose(0, 2, 1)).sum(axis=-1)
+        drift[rows] = 0.5 * total / (centred[rows] ** 2).sum(axis=-1)[:, None] * UV
     return np.where(a_is_upper[:, None], drift, -drift)
 
 
@@ -142,7 +149,7 @@ def _twice_bridge_in_place(r_a: np.ndarray, r_b: np.ndarray, rs: np.ndarray, gp:
                            topology: str) -> np.ndarray:
     """2 bridge_output(effective_resistance(r_a, rs, gp, topology), r_b): the same
     operations in the same order in two buffers instead of eight (the Monte-Carlo's arrays
-    are draws x points x channels), less the halving, which the caller applies to the
+    are channels x points x draws), less the halving, which the caller applies to the
     slope (a factor 2 is exact in binary: the same bits)."""
     if topology == "shunt-series":
         arm = np.multiply(r_a, gp)
