@@ -171,7 +171,8 @@ def test_the_xml_offset_has_the_sign_wholebodydynamics_applies(run_cli, standing
 
     root, truth = standing
     out = tmp_path / "out"
-    assert _fit(run_cli, root, out, "--folds", "0").exit_code == 0
+    # in-sample (--folds 0) a run cannot pass without a validation: the file is written on request
+    assert _fit(run_cli, root, out, "--folds", "0", "--lambda", "0", "--write-firmware-on-fail").exit_code == 1
     model = load_ft_sensor("iCubGenova04", sensor="r_leg_ft", fixed_frame="l_sole")
     aligned = read_dumper_log(root, model.joints, model.revolute, PortMap(), "r_leg_ft")
     expected = model.expected_wrench(aligned.position)

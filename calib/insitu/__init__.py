@@ -17,7 +17,8 @@ to order one for conditioning. The same sums over the held-out rows give the hel
 error of any coefficients without a second pass over the data.
 
 The package: :mod:`.equations` (the normal equations and their solves), :mod:`.folds`
-(blocked cross-validation), :mod:`.fit` (the fit of one log and its choice of lambda),
+(cross-validation folds by time and by posture), :mod:`.fit` (the fit of one log and the
+choice of each axis's lambda),
 :mod:`.suspects` (the robust provisional fit that finds stretches the model cannot
 explain), :mod:`.uncertainty` (standard errors that hold under correlated residuals),
 :mod:`.validity` (excitation, probes beyond the log, identifiability) and
@@ -46,16 +47,25 @@ from .equations import (
 from .fit import (
     MODEL_TITLES,
     MODELS,
+    AxisChoice,
     FitSettings,
     InsituFit,
     Prior,
     Validation,
-    choose_lambda,
+    choose_per_axis,
     evaluate,
     fit_insitu,
     per_axis,
 )
-from .folds import BlockedFolds, blocked_folds, cross_validated_sse, recordings
+from .folds import (
+    BlockedFolds,
+    PostureFolds,
+    blocked_folds,
+    cross_validated_sse,
+    fold_sse,
+    posture_folds,
+    recordings,
+)
 from .suspects import find_suspects, robust_fit
 from .validity import (
     PROBE_CHANGE_SHARE,
@@ -93,11 +103,12 @@ __all__ = [
     "solve",
     "MODEL_TITLES",
     "MODELS",
+    "AxisChoice",
     "FitSettings",
     "InsituFit",
     "Prior",
     "Validation",
-    "choose_lambda",
+    "choose_per_axis",
     "evaluate",
     "fit_insitu",
     "per_axis",
@@ -114,8 +125,11 @@ __all__ = [
     "validity_probes",
     "weak_direction_moves",
     "BlockedFolds",
+    "PostureFolds",
     "blocked_folds",
     "cross_validated_sse",
+    "fold_sse",
+    "posture_folds",
     "recordings",
     "find_suspects",
     "robust_fit",

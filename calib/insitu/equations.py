@@ -256,12 +256,13 @@ def _lhs(equations: NormalEquations, lam: float, noise_var_counts: np.ndarray | 
 
 
 def solve(equations: NormalEquations, prior_matrix: np.ndarray, lam: float, offset_only: bool = False,
-          noise_var_counts: np.ndarray | None = None) -> np.ndarray:
+          noise_var_counts: np.ndarray | None = None, matrix_fixed: bool = False) -> np.ndarray:
     """Regularised least squares; returns beta (p x 6, unscaled): rows C^T, b, [k].
 
     lambda (counts^2) weighs |C - C_prior|^2 against the squared wrench errors, per
     component and in that component's unit, so one value serves forces and torques.
-    `offset_only` keeps C = C_prior (and k = 0) and fits only the offset term b.
+    `offset_only` keeps C = C_prior (and k = 0) and fits only the offset term b;
+    `matrix_fixed` keeps C = C_prior and fits b and k (the limit lambda -> infinity).
     `noise_var_counts` (6,) corrects for the noise of the counts (see :func:`_lhs`).
     The system is solved by Cholesky factorisation: one that is not positive definite
     (lambda = 0 on a log that leaves a direction undetermined, or a noise correction
@@ -274,8 +275,8 @@ def solve(equations: NormalEquations, prior_matrix: np.ndarray, lam: float, offs
     p = len(s)
     prior_scaled = np.zeros((p, 6))
     prior_scaled[:6] = np.asarray(prior_matrix).T * s[:6, None]
-    if offset_only:
-        free = np.array([6])
+    if offset_only or matrix_fixed:
+        free = np.array([6]) if offset_only else np.arange(6, p)
         fixed = np.array([k for k in range(p) if k != 6])
         rhs = equations.xty[free] - equations.xtx[np.ix_(free, fixed)] @ prior_scaled[fixed]
         beta_scaled = prior_scaled.copy()

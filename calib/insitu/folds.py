@@ -1,7 +1,10 @@
-"""Blocked cross-validation over the whole log, and the choice of lambda by it."""
+"""Cross-validation of the in-situ fit: blocked folds over time (every fold's blocks
+spread through the log) and folds by posture (every fold a region of load space that its
+fit has not seen)."""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +28,7 @@ class BlockedFolds:
     fold_of_row: np.ndarray  # per row: the fold that judges it, -1 for rows outside the fit
     pieces: tuple  # NormalEquations per piece: (left edge, core, right edge) of each block
     blocks_per_fold: int
+    judged: tuple | None = None  # NormalEquations per block of its judged rows only (None: every row)
 
     def train_test(self, k: int) -> tuple[NormalEquations, NormalEquations]:
         """Training and test normal equations of fold k."""
@@ -34,7 +38,7 @@ class BlockedFolds:
         for b in range(n_blocks):
             left, core, right = self.pieces[3 * b : 3 * b + 3]
             if fold[b] == k:
-                whole = left + core + right
+                whole = left + core + right if self.judged is None else self.judged[b]
                 test = whole if test is None else test + whole
                 continue
             part = core
@@ -47,11 +51,14 @@ class BlockedFolds:
 
 
 def blocked_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_folds: int,
-                  blocks_per_fold: int = 2, buffer_rows: int = 50) -> BlockedFolds:
+                  blocks_per_fold: int = 2, buffer_rows: int = 50, judged: np.ndarray | None = None,
+                  min_block_rows: int = 20) -> BlockedFolds:
     """Cut the fit rows of `samples` into blocks and accumulate their normal equations (see
-    :class:`BlockedFolds`). Fewer blocks when the log is short (at least 20 rows each)."""
+    :class:`BlockedFolds`). Fewer blocks when the log is short (at least `min_block_rows`
+    rows each). `judged` (a row mask): the rows each block is judged on (the others only
+    train), e.g. not a stretch the screen found suspect and --keep-suspect kept."""
     index = np.flatnonzero(fit_rows)
-    n_blocks = max(n_folds, min(n_folds * blocks_per_fold, len(index) // 20))
+    n_blocks = max(n_folds, min(n_folds * blocks_per_fold, len(index) // max(min_block_rows, 1)))
     n_blocks -= n_blocks % n_folds
     block_bounds = np.linspace(0, len(index), n_blocks + 1).astype(int)
     bounds = []
@@ -63,20 +70,103 @@ def blocked_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_f
     fold_of_row = np.full(len(fit_rows), -1, dtype=np.int64)
     for b, (a, e) in enumerate(zip(block_bounds[:-1], block_bounds[1:])):
         fold_of_row[index[a:e]] = b % n_folds
-    return BlockedFolds(n_folds, fold_of_row, tuple(pieces), n_blocks // n_folds)
+    judged_pieces = None
+    if judged is not None:
+        inside = np.asarray(judged, dtype=bool)[index]
+        judged_bounds = np.concatenate([[0], np.cumsum(inside)])[block_bounds]
+        judged_pieces = tuple(accumulate_ranges(samples, index[inside], judged_bounds, scale))
+    return BlockedFolds(n_folds, fold_of_row, tuple(pieces), n_blocks // n_folds, judged_pieces)
+
+
+@dataclass(frozen=True)
+class PostureFolds:
+    """Folds by posture: the fit rows grouped into `n_folds` regions of load space (k-means
+    clusters of the expected wrench, torques divided by the log's lever arm); fold k is
+    judged on region k by a fit to the other regions, so every judged row lies in a part
+    of load space its fit has not seen (an extrapolation, not an interpolation between
+    neighbouring samples)."""
+
+    n_folds: int
+    fold_of_row: np.ndarray  # per row: its region, -1 for rows outside the fit
+    pieces: tuple  # NormalEquations of each region's fit rows
+    judged: tuple  # ... of each region's judged rows
+
+    def train_test(self, k: int) -> tuple[NormalEquations, NormalEquations]:
+        total = self.pieces[0]
+        for piece in self.pieces[1:]:
+            total = total + piece
+        return total - self.pieces[k], self.judged[k]
+
+
+POSTURE_SAMPLE_ROWS = 5000  # the clusters' centres from at most this many regularly spaced rows
+
+
+def posture_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_folds: int,
+                  judged: np.ndarray | None = None) -> PostureFolds | None:
+    """Group the fit rows into `n_folds` regions of load space (see :class:`PostureFolds`):
+    k-means (k-means++ start, fixed seed: the same log gives the same folds) on at most
+    POSTURE_SAMPLE_ROWS regularly spaced rows, every fit row then in the region of its
+    nearest centre. None when fewer than two regions hold rows."""
+    from scipy.cluster.vq import kmeans2
+
+    index = np.flatnonzero(fit_rows)
+    points = _load_space(samples.expected[index])
+    sample = points[:: max(1, len(points) // POSTURE_SAMPLE_ROWS)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # an empty cluster is dropped below
+        centres, _ = kmeans2(sample, n_folds, minit="++", seed=np.random.default_rng(0))
+    region = np.empty(len(index), dtype=np.int64)
+    for start in range(0, len(index), 65536):
+        chunk = points[start : start + 65536]
+        region[start : start + 65536] = np.argmin(((chunk[:, None, :] - centres[None]) ** 2).sum(axis=2), axis=1)
+    used = np.unique(region)
+    if len(used) < 2:
+        return None
+    region = np.searchsorted(used, region)
+    order = np.argsort(region, kind="stable")
+    bounds = np.searchsorted(region[order], np.arange(len(used) + 1))
+    pieces = tuple(accumulate_ranges(samples, index[order], bounds, scale))
+    judged_pieces = pieces
+    if judged is not None:
+        inside = np.asarray(judged, dtype=bool)[index[order]]
+        judged_bounds = np.concatenate([[0], np.cumsum(inside)])[bounds]
+        judged_pieces = tuple(accumulate_ranges(samples, index[order][inside], judged_bounds, scale))
+    fold_of_row = np.full(len(fit_rows), -1, dtype=np.int64)
+    fold_of_row[index] = region
+    return PostureFolds(len(used), fold_of_row, pieces, judged_pieces)
+
+
+def _load_space(wrench: np.ndarray) -> np.ndarray:
+    """Expected wrenches with torques divided by their lever arm RMS|tau| / RMS|f| (all
+    six in N, as :func:`.validity.excitation` measures the log's excitation)."""
+    wrench = np.asarray(wrench, dtype=float)
+    force = float(np.sqrt(np.mean(np.sum(wrench[:, :3] ** 2, axis=1))))
+    torque = float(np.sqrt(np.mean(np.sum(wrench[:, 3:] ** 2, axis=1))))
+    lever = torque / force if force > 0 and torque > 0 else 1.0
+    return wrench * np.array([1, 1, 1, 1 / lever, 1 / lever, 1 / lever])
+
+
+def fold_sse(folds, fit) -> np.ndarray:
+    """(folds x 6): per fold, the test SSE per component of `fit(train equations)` (a
+    function returning beta); NaN rows where a fold cannot be fitted. `folds`: a
+    :class:`BlockedFolds` or a :class:`PostureFolds`."""
+    out = np.full((folds.n_folds, 6), np.nan)
+    for k in range(folds.n_folds):
+        train, test = folds.train_test(k)
+        if test.n == 0:
+            out[k] = 0.0
+            continue
+        try:
+            out[k] = test.sse(fit(train))
+        except np.linalg.LinAlgError:
+            return np.full((folds.n_folds, 6), np.nan)
+    return out
 
 
 def cross_validated_sse(folds: BlockedFolds, fit) -> np.ndarray:
     """Sum over the folds of the test SSE per component of `fit(train equations)` (a
     function returning beta); NaN where a fold cannot be fitted."""
-    total = np.zeros(6)
-    for k in range(folds.n_folds):
-        train, test = folds.train_test(k)
-        try:
-            total += test.sse(fit(train))
-        except np.linalg.LinAlgError:
-            return np.full(6, np.nan)
-    return total
+    return fold_sse(folds, fit).sum(axis=0)
 
 
 def recordings(labels: np.ndarray, time_s: np.ndarray | None, runs: np.ndarray | None = None) -> np.ndarray:

@@ -204,7 +204,7 @@ def identifiability(fit, prior) -> str:
     moved = ", ".join(f"{100 * m:.0f} %" for m, _ in moves)
     if all(m < PROBE_CHANGE_SHARE for m, _ in moves):
         return (f"the log barely excites {named} ({lever}): along those the result leans on the prior "
-                f"({prior.description}; lambda = {fit.lam:.3g}; moved by {moved})")
+                f"({prior.description}; moved by {moved})")
     parts = [f"{100 * m:.0f} % ({f'{z:.3g}' if z >= 0.01 else 'under 0.01'} standard errors: "
              + ("determined by the log despite the weak excitation)" if z > PROBE_Z else
                 "not determined by the log; see the validity probes)") for m, z in moves]

@@ -12,6 +12,7 @@ from ..checks import exit_code, verdict_line
 from ..sources.limits import MEASURED_LIMIT_MARGIN_DEG
 from ..firmware import firmware_files
 from ..insitu import MODEL_TITLES, VALIDITY_ADVICE, offset_counts, predict
+from ..insitu.verdict import axis_verdicts
 from ..io import describe_input, shown, write_json, write_text
 from ..wbd import SecondaryCalibration, format_secondary
 from . import Outcome, command_line
@@ -93,7 +94,7 @@ RESULT_KEYS = (
     "schema", "version", "command_line", "inputs", "parameters", "pass", "n_rows", "n_train", "n_holdout",
     "n_excluded", "n_recordings", "dropped", "excluded_intervals", "suspect_intervals", "joints_out_of_range",
     "matrix", "matrix_std_error", "prior_matrix", "offset", "offset_meaning", "temperature_coefficients",
-    "temperature_coefficients_unit", "lambda", "lambda_insitu_ft_analysis", "lambda_curve", "holdout_rms",
+    "temperature_coefficients_unit", "lambda", "lambda_insitu_ft_analysis", "axes", "lambda_curve", "holdout_rms",
     "rms_meaning", "validation", "validity", "noise", "noise_unit", "condition_number", "singular_values", "excitation_lever_m",
     "weak_directions", "identifiable", "identifiability", "full_scale", "q15", "overflow_verdicts", "checks",
     "calibration_files", "calibration_withheld",
@@ -119,6 +120,9 @@ def result_document(run) -> dict:
         "checks": [c.summary() for c in run.checks],
         "calibration_files": list(run.files), "calibration_withheld": run.withheld,
     }
+    if parts["axes"] is not None:
+        passed = axis_verdicts(run.checks)
+        parts["axes"] = {axis: {**choice, "pass": passed[axis]} for axis, choice in parts["axes"].items()}
     return {key: parts[key] for key in RESULT_KEYS}
 
 
@@ -342,8 +346,9 @@ def outcome(run) -> Outcome:
              f"{run.sensor_model.total_mass_kg:.4g} kg",
              f"{n} rows: {int(screen.fit_rows.sum())} fitted, {int((screen.use == HOLDOUT).sum())} held out, "
              f"{int((screen.use == EXCLUDED).sum())} excluded (the stretches below, with 0.1 s on each side of those "
-             f"not excluded by hand); {int(screen.recording.max() + 1)} recordings"
-             + ("" if options.evaluate_only or fit.lam is None else f", lambda {fit.lam:.4g}")]
+             f"not excluded by hand); {int(screen.recording.max() + 1)} recordings"]
+    if not options.evaluate_only:
+        lines.append(axes_line(fit))
     dropped = {k: v for k, v in log.dropped.items() if v}
     if dropped:
         lines.append("dropped on reading: " + ", ".join(f"{v} {k}" for k, v in dropped.items()))
@@ -371,6 +376,13 @@ def outcome(run) -> Outcome:
                    title=title(run),
                    summary=f"{n} rows; {fit.judged_on} RMS force/torque, {MODEL_TITLES[fit.judged]}: "
                            f"{max(fit.rms[fit.judged][:3]):.3g} N / {max(fit.rms[fit.judged][3:]):.3g} N m")
+
+
+def axes_line(fit) -> str:
+    """Per axis: its lambda, or kept (the prior's row with its offset refitted)."""
+    parts = [f"{c.axis} kept" if c.kept else f"{c.axis} lambda {c.lam:.3g}" for c in fit.axes]
+    return "per axis: " + ", ".join(parts) + (" (kept: the prior's row, offset refitted)"
+                                              if any(c.kept for c in fit.axes) else "")
 
 
 def _interval_lines(kind: str, found) -> list[str]:

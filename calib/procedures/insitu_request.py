@@ -17,7 +17,7 @@ class InsituOptions:
     temperature: bool = False
     lam: float | None = None
     lambda_sweep: bool = False
-    folds: int = 5
+    folds: int | None = None  # None: 5, or fewer on a short log
     evaluate_only: bool = False
     tolerance_n: float | None = None
     tolerance_nm: float | None = None
@@ -33,10 +33,14 @@ class InsituOptions:
 
     def validate(self) -> None:
         """Refuse option values before any work."""
-        if self.folds != 0 and not 2 <= self.folds <= 50:
+        if self.folds is not None and self.folds != 0 and not 2 <= self.folds <= 50:
             raise OptionError("--folds must be 0 (no cross-validation) or from 2 to 50")
         if self.lam is not None and (not np.isfinite(self.lam) or self.lam < 0):
             raise OptionError("--lambda must be zero or a positive finite number")
+        if self.folds == 0 and self.lam is None and not self.evaluate_only:
+            raise OptionError("--folds 0 leaves nothing to choose lambda by: give 2 or more folds, or --lambda VALUE "
+                              "(judged in-sample, the run then passes only with --validate-window, --validate-log or "
+                              "--validate-dumper)")
         if self.lam is not None and self.lambda_sweep:
             raise OptionError("give --lambda or --lambda-sweep, not both")
         if self.lambda_sweep and self.folds == 0:

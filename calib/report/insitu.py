@@ -120,30 +120,45 @@ def insitu_force_space_figure(out_dir: Path, expected: np.ndarray, payload: np.n
     )
 
 
-def insitu_lambda_figure(out_dir: Path, lambda_curve: Sequence[tuple[float, float]], lam: float | None,
-                         lambda_unit: str) -> FigureRef:
-    figure = _new_figure(7, 4, left=0.12, bottom=0.15, top=0.88)
+AXIS_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b")
+
+
+def insitu_lambda_figure(out_dir: Path, lambda_curve: Sequence[tuple[float, Sequence[float]]],
+                         chosen: dict[str, float | None], lambda_unit: str) -> FigureRef:
+    """Per axis, the cross-validated error against lambda (divided by its best), and the
+    lambda each axis chose (a kept axis: none, named in the legend). lambda = 0 has no
+    place on a log axis: it is drawn one decade left of the smallest positive value, its
+    tick labelled 0."""
+    figure = _new_figure(8, 4.6, left=0.11, bottom=0.14, top=0.88, right=0.78)
     ax = figure.subplots()
-    values = np.array(lambda_curve)
-    positive = values[:, 0] > 0
-    ax.semilogx(values[positive, 0], values[positive, 1], "o-", color=LOO_COLOR, markersize=4)
-    if (~positive).any():
-        # lambda = 0 has no place on a log axis: its error is drawn across as a level
-        ax.axhline(values[~positive, 1][0], color=LOAD_COLOR, linestyle="--",
-                   label="error at lambda = 0 (no pull to the prior)")
-    if lam:
-        ax.axvline(lam, color=RESIDUAL_COLOR, linestyle=":", label=f"chosen {lam:.3g}")
-    ax.set_xlabel(f"lambda [{lambda_unit}]")
-    ax.set_ylabel("cross-validated error / best (ratio)")
-    ax.legend(fontsize=8)
-    ax.set_title("Choice of the regularisation towards the prior")
+    lams = np.array([point[0] for point in lambda_curve], dtype=float)
+    scores = np.array([list(point[1]) for point in lambda_curve], dtype=float)
+    positive = lams > 0
+    zero_at = float(lams[positive].min()) / 10 if positive.any() else 1.0
+    x = np.where(positive, lams, zero_at)
+    order = np.argsort(x)
+    for k, axis in enumerate(AXES):
+        lam = chosen.get(axis)
+        label = f"{axis}: kept (prior's row)" if lam is None else f"{axis}: lambda {lam:.3g}"
+        ax.semilogx(x[order], scores[order, k], "-", color=AXIS_COLORS[k], linewidth=1, label=label)
+        if lam is not None:
+            at = zero_at if lam == 0 else lam
+            index = int(np.argmin(np.abs(np.log(x) - np.log(at))))
+            ax.plot([at], [scores[index, k]], "o", color=AXIS_COLORS[k], markersize=6)
+    ticks = [zero_at] + [t for t in ax.get_xticks() if t > zero_at * 5 and t <= float(x.max()) * 1.01]
+    ax.set_xticks(ticks, ["0"] + [f"{t:.0e}" for t in ticks[1:]])
+    ax.set_xlabel(f"lambda [{lambda_unit}] (0 drawn at the left)")
+    ax.set_ylabel("cross-validated error / best of the axis (ratio)")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)  # outside the data
+    ax.set_title("Choice of the regularisation towards the prior, per axis")
     return save_figure(
-        figure, out_dir, "insitu_lambda.png", "Lambda curve",
-        "Cross-validated squared error of the fit against lambda, per axis divided by its smallest value over the "
-        "grid and averaged over the axes (1 is the best); the dashed level is the error without regularisation "
-        "(lambda = 0, which a log axis cannot show). Small lambda trusts the log, large lambda returns the "
-        "prior; the chosen value is the minimum. A curve rising to the right means the prior was off; a flat "
-        "curve, that the log and the prior agree.",
+        figure, out_dir, "insitu_lambda.png", "Lambda curves per axis",
+        "Per axis, the squared error of the fit on samples it has not seen (folds by time and by posture) against "
+        "lambda, divided by the axis's smallest value (1 is the best). Small lambda trusts the log, large lambda "
+        "returns the prior. A dot marks the lambda the axis chose: by the one-standard-error rule, the largest "
+        "lambda (or the prior's row, kept with its offset refitted) whose error is within one standard error of "
+        "the best. A curve rising to the right means the prior was off on that axis; a flat curve, that the log "
+        "and the prior agree there.",
     )
 
 
@@ -208,8 +223,8 @@ def insitu_report(page: InsituPage, out_dir: Path) -> Path:
                 bool(held.any()), rms_label),
             partial(insitu_force_space_figure, out_dir, expected[keep], payload_kept)]
     if lambda_curve:
-        jobs.append(partial(insitu_lambda_figure, out_dir, [tuple(map(float, point)) for point in lambda_curve], lam,
-                        lambda_unit))
+        jobs.append(partial(insitu_lambda_figure, out_dir, [(float(a), list(map(float, b))) for a, b in lambda_curve],
+                            dict(lam), lambda_unit))
     figures = draw_figures(jobs)
 
     models = [name for name in ("prior", "prior_offset", "new") if name in rms]
