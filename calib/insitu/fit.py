@@ -157,13 +157,11 @@ MIN_FOLD_BLOCK_S = 5.0  # a judged block lasts at least 5 x the 1 s correlation 
 DEFAULT_FOLDS = 5
 
 
-def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSettings = FitSettings(),
-               judged: np.ndarray | None = None) -> InsituFit:
+def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSettings = FitSettings()) -> InsituFit:
     """The prior as given, the prior with its offset refitted and the new calibration on
     the rows `rows`, judged by cross-validation over the whole log (folds by time and by
-    posture; in-sample with folds 0 or fewer than 20 rows per fold), on the rows `judged`
-    only when given (the others train: a stretch kept although the screen found it
-    suspect). Each axis chooses its own lambda (:func:`choose_per_axis`)."""
+    posture; in-sample with folds 0 or a log too short for two folds). Each axis chooses
+    its own lambda (:func:`choose_per_axis`)."""
     check_rows(int(rows.sum()), samples.temperature_c is not None)
     scale = deviation_scale(samples.readings, samples.temperature_c, samples.t0_c)
     equations = samples.equations(rows, scale)
@@ -172,7 +170,7 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
     p = len(scale)
     betas = {"prior": prior_coefficients(prior.matrix, prior.offset_term, p, prior.temperature),
              "prior_offset": solve(equations, prior.matrix, 0.0, offset_only=True)}
-    fold_sets = _fold_sets(samples, rows, scale, settings.folds, judged)
+    fold_sets = _fold_sets(samples, rows, scale, settings.folds)
 
     def fitter(lam):
         if lam == PRIOR_OFFSET:
@@ -203,7 +201,7 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
                      fold_sets[1].n_folds if len(fold_sets) > 1 else 0)
 
 
-def _fold_sets(samples: Samples, rows: np.ndarray, scale: np.ndarray, n_folds: int | None, judged) -> tuple:
+def _fold_sets(samples: Samples, rows: np.ndarray, scale: np.ndarray, n_folds: int | None) -> tuple:
     """(folds by time, folds by posture), or () with fewer than 2 folds (`n_folds` None:
     DEFAULT_FOLDS, or as many as the log has blocks of MIN_FOLD_BLOCK_S).
     The blocks by time last at least MIN_FOLD_BLOCK_S: a shorter block is predicted by its
@@ -224,8 +222,8 @@ def _fold_sets(samples: Samples, rows: np.ndarray, scale: np.ndarray, n_folds: i
                         + (f"pass --folds {most} or fewer" if most >= 2 else
                            f"record at least {2 * MIN_FOLD_BLOCK_S:g} s of usable samples"))
     by_time = blocked_folds(samples, rows, scale, n_folds, buffer_rows=buffer_rows(samples.time_s, rows),
-                            judged=judged, min_block_rows=block_rows)
-    by_posture = posture_folds(samples, rows, scale, n_folds, judged=judged)
+                            min_block_rows=block_rows)
+    by_posture = posture_folds(samples, rows, scale, n_folds)
     return (by_time,) if by_posture is None else (by_time, by_posture)
 
 

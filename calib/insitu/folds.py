@@ -28,7 +28,6 @@ class BlockedFolds:
     fold_of_row: np.ndarray  # per row: the fold that judges it, -1 for rows outside the fit
     pieces: tuple  # NormalEquations per piece: (left edge, core, right edge) of each block
     blocks_per_fold: int
-    judged: tuple | None = None  # NormalEquations per block of its judged rows only (None: every row)
 
     def train_test(self, k: int) -> tuple[NormalEquations, NormalEquations]:
         """Training and test normal equations of fold k."""
@@ -38,7 +37,7 @@ class BlockedFolds:
         for b in range(n_blocks):
             left, core, right = self.pieces[3 * b : 3 * b + 3]
             if fold[b] == k:
-                whole = left + core + right if self.judged is None else self.judged[b]
+                whole = left + core + right
                 test = whole if test is None else test + whole
                 continue
             part = core
@@ -51,12 +50,10 @@ class BlockedFolds:
 
 
 def blocked_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_folds: int,
-                  blocks_per_fold: int = 2, buffer_rows: int = 50, judged: np.ndarray | None = None,
-                  min_block_rows: int = 20) -> BlockedFolds:
+                  blocks_per_fold: int = 2, buffer_rows: int = 50, min_block_rows: int = 20) -> BlockedFolds:
     """Cut the fit rows of `samples` into blocks and accumulate their normal equations (see
     :class:`BlockedFolds`). Fewer blocks when the log is short (at least `min_block_rows`
-    rows each). `judged` (a row mask): the rows each block is judged on (the others only
-    train), e.g. not a stretch the screen found suspect and --keep-suspect kept."""
+    rows each)."""
     index = np.flatnonzero(fit_rows)
     n_blocks = max(n_folds, min(n_folds * blocks_per_fold, len(index) // max(min_block_rows, 1)))
     n_blocks -= n_blocks % n_folds
@@ -70,12 +67,7 @@ def blocked_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_f
     fold_of_row = np.full(len(fit_rows), -1, dtype=np.int64)
     for b, (a, e) in enumerate(zip(block_bounds[:-1], block_bounds[1:])):
         fold_of_row[index[a:e]] = b % n_folds
-    judged_pieces = None
-    if judged is not None:
-        inside = np.asarray(judged, dtype=bool)[index]
-        judged_bounds = np.concatenate([[0], np.cumsum(inside)])[block_bounds]
-        judged_pieces = tuple(accumulate_ranges(samples, index[inside], judged_bounds, scale))
-    return BlockedFolds(n_folds, fold_of_row, tuple(pieces), n_blocks // n_folds, judged_pieces)
+    return BlockedFolds(n_folds, fold_of_row, tuple(pieces), n_blocks // n_folds)
 
 
 @dataclass(frozen=True)
@@ -89,20 +81,18 @@ class PostureFolds:
     n_folds: int
     fold_of_row: np.ndarray  # per row: its region, -1 for rows outside the fit
     pieces: tuple  # NormalEquations of each region's fit rows
-    judged: tuple  # ... of each region's judged rows
 
     def train_test(self, k: int) -> tuple[NormalEquations, NormalEquations]:
         total = self.pieces[0]
         for piece in self.pieces[1:]:
             total = total + piece
-        return total - self.pieces[k], self.judged[k]
+        return total - self.pieces[k], self.pieces[k]
 
 
 POSTURE_SAMPLE_ROWS = 5000  # the clusters' centres from at most this many regularly spaced rows
 
 
-def posture_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_folds: int,
-                  judged: np.ndarray | None = None) -> PostureFolds | None:
+def posture_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_folds: int) -> PostureFolds | None:
     """Group the fit rows into `n_folds` regions of load space (see :class:`PostureFolds`):
     k-means (k-means++ start, fixed seed: the same log gives the same folds) on at most
     POSTURE_SAMPLE_ROWS regularly spaced rows, every fit row then in the region of its
@@ -126,14 +116,9 @@ def posture_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_f
     order = np.argsort(region, kind="stable")
     bounds = np.searchsorted(region[order], np.arange(len(used) + 1))
     pieces = tuple(accumulate_ranges(samples, index[order], bounds, scale))
-    judged_pieces = pieces
-    if judged is not None:
-        inside = np.asarray(judged, dtype=bool)[index[order]]
-        judged_bounds = np.concatenate([[0], np.cumsum(inside)])[bounds]
-        judged_pieces = tuple(accumulate_ranges(samples, index[order][inside], judged_bounds, scale))
     fold_of_row = np.full(len(fit_rows), -1, dtype=np.int64)
     fold_of_row[index] = region
-    return PostureFolds(len(used), fold_of_row, pieces, judged_pieces)
+    return PostureFolds(len(used), fold_of_row, pieces)
 
 
 def _load_space(wrench: np.ndarray) -> np.ndarray:

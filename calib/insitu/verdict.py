@@ -66,6 +66,16 @@ def _judged_on_unseen(validations: list[Validation]) -> Check:
                  "--validate-dumper, or 2 or more --folds", comparison=">=")
 
 
+def kept_suspect_check(samples: int) -> Check:
+    """--keep-suspect with suspect stretches found: the fit absorbed samples the model
+    cannot explain, and a cross-validation over them judges the fit on the same error it
+    absorbed, so no check can validate that calibration."""
+    return Check("suspect samples kept in the fit (--keep-suspect)", float(samples), 0.0, "samples", samples == 0,
+                 "the screen found stretches the model cannot explain (a contact, a cable, a hard stop) and "
+                 "--keep-suspect kept them: the matrix absorbs them and the cross-validation, judged on them too, "
+                 "cannot tell; leave them out (the default) or add what acts there to the model")
+
+
 def axis_verdicts(checks: list[Check]) -> dict[str, bool]:
     """Per axis: whether every check of that axis passed (the checks :func:`verdict` names
     "... RMS <axis> (...)"; a check of no axis, such as the in-sample one, counts for every axis)."""

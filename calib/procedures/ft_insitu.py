@@ -29,6 +29,7 @@ from ..insitu import (
     validity,
     verdict,
 )
+from ..insitu.verdict import kept_suspect_check
 from ..robot.icub import arm_short_names
 from ..sources.align import AlignOptions
 from ..sources.log import RobotLog, one_payload
@@ -176,6 +177,8 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
     run.validations = _validations(run)
     run.checks = verdict(run.fit, run.validations, run.prior.matrix, (options.tolerance_n, options.tolerance_nm),
                          show_prior=not outputs.prior_as_given_hidden(run.source.log.kind, run.prior))
+    if options.keep_suspect and run.screen.suspect_intervals and not options.evaluate_only:
+        run.checks.append(kept_suspect_check(sum(i.samples for i in run.screen.suspect_intervals)))
     run.validity = validity(run.fit, run.samples.expected[run.screen.fit_rows], run.prior.matrix)
     run.identifiability = identifiability(run.fit, run.prior)
     if run.source.log.kind == "counts" and not options.evaluate_only:

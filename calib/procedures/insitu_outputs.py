@@ -159,7 +159,9 @@ def write_samples(path: Path, run) -> None:
     time_s (as the intervals count them; NaN without time), log_row (the row index the
     intervals' start_row/end_row count; null for a sample left out on reading: stale,
     in a state gap), use (train, holdout, excluded), reason (why excluded; empty
-    otherwise), expected_* (the model; NaN without a posture), prior_* (the readings
+    otherwise), the raw readings (:func:`reading_columns`), temperature_c (when the log
+    has it), the joint positions the model used (q_<joint>_rad, _m for a prismatic joint;
+    NaN for a sample dropped on reading), expected_* (the model; NaN without a posture), prior_* (the readings
     through the prior matrix with its offset refitted: the "prior + offset" of the
     verdict), new_* (the new calibration; not with --evaluate-only). N and N m.
     """
@@ -199,6 +201,8 @@ def write_samples(path: Path, run) -> None:
         "reason": pa.DictionaryArray.from_arrays(pa.array(merged(screen.reason.astype(np.int32), lost_reason)),
                                                  pa.array(names)),
     }
+    for name, values, dropped in _raw_columns(run, missing):
+        columns[name] = pa.array(merged(values, dropped))
     models = [("expected", run.samples.expected, None if lost is None else np.full((missing, 6), np.nan))]
     models += [(prefix, predictions[name], None if lost is None else lost_predictions[name])
                for prefix, name in (("prior", "prior_offset"), ("new", "new")) if name in predictions]
@@ -209,6 +213,31 @@ def write_samples(path: Path, run) -> None:
         {"calib": f"calib {__version__} ft-insitu samples; forces N, torques N m"})
     # dictionaries only for the two text columns: attempting them on floats costs half the write
     pq.write_table(table, path, compression="zstd", use_dictionary=["use", "reason"])
+
+
+def reading_columns(kind: str) -> list[str]:
+    """samples.parquet's names of the six raw readings: ch0_counts..ch5_counts, or the
+    board's wrench board_fx_n..board_tz_nm (wholeBodyDynamics' input)."""
+    if kind == "counts":
+        return [f"{channel}_counts" for channel in CHANNELS]
+    return [f"board_{axis}_{'n' if k < 3 else 'nm'}" for k, axis in enumerate(AXES)]
+
+
+def _raw_columns(run, missing: int):
+    """(name, values per row read, values per sample dropped on reading) of the raw
+    readings, the temperature and the joint positions the model used (q_<joint>_rad, or
+    _m for a prismatic joint; NaN for a dropped sample, which has no posture)."""
+    log, model = run.source.log, run.sensor_model
+    lost = log.lost if missing else None
+    readings = np.asarray(log.readings, dtype=float)
+    for k, name in enumerate(reading_columns(log.kind)):
+        yield name, readings[:, k], None if lost is None else np.asarray(lost.dropped_readings, dtype=float)[:, k]
+    if log.temperature_c is not None:
+        yield "temperature_c", np.asarray(log.temperature_c, dtype=float), None if lost is None else np.full(missing, np.nan)
+    revolute = np.asarray(model.revolute, dtype=bool)
+    for j, joint in enumerate(model.joints):
+        yield (f"q_{joint}_{'rad' if revolute[j] else 'm'}", np.asarray(log.q_rad[:, j], dtype=float),
+               None if lost is None else np.full(missing, np.nan))
 
 
 def prior_as_given_hidden(kind: str, prior) -> str:
