@@ -421,7 +421,7 @@ def test_bad_prior_and_too_few_rows(run_cli, sim, tmp_path, log):
     bad.write_text("nonsense\n")
     path = write_csv(tmp_path / "log.csv", log)
     assert_refused(run_cli("ft-insitu", path, "--prior", bad, "--payloads", sim / "payloads.yaml"), "prior.txt")
-    assert_refused(_insitu(run_cli, sim, tmp_path, log.iloc[:7], "--temperature", "--folds", "0"),
+    assert_refused(_insitu(run_cli, sim, tmp_path, log.iloc[:7], "--temperature", "--folds", "0", "--lambda", "0"),
                    "only 7 training row(s)", "at least 8")
 
 

@@ -5,6 +5,7 @@ the log. Ground truth: simulated logs with known matrices and known contacts."""
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -313,7 +314,9 @@ def test_a_barely_excited_direction_leans_on_the_prior_or_warns(run_cli, weakly_
 
     result = run_cli("ft-insitu", weakly_excited, "--out", tmp_path / "a", "--no-report")
     assert result.exit_code == 0, result.output
-    assert "along those the result leans on the prior" in result.stdout and "moved by 0 %, 0 %, 0 %" in result.stdout
+    # each axis's lambda is held to moves under 10 % along the barely excited directions
+    assert "along those the result leans on the prior" in result.stdout
+    assert re.search(r"moved by \d %, \d %, \d %\)", result.stdout), result.stdout
     assert "tx/L..tz/L are torques divided by the log's lever arm L = " in result.stdout
     assert "warning:" not in result.stdout
     assert "VALIDITY" not in (tmp_path / "a" / "wholebodydynamics_r_arm_ft.xml").read_text()

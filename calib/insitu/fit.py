@@ -180,7 +180,9 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
         return lambda train: solve(train, prior.matrix, lam, noise_var_counts=noise_var)
 
     grid_unit = equations.n * float(np.mean(samples.column_scale()[:6] ** 2))
-    choice = choose_per_axis(fold_sets, fitter, settings.lam, grid_unit, p > 7)
+    excited = excitation(samples.expected[rows])
+    choice = choose_per_axis(fold_sets, fitter, settings.lam, grid_unit, p > 7,
+                             _weak_direction_guard(equations, prior, noise_var, excited))
     kept = {PRIOR_OFFSET: betas["prior_offset"], None: solve(equations, prior.matrix, 0.0, matrix_fixed=True)}
     betas["new"], noise_var = _new_fit(equations, prior, choice.lams, kept, noise_var, settings.evaluate_only)
     rms = {"prior": equations.rms(betas["prior"])}
@@ -196,7 +198,7 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
     conditions = [condition_number(equations, lam, noise_var) for lam in set(choice.lams) if lam not in KEPT]
     return InsituFit(betas, choice.axes, choice.curve, rms, "cross-validated" if fold_sets else "in-sample",
                      equations, scale, noise, noise_var, fold_sets[0].n_folds if fold_sets else 0,
-                     excitation(samples.expected[rows]), "prior_offset" if settings.evaluate_only else "new",
+                     excited, "prior_offset" if settings.evaluate_only else "new",
                      std, data_covariance, max(conditions) if conditions else 1.0,
                      fold_sets[1].n_folds if len(fold_sets) > 1 else 0)
 
@@ -209,7 +211,7 @@ def _fold_sets(samples: Samples, rows: np.ndarray, scale: np.ndarray, n_folds: i
     postures the fit has not seen; folds that would cut shorter blocks are refused."""
     n_rows = int(rows.sum())
     step = _median_step(samples.time_s, rows)
-    block_rows = max(20, int(np.ceil(MIN_FOLD_BLOCK_S / step)))
+    block_rows = max(20, int(np.ceil(MIN_FOLD_BLOCK_S / step - 1e-6)))
     if n_folds is None:
         n_folds = min(DEFAULT_FOLDS, n_rows // block_rows)
     if n_folds < 2:
@@ -262,6 +264,7 @@ def _new_fit(equations, prior: Prior, lams: tuple, kept: dict, noise_var, evalua
         columns = np.array([value == lam for value in lams])
         if lam in KEPT:
             beta[:, columns] = kept[lam][:, columns]
+            beta[:6, columns] = np.asarray(prior.matrix, dtype=float).T[:, columns]  # exactly, not through the scaling
             continue
         solved, noise_var = _solve_or_refuse(equations, prior, lam, noise_var, evaluate_only)
         beta[:, columns] = solved[:, columns]
@@ -307,7 +310,7 @@ class PerAxisChoice:
 
 
 def choose_per_axis(fold_sets: tuple, fitter, given: float | None, grid_unit: float,
-                    temperature: bool = False) -> PerAxisChoice:
+                    temperature: bool = False, allowed=None) -> PerAxisChoice:
     """Each axis's lambda, chosen to hold beyond the log.
 
     Candidates: the prior's row with its offset refitted (`fitter(PRIOR_OFFSET)`, the
@@ -317,7 +320,8 @@ def choose_per_axis(fold_sets: tuple, fitter, given: float | None, grid_unit: fl
     the mean square reading). Each is judged per axis on every fold of both fold sets (by
     time: blocks spread through the log; by posture: regions of load space the fit has not
     seen); a lambda is a candidate only where it is not worse than the verdict's yardstick,
-    the prior with its offset refitted, on either fold set. The rule is the
+    the prior with its offset refitted, on either fold set, and where `allowed(axis index,
+    lambda)` (when given) allows it. The rule is the
     one-standard-error rule (Hastie, Tibshirani and Friedman, The
     Elements of Statistical Learning, 7.10), on the paired fold-by-fold differences: the
     candidate of least error is the best; the chosen one is the most conservative
@@ -342,14 +346,46 @@ def choose_per_axis(fold_sets: tuple, fitter, given: float | None, grid_unit: fl
     errors = {}
     for candidate in progress.track(grid, "Choosing lambda per axis by cross-validation"):
         errors[candidate] = [fold_sse(folds, fitter(candidate)) for folds in fold_sets]
-    return _one_standard_error(errors, fold_sets, grid)
+    return _one_standard_error(errors, fold_sets, grid, allowed or (lambda k, lam: True))
+
+
+def _weak_direction_guard(equations, prior: Prior, noise_var, excited: Excitation):
+    """allowed(axis index, lambda) for :func:`choose_per_axis`: False where the fit of
+    every row at that lambda moves the axis's output along a barely excited wrench
+    direction d by more than PROBE_CHANGE_SHARE of |d| (in (f, tau / L) space, as the
+    validity probes measure it). Held-out samples barely contain such a direction either,
+    so the cross-validation cannot judge a change along it: a row the log shapes there
+    is a guess, and the prior's is the better one."""
+    from .validity import PROBE_CHANGE_SHARE
+
+    if excited.identifiable:
+        return None
+    weights = np.array([1, 1, 1, 1 / excited.lever_m, 1 / excited.lever_m, 1 / excited.lever_m])
+    try:
+        readings = [np.linalg.solve(prior.matrix, d / weights) for d in excited.directions[excited.weak]]
+    except np.linalg.LinAlgError:
+        return None
+    solved = {}
+
+    def allowed(k: int, lam: float) -> bool:
+        if lam not in solved:
+            try:
+                solved[lam] = solve(equations, prior.matrix, lam, noise_var_counts=noise_var)
+            except np.linalg.LinAlgError:
+                solved[lam] = None
+        if solved[lam] is None:
+            return False
+        change = solved[lam][:6, k] - np.asarray(prior.matrix)[k]
+        return all(abs(change @ v) * weights[k] <= PROBE_CHANGE_SHARE for v in readings)
+
+    return allowed
 
 
 def _judged_rows(folds) -> int:
     return int(sum(folds.train_test(k)[1].n for k in range(folds.n_folds)))
 
 
-def _one_standard_error(errors: dict, fold_sets: tuple, grid: list) -> PerAxisChoice:
+def _one_standard_error(errors: dict, fold_sets: tuple, grid: list, allowed) -> PerAxisChoice:
     """The one-standard-error choice of :func:`choose_per_axis` from the per-fold errors
     (candidate -> per fold set, folds x 6)."""
     stacked = {c: np.vstack(per_fold) for c, per_fold in errors.items()}  # (all folds x 6)
@@ -357,7 +393,8 @@ def _one_standard_error(errors: dict, fold_sets: tuple, grid: list) -> PerAxisCh
     lams, axes, rms_time = [], [], np.zeros((6, 2))
     for k, axis in enumerate(AXES):
         finite = [c for c in grid if c == PRIOR_OFFSET or np.all(np.isfinite(stacked[c][:, k])) and all(
-            errors[c][s][:, k].sum() <= errors[PRIOR_OFFSET][s][:, k].sum() for s in range(len(fold_sets)))]
+            errors[c][s][:, k].sum() <= errors[PRIOR_OFFSET][s][:, k].sum() for s in range(len(fold_sets)))
+            and (c in KEPT or allowed(k, c))]
         total = {c: float(stacked[c][:, k].sum()) for c in finite}
         best = min(finite, key=lambda c: (total[c], finite.index(c)))
         chosen = next(c for c in finite if total[c] - total[best] <= _sum_std(stacked[c][:, k] - stacked[best][:, k]))

@@ -121,24 +121,37 @@ def validity_probes(expected: np.ndarray, new_beta: np.ndarray, prior_matrix: np
         relative = float(np.linalg.norm(change * weights) / np.linalg.norm(w * weights))
         unit = w * weights / np.linalg.norm(w * weights)
         weak_share = float(np.sum((weak_directions @ unit) ** 2)) if len(weak_directions) else 0.0
-        large = np.abs(change * weights) > PROBE_CHANGE_SHARE * load * weights[k]
-        undetermined = large & (np.abs(change) <= PROBE_Z * std)
+        undetermined = undetermined_components(change, std, weights, load * weights[k])
         warning = None
         if relative > PROBE_CHANGE_SHARE and (undetermined.any() or weak_share > PROBE_WEAK_SHARE):
-            why = ("within two standard errors of zero on " + ", ".join(a for a, u in zip(AXES, undetermined) if u)
-                   if undetermined.any() else f"{100 * weak_share:.0f} % along directions the log barely excites")
-            warning = (f"a load of {load:.3g} {'N' if k < 3 else 'N m'} on {axis} alone would read "
-                       f"{100 * relative:.0f} % differently from the prior, and the log does not determine that "
-                       f"change ({why})")
+            start = (f"a load of {load:.3g} {'N' if k < 3 else 'N m'} on {axis} alone would read "
+                     f"{100 * relative:.0f} % differently from the prior")
+            if undetermined.any():
+                warning = (f"{start}, and the log does not determine that change (within two standard errors of zero "
+                           "on " + ", ".join(a for a, u in zip(AXES, undetermined) if u) + ")")
+            else:  # determined by its standard errors (the one judgement): a caution, not a contradiction
+                warning = (f"{start}, {100 * weak_share:.0f} % along directions the log barely excites: the log "
+                           "determines that change (more than two standard errors), from few samples")
         probes.append(Probe(axis, load, change, std, relative, weak_share, warning))
     return probes
 
 
+def undetermined_components(change: np.ndarray, std: np.ndarray, weights: np.ndarray, size: float) -> np.ndarray:
+    """The one judgement of "determined by the log", for a probe and for a weak direction
+    alike: per component, True where the change moved by more than PROBE_CHANGE_SHARE of
+    the quantity's `size` (in (f, tau / L) space, `weights` the per-axis factors) while
+    lying within PROBE_Z standard errors of zero."""
+    large = np.abs(change * weights) > PROBE_CHANGE_SHARE * size
+    return large & (np.abs(change) <= PROBE_Z * std)
+
+
 def weak_direction_moves(new_beta: np.ndarray, prior_matrix: np.ndarray, covariance: np.ndarray,
-                         excitation_: Excitation) -> list[tuple[float, float]]:
+                         excitation_: Excitation) -> list[tuple[float, float, bool]]:
     """How much the calibration moved along each barely excited wrench direction d (in
-    (f, tau / L) space), and how many standard errors: (|(C_new - C_prior) C_prior^-1 d|
-    / |d| in that space, the largest |change_i| / std_error_i over the components)."""
+    (f, tau / L) space), how many standard errors, and whether the log determines it:
+    (|(C_new - C_prior) C_prior^-1 d| / |d| in that space, the smallest |change_i| /
+    std_error_i over the components that moved by more than PROBE_CHANGE_SHARE (the
+    largest when none did), no component undetermined by :func:`undetermined_components`)."""
     lever = excitation_.lever_m
     weights = np.array([1, 1, 1, 1 / lever, 1 / lever, 1 / lever])
     moves = []
@@ -146,13 +159,17 @@ def weak_direction_moves(new_beta: np.ndarray, prior_matrix: np.ndarray, covaria
         try:
             v = np.linalg.solve(prior_matrix, d / weights)
         except np.linalg.LinAlgError:
-            moves.append((float("nan"), float("nan")))
+            moves.append((float("nan"), float("nan"), False))
             continue
         change = (new_beta[:6].T - prior_matrix) @ v
         std = along(covariance, v)
+        size = float(np.linalg.norm(d))
+        large = np.abs(change * weights) > PROBE_CHANGE_SHARE * size
         with np.errstate(divide="ignore", invalid="ignore"):
-            z = float(np.nanmax(np.where(std > 0, np.abs(change) / std, np.inf)))
-        moves.append((float(np.linalg.norm(change * weights) / np.linalg.norm(d)), z))
+            z_all = np.where(std > 0, np.abs(change) / std, np.inf)
+        z = float(np.min(z_all[large])) if large.any() else float(np.nanmax(z_all))
+        moves.append((float(np.linalg.norm(change * weights) / size), z,
+                      not undetermined_components(change, std, weights, size).any()))
     return moves
 
 
@@ -201,11 +218,11 @@ def identifiability(fit, prior) -> str:
     if fit.evaluate_only:
         return f"the log barely excites {named} ({lever}): there the prior is hardly tested"
     moves = weak_direction_moves(fit.betas["new"], prior.matrix, fit.data_covariance, excitation_)
-    moved = ", ".join(f"{100 * m:.0f} %" for m, _ in moves)
-    if all(m < PROBE_CHANGE_SHARE for m, _ in moves):
+    moved = ", ".join(f"{100 * m:.0f} %" for m, _, _ in moves)
+    if all(m < PROBE_CHANGE_SHARE for m, _, _ in moves):
         return (f"the log barely excites {named} ({lever}): along those the result leans on the prior "
                 f"({prior.description}; moved by {moved})")
     parts = [f"{100 * m:.0f} % ({f'{z:.3g}' if z >= 0.01 else 'under 0.01'} standard errors: "
-             + ("determined by the log despite the weak excitation)" if z > PROBE_Z else
-                "not determined by the log; see the validity probes)") for m, z in moves]
+             + ("determined by the log despite the weak excitation)" if determined else
+                "not determined by the log; see the validity probes)") for m, z, determined in moves]
     return f"the log barely excites {named} ({lever}); the calibration moved along it by " + "; ".join(parts)
