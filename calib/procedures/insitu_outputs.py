@@ -350,6 +350,8 @@ def _report_tables(run) -> list:
         tables.append(("Change from the prior, relative to each row's largest prior entry", ["component", *columns],
                        [[axis, *change[k]] for k, axis in enumerate(AXES)],
                        "(new - prior) / max_j |prior_ij|: 0.1 is a 10 % change of the row's scale."))
+    if not options.evaluate_only:
+        tables.append(_axes_table(run))
     temperature = beta[7] if options.temperature else None
     tables.append(("Offset" + (" and temperature coefficients" if options.temperature else ""),
                    ["component", f"offset [{'counts' if log.kind == 'counts' else 'N or N m'}]",
@@ -365,6 +367,25 @@ def _report_tables(run) -> list:
         tables.append(("What was dropped on reading", ["reason", "samples"],
                        [[reason, count] for reason, count in log.dropped.items()]))
     return tables
+
+
+def _axes_table(run) -> tuple:
+    """Per axis: kept or replaced, its lambda, the cross-validated RMS of its model and of
+    the prior + refitted offset by time and by posture, the margin, its verdict."""
+    unit = "counts²" if run.source.log.kind == "counts" else "N²"
+    passed = axis_verdicts(run.checks)
+
+    def pair(values):
+        return (None, None) if values is None else values
+    rows = [[f"{c.axis} [{AXIS_UNITS[k]}]", "kept (prior's row)" if c.kept else "replaced", c.lam,
+             *pair(c.rms_time), *pair(c.rms_posture), c.margin, "pass" if passed[c.axis] else "FAIL"]
+            for k, c in enumerate(run.fit.axes)]
+    return ("Per axis: the prior's row kept or replaced",
+            ["axis", "choice", f"lambda [{unit}]", "by time: new", "by time: prior + offset", "by posture: new",
+             "by posture: prior + offset", "standard errors better than the prior", "verdict"], rows,
+            "Each axis chooses its lambda on samples the fit has not seen (folds by time and by posture): the most "
+            "conservative candidate (the prior's row first, then the largest lambda) within one standard error of "
+            "the best. RMS in the axis's unit; empty cells: lambda given (--lambda) or no folds.")
 
 
 def outcome(run) -> Outcome:

@@ -145,10 +145,11 @@ def insitu_lambda_figure(out_dir: Path, lambda_curve: Sequence[tuple[float, Sequ
             at = zero_at if lam == 0 else lam
             index = int(np.argmin(np.abs(np.log(x) - np.log(at))))
             ax.plot([at], [scores[index, k]], "o", color=AXIS_COLORS[k], markersize=6)
+    ax.set_yscale("log")  # ratios from 1 to the prior's tens: each axis's own minimum stays visible
     ticks = [zero_at] + [t for t in ax.get_xticks() if t > zero_at * 5 and t <= float(x.max()) * 1.01]
     ax.set_xticks(ticks, ["0"] + [f"{t:.0e}" for t in ticks[1:]])
     ax.set_xlabel(f"lambda [{lambda_unit}] (0 drawn at the left)")
-    ax.set_ylabel("cross-validated error / best of the axis (ratio)")
+    ax.set_ylabel("cross-validated error / best of the axis (ratio, log scale)")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)  # outside the data
     ax.set_title("Choice of the regularisation towards the prior, per axis")
     return save_figure(
