@@ -2,7 +2,8 @@
 
 Not a test. Prints, measured in the same run:
 - the expected-wrench computation and the solve (normal equations accumulated in chunks,
-  the lambda sweep, the noise estimate), timed in this process;
+  the lambda sweep over the folds by time and by posture, the noise estimate), timed in
+  this process;
 - the whole command (a fresh process, report included) against reading the file alone
   with pandas (a fresh process), in time and peak resident memory.
 Goals (issue 5): the solve under 1 s; the whole command under 3x the bare read plus the
@@ -59,10 +60,11 @@ def main() -> None:
         scale = insitu.column_scale(counts, temperature, 20.0)
         rows = np.ones(len(counts), bool)
         samples = insitu.Samples(counts, wrench, temperature, 20.0, None, recording)
-        folds = insitu.blocked_folds(samples, rows, scale, 5)
+        fold_sets = [insitu.blocked_folds(samples, rows, scale, 5), insitu.posture_folds(samples, rows, scale, 5)]
         for lam in [0.0, *np.logspace(3, 13, 21)]:
-            insitu.cross_validated_sse(folds, lambda train: insitu.solve(train, prior.matrix, lam,
-                                                                         noise_var_counts=noise**2))
+            for folds in fold_sets:
+                insitu.cross_validated_sse(folds, lambda train: insitu.solve(train, prior.matrix, lam,
+                                                                             noise_var_counts=noise**2))
         solve_s = time.perf_counter() - start
         del log, q, wrench, counts
 
