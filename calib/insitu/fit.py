@@ -146,7 +146,7 @@ class InsituFit:
             "lambda_curve": [{"lambda": a, "score": per_axis(b)} for a, b in self.lambda_curve] or None,
             "holdout_rms": {name: per_axis(self.rms[name]) for name in self.shown},
             "rms_meaning": (f"{self.judged_on} RMS over the fit rows ({self.folds} folds of contiguous blocks spread "
-                            "through the log); prior: the prior as given over the fit rows"),
+                            "through the log; axes: also by posture); prior: the prior as given over the fit rows"),
             "noise": self.noise.tolist(),
             "condition_number": self.condition,
             **self.excitation.summary(),
