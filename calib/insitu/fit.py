@@ -181,8 +181,9 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
 
     grid_unit = equations.n * float(np.mean(samples.column_scale()[:6] ** 2))
     excited = excitation(samples.expected[rows])
+    blocks = error_blocks(samples, rows, scale)
     choice = choose_per_axis(fold_sets, fitter, settings.lam, grid_unit, p > 7,
-                             _weak_direction_guard(equations, prior, noise_var, excited))
+                             _weak_direction_guard(equations, prior, noise_var, excited, blocks))
     kept = {PRIOR_OFFSET: betas["prior_offset"], None: solve(equations, prior.matrix, 0.0, matrix_fixed=True)}
     betas["new"], noise_var = _new_fit(equations, prior, choice.lams, kept, noise_var, settings.evaluate_only)
     rms = {"prior": equations.rms(betas["prior"])}
@@ -192,7 +193,6 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
         rms["prior_offset"], rms["new"] = equations.rms(betas["prior_offset"]), equations.rms(betas["new"])
     std = data_covariance = None
     if not settings.evaluate_only:
-        blocks = error_blocks(samples, rows, scale)
         std = _matrix_std(blocks, betas["new"], equations, choice.lams, noise_var)
         data_covariance = block_covariance(blocks, betas["new"], inverse_system(equations, 0.0, noise_var, pseudo=True))
     conditions = [condition_number(equations, lam, noise_var) for lam in set(choice.lams) if lam not in KEPT]
@@ -349,14 +349,16 @@ def choose_per_axis(fold_sets: tuple, fitter, given: float | None, grid_unit: fl
     return _one_standard_error(errors, fold_sets, grid, allowed or (lambda k, lam: True))
 
 
-def _weak_direction_guard(equations, prior: Prior, noise_var, excited: Excitation):
+def _weak_direction_guard(equations, prior: Prior, noise_var, excited: Excitation, blocks):
     """allowed(axis index, lambda) for :func:`choose_per_axis`: False where the fit of
     every row at that lambda moves the axis's output along a barely excited wrench
     direction d by more than PROBE_CHANGE_SHARE of |d| (in (f, tau / L) space, as the
-    validity probes measure it). Held-out samples barely contain such a direction either,
-    so the cross-validation cannot judge a change along it: a row the log shapes there
-    is a guess, and the prior's is the better one."""
-    from .validity import PROBE_CHANGE_SHARE
+    validity probes measure it) while the log does not determine that move (within
+    PROBE_Z block standard errors of zero: the one judgement of
+    :func:`.validity.undetermined_components`). Held-out samples barely contain such a
+    direction either, so the cross-validation cannot judge a change along it: a row the
+    log does not determine there is a guess, and the prior's is the better one."""
+    from .validity import PROBE_CHANGE_SHARE, PROBE_Z
 
     if excited.identifiable:
         return None
@@ -365,18 +367,27 @@ def _weak_direction_guard(equations, prior: Prior, noise_var, excited: Excitatio
         readings = [np.linalg.solve(prior.matrix, d / weights) for d in excited.directions[excited.weak]]
     except np.linalg.LinAlgError:
         return None
+    unregularised = inverse_system(equations, 0.0, noise_var, pseudo=True)
     solved = {}
 
     def allowed(k: int, lam: float) -> bool:
         if lam not in solved:
             try:
-                solved[lam] = solve(equations, prior.matrix, lam, noise_var_counts=noise_var)
+                beta = solve(equations, prior.matrix, lam, noise_var_counts=noise_var)
+                solved[lam] = (beta, block_covariance(blocks, beta, unregularised)[:, :6, :6])
             except np.linalg.LinAlgError:
                 solved[lam] = None
         if solved[lam] is None:
             return False
-        change = solved[lam][:6, k] - np.asarray(prior.matrix)[k]
-        return all(abs(change @ v) * weights[k] <= PROBE_CHANGE_SHARE for v in readings)
+        beta, covariance = solved[lam]
+        change = beta[:6, k] - np.asarray(prior.matrix)[k]
+        for v in readings:
+            moved = abs(change @ v)
+            with np.errstate(over="ignore", invalid="ignore"):
+                std = float(np.sqrt(max(v @ covariance[k] @ v, 0.0)))
+            if moved * weights[k] > PROBE_CHANGE_SHARE and moved <= PROBE_Z * std:
+                return False
+        return True
 
     return allowed
 
