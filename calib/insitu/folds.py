@@ -105,10 +105,8 @@ def posture_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_f
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # an empty cluster is dropped below
         centres, _ = kmeans2(sample, n_folds, minit="++", seed=np.random.default_rng(0))
-    region = np.empty(len(index), dtype=np.int64)
-    for start in range(0, len(index), 65536):
-        chunk = points[start : start + 65536]
-        region[start : start + 65536] = np.argmin(((chunk[:, None, :] - centres[None]) ** 2).sum(axis=2), axis=1)
+    # nearest centre: |x - c|^2 = |x|^2 - 2 x.c + |c|^2, and |x|^2 is the same for every c
+    region = np.argmin(np.einsum("ij,kj->ik", points, -2.0 * centres) + np.sum(centres**2, axis=1), axis=1)
     used = np.unique(region)
     if len(used) < 2:
         return None
