@@ -225,10 +225,13 @@ def write_samples(path: Path, run) -> None:
 
 
 def reading_columns(kind: str) -> list[str]:
-    """samples.parquet's names of the six raw readings: ch0_counts..ch5_counts, or the
-    board's wrench board_fx_n..board_tz_nm (wholeBodyDynamics' input)."""
+    """samples.parquet's names of the six raw readings: ch0_counts..ch5_counts, the
+    gauge voltages g0_v..g5_v (an ATI .cal prior), or the board's wrench
+    board_fx_n..board_tz_nm (wholeBodyDynamics' input)."""
     if kind == "counts":
         return [f"{channel}_counts" for channel in CHANNELS]
+    if kind == KIND_VOLTS:
+        return [f"{gauge}_v" for gauge in GAUGES]
     return [f"board_{axis}_{'n' if k < 3 else 'nm'}" for k, axis in enumerate(AXES)]
 
 
@@ -384,7 +387,7 @@ def _report_tables(run) -> list:
 def _axes_table(run) -> tuple:
     """Per axis: kept or replaced, its lambda, the cross-validated RMS of its model and of
     the prior + refitted offset by time and by posture, the margin, its verdict."""
-    unit = "counts²" if run.source.log.kind == "counts" else "N²"
+    unit = {"counts": "counts²", KIND_VOLTS: "V²"}.get(run.source.log.kind, "N²")
     passed = axis_verdicts(run.checks)
 
     def pair(values):
