@@ -212,7 +212,8 @@ def test_samples_parquet_carries_the_raw_readings_and_joint_angles_of_the_log(ru
     np.testing.assert_array_equal(table["temperature_c"], frame["temperature_c"])
     short = {"r_shoulder_pitch": "q_shoulder_pitch", "r_elbow": "q_elbow", "torso_pitch": "q_torso_pitch"}
     for joint, column in short.items():
-        np.testing.assert_allclose(table[f"q_{joint}_rad"], np.deg2rad(frame[column]), rtol=0, atol=1e-12)
+        # float32: within half a unit in the last place of the log's angle in rad
+        np.testing.assert_allclose(table[f"q_{joint}_rad"], np.deg2rad(frame[column]), rtol=6e-8, atol=1e-12)
     past = table["reason"] == "joint past its URDF limits"
     outside = table["q_r_shoulder_pitch_rad"] < model.lower_rad[k] - np.deg2rad(5)
     assert outside.sum() == 50 and past[outside].all()  # every sample past the limit is left out for it
@@ -236,7 +237,7 @@ def test_samples_parquet_of_a_dumper_log_carries_the_board_wrench(run_cli, tmp_p
     read = table[table["log_row"].notna()]
     names = ["board_fx_n", "board_fy_n", "board_fz_n", "board_tx_nm", "board_ty_nm", "board_tz_nm"]
     np.testing.assert_array_equal(read[names].to_numpy(), aligned.readings)
-    np.testing.assert_array_equal(read[f"q_{model.joints[0]}_rad"].to_numpy(), aligned.position[:, 0])
+    np.testing.assert_array_equal(read[f"q_{model.joints[0]}_rad"].to_numpy(), aligned.position[:, 0].astype(np.float32))
     assert table[table["log_row"].isna()][f"q_{model.joints[0]}_rad"].isna().all()
 
 

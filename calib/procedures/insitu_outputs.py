@@ -170,7 +170,7 @@ def write_samples(path: Path, run) -> None:
     in a state gap), use (train, holdout, excluded), reason (why excluded; empty
     otherwise), the raw readings (:func:`reading_columns`), temperature_c (when the log
     has it), the joint positions the model used (q_<joint>_rad, _m for a prismatic joint;
-    NaN for a sample dropped on reading), expected_* (the model; NaN without a posture), prior_* (the readings
+    float32; NaN for a sample dropped on reading), expected_* (the model; NaN without a posture), prior_* (the readings
     through the prior matrix with its offset refitted: the "prior + offset" of the
     verdict), new_* (the new calibration; not with --evaluate-only). N and N m.
     """
@@ -241,15 +241,20 @@ def _raw_columns(run, missing: int):
     _m for a prismatic joint; NaN for a dropped sample, which has no posture)."""
     log, model = run.source.log, run.sensor_model
     lost = log.lost if missing else None
-    readings = np.asarray(log.readings, dtype=float)
+    readings = np.asarray(log.readings)
+    if log.kind == "counts" and lost is None and np.array_equal(readings, np.rint(readings)):
+        readings = readings.astype(np.int32)  # whole counts, exactly (and a third of the write time)
+    else:
+        readings = readings.astype(float)
     for k, name in enumerate(reading_columns(log.kind)):
         yield name, readings[:, k], None if lost is None else np.asarray(lost.dropped_readings, dtype=float)[:, k]
     if log.temperature_c is not None:
         yield "temperature_c", np.asarray(log.temperature_c, dtype=float), None if lost is None else np.full(missing, np.nan)
     revolute = np.asarray(model.revolute, dtype=bool)
+    positions = np.asarray(log.q_rad, dtype=np.float32)  # 1e-7 rad: far finer than any limit or margin
     for j, joint in enumerate(model.joints):
-        yield (f"q_{joint}_{'rad' if revolute[j] else 'm'}", np.asarray(log.q_rad[:, j], dtype=float),
-               None if lost is None else np.full(missing, np.nan))
+        yield (f"q_{joint}_{'rad' if revolute[j] else 'm'}", positions[:, j],
+               None if lost is None else np.full(missing, np.nan, dtype=np.float32))
 
 
 def prior_as_given_hidden(kind: str, prior) -> str:
