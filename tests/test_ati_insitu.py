@@ -67,7 +67,8 @@ def _insitu(run_cli, case, log_path, prior, out, *extra):
 
 def test_the_written_cal_reads_back_as_the_truth_within_the_noise(run_cli, case, tmp_path):
     root = case["root"]
-    result = _insitu(run_cli, case, root / "volts.csv", root / "PRIOR.cal", tmp_path / "out")
+    # lambda 0: the unbiased fit whose z-scores the test reads (the per-axis choice leans towards the prior)
+    result = _insitu(run_cli, case, root / "volts.csv", root / "PRIOR.cal", tmp_path / "out", "--lambda", "0")
     assert result.exit_code == 0, result.output
     document = json.loads((tmp_path / "out" / "result.json").read_text())
     assert document["parameters"]["readings"] == "volts" and document["noise_unit"] == "V"

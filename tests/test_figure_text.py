@@ -53,11 +53,14 @@ def test_the_joint_figure_writes_the_fitted_model_with_its_sign(caught, tmp_path
     assert not any("+ -" in text for text in legend)
 
 
-def test_the_lambda_figure_names_its_level_as_the_error_at_lambda_zero(caught, tmp_path):
+def test_the_lambda_figure_names_each_axis_choice(caught, tmp_path):
     from calib.report.insitu import insitu_lambda_figure
 
-    insitu_lambda_figure(tmp_path, [(0.0, 1.3), (1.0, 1.1), (10.0, 1.0), (100.0, 1.2)], 10.0, "counts²")
-    assert _legend(caught[0]) == ["error at lambda = 0 (no pull to the prior)", "chosen 10"]
+    curve = [(0.0, [1.3] * 6), (1.0, [1.1] * 6), (10.0, [1.0] * 6), (100.0, [1.2] * 6)]
+    chosen = {"fx": 10.0, "fy": 0.0, "fz": 10.0, "tx": None, "ty": 1.0, "tz": 100.0}
+    insitu_lambda_figure(tmp_path, curve, chosen, "counts²")
+    assert _legend(caught[0]) == ["fx: lambda 10", "fy: lambda 0", "fz: lambda 10", "tx: kept (prior's row)",
+                                  "ty: lambda 1", "tz: lambda 100"]
 
 
 def test_an_infeasible_channel_title_says_infeasible_once():
