@@ -5,12 +5,15 @@ that the model cannot explain pulls the matrix towards the wrong answer. Three k
 kept out of the fit by default and reported, each as a list of :class:`Interval`:
 
 - **joints past their URDF limits** (:func:`joint_angles`): encoders in service pass the
-  software limits by a little, but a joint several degrees past its limit sits on a hard
-  stop, a cable or a contact: forces no rigid-body model of the free side holds;
-- **suspect stretches** (:func:`detect_shifts`): where the residual of the best linear
-  calibration shifts on some axis and stays shifted (a contact, a cable catching, a
-  connector knocked): an abrupt, persistent level change, unlike the smooth,
-  posture-driven misfit of a wrong matrix;
+  software limits by a little, and a URDF limit is a number someone typed; the samples
+  past it are reported, and left out only where the residual shows the model failing
+  there (a hard stop, a cable, wrong kinematics: ft-insitu's policy,
+  :mod:`calib.procedures.insitu_screen`);
+- **suspect stretches** (:func:`step_stretches`, :func:`detect_shifts`): where the
+  residual of the best linear calibration steps or shifts on some axis and stays
+  shifted (a contact, another foot touching down, a cable catching, a connector
+  knocked): an abrupt, persistent level change, unlike the smooth, posture-driven
+  misfit of a wrong matrix;
 - **stretches excluded by hand** (:func:`manual_exclusions`, ``--exclude START:END``).
 
 A log is refused only on evidence that its angles are in the wrong unit or order
@@ -108,12 +111,21 @@ class JointExcursion:
     lower_deg: float
     upper_deg: float
     intervals: tuple[Interval, ...]
+    left_out: tuple[Interval, ...] = ()  # where the residual shows the model failing (ft-insitu)
 
     def summary(self) -> dict:
+        where = lambda i: [i.start_s, i.end_s] if i.start_s is not None else [i.start_row, i.end_row]  # noqa: E731
         return {"joint": self.joint, "samples": self.samples, "largest_excess_deg": self.largest_excess_deg,
-                "limits_deg": [self.lower_deg, self.upper_deg],
-                "intervals": [[i.start_s, i.end_s] if i.start_s is not None else [i.start_row, i.end_row]
-                              for i in self.intervals]}
+                "limits_deg": [self.lower_deg, self.upper_deg], "intervals": [where(i) for i in self.intervals],
+                "left_out_samples": sum(i.samples for i in self.left_out),
+                "left_out_intervals": [where(i) for i in self.left_out]}
+
+    def rows(self, n: int) -> np.ndarray:
+        """Its samples past the limits, as a mask over the `n` rows."""
+        mask = np.zeros(n, dtype=bool)
+        for i in self.intervals:
+            mask[i.start_row: i.end_row + 1] = True
+        return mask
 
 
 def joint_angles(joints, lower_rad, upper_rad, q_rad, time_s, margin_deg: float, revolute=None
@@ -234,23 +246,29 @@ def _robust_spread(values: np.ndarray, limit: int = 100_000) -> tuple[np.ndarray
 
 
 def detect_shifts(residual: np.ndarray, time_s: np.ndarray | None, segment: np.ndarray, usable: np.ndarray,
-                  detector: ShiftDetector = ShiftDetector()) -> Shifts:
+                  detector: ShiftDetector = ShiftDetector(), reference: np.ndarray | None = None) -> Shifts:
     """Suspect stretches: the residual (N, N m) shifts on some axis and stays shifted.
 
     `segment` numbers the contiguous recordings (no window straddles two); `usable`
-    marks the rows to judge (others, already excluded, are ignored and never flagged).
+    marks the rows to judge (others, already excluded, are ignored and never flagged);
+    `reference` the rows whose residual sets the level and spread that a shift is judged
+    from (default: the usable rows; ft-insitu: those outside the pieces the steps set
+    apart, which may be most of a standing log).
     A log longer than COMPRESS_ABOVE rows is judged on the means of bins of a few rows
     (see :class:`Bins`): the windows hold several bins, and the ends are found to a bin.
     """
+    usable = np.asarray(usable, dtype=bool)
+    reference = usable if reference is None else usable & np.asarray(reference, dtype=bool)
     if len(residual) > COMPRESS_ABOVE and time_s is not None:
         bins = Bins.of(segment, len(residual))
-        found = _detect_shifts(*bins.compress(residual, time_s, usable), detector)
+        compressed = bins.compress(residual, time_s, usable)
+        found = _detect_shifts(*compressed, detector, bins.compress(residual, time_s, reference)[3])
         return Shifts(bins.expand(found.mask) & usable, tuple(bins.interval(i, time_s) for i in found.stretches),
                       found.scale, found.window_samples * bins.size, found.notes)
-    return _detect_shifts(residual, time_s, segment, usable, detector)
+    return _detect_shifts(residual, time_s, segment, usable, detector, reference)
 
 
-def _detect_shifts(residual, time_s, segment, usable, detector: ShiftDetector) -> Shifts:
+def _detect_shifts(residual, time_s, segment, usable, detector: ShiftDetector, reference=None) -> Shifts:
     residual = np.asarray(residual, dtype=float)
     n = len(residual)
     usable = np.asarray(usable, dtype=bool) & np.all(np.isfinite(residual), axis=1)
@@ -278,7 +296,8 @@ def _detect_shifts(residual, time_s, segment, usable, detector: ShiftDetector) -
     with np.errstate(invalid="ignore", divide="ignore"):
         level = _window_sums(cumulative, lo, hi) / count[:, None]
     level[(count < half) | ~usable] = np.nan
-    centre, spread = _robust_spread(level[usable])
+    reference = usable if reference is None else usable & np.asarray(reference, dtype=bool)
+    centre, spread = _robust_spread(level[reference if reference.sum() >= 4 * half else usable])
     # White-noise floor of a window mean: first differences of the raw residual.
     consecutive = usable[1:] & usable[:-1] & same
     diffs = (residual[1:] - residual[:-1])[consecutive]
@@ -343,27 +362,42 @@ def _refine_edge(cumulative, counts, edge, half, axes_hit, scale, seg_start, seg
 
 
 def step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np.ndarray, usable: np.ndarray,
-                   detector: ShiftDetector = ShiftDetector()) -> np.ndarray:
-    """See :func:`_step_stretches`; a long log is judged on bin means, as in :func:`detect_shifts`."""
+                   detector: ShiftDetector = ShiftDetector(), counted: np.ndarray | None = None) -> np.ndarray:
+    """See :func:`_step_stretches`; a long log is judged on bin means, as in :func:`detect_shifts`.
+    `counted` marks the rows that count towards a piece's size (default: every usable row;
+    ft-insitu: one row per posture)."""
+    counted = np.asarray(usable if counted is None else counted, dtype=float)
     if len(residual) > COMPRESS_ABOVE and time_s is not None:
         bins = Bins.of(segment, len(residual))
-        return bins.expand(_step_stretches(*bins.compress(residual, time_s, usable), detector)) & usable
-    return _step_stretches(residual, time_s, segment, usable, detector)
+        return bins.expand(_step_stretches(*bins.compress(residual, time_s, usable), detector,
+                                           np.add.reduceat(counted, bins.starts))) & usable
+    return _step_stretches(residual, time_s, segment, usable, detector, counted)
 
 
 def _step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np.ndarray, usable: np.ndarray,
-                    detector: ShiftDetector = ShiftDetector()) -> np.ndarray:
-    """Rows between an abrupt step of the residual and the opposite step that undoes it.
+                    detector: ShiftDetector = ShiftDetector(), counted: np.ndarray | None = None) -> np.ndarray:
+    """Rows of the pieces of the log that the residual's abrupt steps set apart from the
+    rest: the contact changes.
 
-    A contact, a cable catching or a knocked connector starts and ends abruptly while
-    the misfit of a wrong matrix follows the posture smoothly. Even a fit that a long
-    contact has bent (least squares absorbs much of a shift that lasts 10 % of a log)
-    keeps the steps at its ends: the readings jump there, and the fitted matrix maps
-    the jump to nearly the contact force. Steps are the peaks of the difference
-    between the mean residual over the half-window after and before each row, above
-    `step_threshold` robust spreads of that difference on some axis. A step is closed by
-    the next one pointing the opposite way (cosine below -0.7, size within 2x) in its
-    recording; an unclosed step marks the shorter side of its recording.
+    A contact, a cable catching, a knocked connector or another foot touching down
+    starts and ends abruptly, while the misfit of a wrong matrix follows the posture
+    smoothly. Even a fit that a long contact has bent (least squares absorbs much of a
+    shift that lasts 10 % of a log) keeps the steps at its ends: the readings jump there,
+    and the fitted matrix maps the jump to nearly the contact force. Steps are the peaks
+    of the difference between the mean residual over the half-window after and before
+    each row, above `step_threshold` robust spreads of that difference on some axis.
+
+    The steps cut each recording into pieces (change-point segmentation); each piece's
+    level is its median residual. Two pieces agree when their levels differ on every axis
+    by less than `step_threshold` spreads of the step signal (a smaller difference would
+    not have been seen as a step) or `threshold` robust spreads of the residual about
+    its piece's level (the posture-driven misfit two pieces of different postures may
+    differ by, not a contact). The model's pieces are the largest group in agreement with one
+    piece, counted in rows over all recordings; every other piece is marked. So a
+    contact between two steps, a stretch from the log's start to its first step or from
+    its last step to the end (the double support of a standing log), and several such
+    stretches together, are all found, as long as together they are fewer rows than the
+    pieces the model explains.
     """
     residual = np.asarray(residual, dtype=float)
     n = len(residual)
@@ -395,32 +429,35 @@ def _step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np
     above = strength > detector.step_threshold
     if not above.any():
         return mask
-    # one step per run of rows above the threshold: its strongest row
-    starts, ends = runs(above)
-    peaks = [int(a + np.argmax(strength[a:b])) for a, b in zip(starts, ends)]
-    by_segment: dict[int, list[int]] = {}
-    for peak in peaks:
-        by_segment.setdefault(int(segment[peak]), []).append(peak)
-    for peaks_here in by_segment.values():
-        first, last = int(seg_start[peaks_here[0]]), int(seg_end[peaks_here[0]])
-        vectors = {p: edge[p] / spread for p in peaks_here}
-        open_step = None
-        for peak in peaks_here:
-            if open_step is None:
-                open_step = peak
-                continue
-            u, d = vectors[open_step], vectors[peak]
-            cosine = float(u @ d / (np.linalg.norm(u) * np.linalg.norm(d)))
-            ratio = float(np.linalg.norm(d) / np.linalg.norm(u))
-            if cosine < -0.7 and 0.5 <= ratio <= 2.0:
-                mask[open_step:peak] = True
-                open_step = None
-        if open_step is not None:  # a shift that stays: the shorter side of its recording
-            if open_step - first < last - open_step:
-                mask[first:open_step] = True
-            else:
-                mask[open_step:last] = True
-    return mask & usable
+    # a step at each row above the threshold that is the strongest within a window on
+    # either side (a contact whose wrench turns with the posture stays above it throughout)
+    from scipy.ndimage import maximum_filter1d
+
+    peaks = above & (strength >= maximum_filter1d(strength, size=4 * half + 1, mode="nearest"))
+    cuts = peaks.astype(np.int64)
+    piece = np.cumsum(cuts) + np.cumsum(np.concatenate([[0], ~same]))  # a new piece at each step and recording
+    levels, sizes = _piece_levels(residual, usable, piece, usable if counted is None else counted)
+    within = 1.4826 * np.median(np.abs(residual - levels[piece])[usable], axis=0)  # the pieces' own spread
+    tolerance = np.maximum(detector.step_threshold * spread, detector.threshold * np.nan_to_num(within))
+    apart = np.abs(levels[:, None, :] - levels[None, :, :]) / tolerance  # pieces x pieces x axes
+    agree = np.all(np.nan_to_num(apart, nan=np.inf) < 1.0, axis=2)
+    model_pieces = agree[int(np.argmax(agree @ sizes))]
+    return ~model_pieces[piece] & usable
+
+
+def _piece_levels(residual: np.ndarray, usable: np.ndarray, piece: np.ndarray, counted: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Per piece (ids 0..k-1 over the rows), the median residual of its usable rows (NaN
+    without one) and its size: the sum of `counted` over them."""
+    count = int(piece.max()) + 1
+    levels = np.full((count, residual.shape[1]), np.nan)
+    sizes = np.bincount(piece[usable], weights=np.asarray(counted, dtype=float)[usable], minlength=count)
+    bounds = np.flatnonzero(np.diff(piece)) + 1
+    for k, (lo, hi) in enumerate(zip(np.concatenate([[0], bounds]), np.concatenate([bounds, [len(piece)]]))):
+        rows = residual[lo:hi][usable[lo:hi]]
+        if len(rows):
+            levels[int(piece[lo])] = np.median(rows, axis=0)
+    return levels, sizes
 
 
 COMPRESS_ABOVE = 200_000  # rows; longer logs are screened on bin means

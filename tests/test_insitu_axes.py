@@ -214,7 +214,7 @@ def test_samples_parquet_carries_the_raw_readings_and_joint_angles_of_the_log(ru
     for joint, column in short.items():
         # float32: within half a unit in the last place of the log's angle in rad
         np.testing.assert_allclose(table[f"q_{joint}_rad"], np.deg2rad(frame[column]), rtol=6e-8, atol=1e-12)
-    past = table["reason"] == "joint past its URDF limits"
+    past = table["reason"].astype(str).str.startswith("joint past its URDF limits")
     outside = table["q_r_shoulder_pitch_rad"] < model.lower_rad[k] - np.deg2rad(5)
     assert outside.sum() == 50 and past[outside].all()  # every sample past the limit is left out for it
 

@@ -46,7 +46,7 @@ from . import Outcome, writes_output_folder
 from . import insitu_outputs as outputs
 from .ati import insitu_prior
 from .insitu_request import InsituOptions, InsituRequest  # noqa: F401 (re-exported: cli.py, demo)
-from .insitu_screen import HOLDOUT, TRAIN, Screen, screen
+from .insitu_screen import HOLDOUT, TRAIN, Screen, load_check, screen
 
 @dataclass
 class InsituLog:
@@ -186,6 +186,7 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
     run.validations = _validations(run)
     run.checks = verdict(run.fit, run.validations, run.prior.matrix, (options.tolerance_n, options.tolerance_nm),
                          show_prior=not outputs.prior_as_given_hidden(run.source.log.kind, run.prior))
+    run.checks.append(load_check(run.samples, run.screen, run.prior.matrix))
     if options.keep_suspect and run.screen.suspect_intervals and not options.evaluate_only:
         run.checks.append(kept_suspect_check(sum(i.samples for i in run.screen.suspect_intervals)))
     run.validity = validity(run.fit, run.samples.expected[run.screen.fit_rows], run.prior.matrix)
