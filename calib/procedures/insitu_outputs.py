@@ -13,6 +13,7 @@ from ..sources.limits import MEASURED_LIMIT_MARGIN_DEG
 from ..files import file_name, output_path
 from ..firmware import firmware_files
 from ..insitu import MODEL_TITLES, VALIDITY_ADVICE, offset_counts, predict
+from ..insitu.verdict import axis_verdicts
 from ..io import describe_input, shown, write_json, write_text
 from ..wbd import SecondaryCalibration, format_secondary
 from . import Outcome, command_line
@@ -103,7 +104,7 @@ RESULT_KEYS = (
     "schema", "version", "command_line", "inputs", "parameters", "pass", "n_rows", "n_train", "n_holdout",
     "n_excluded", "n_recordings", "dropped", "excluded_intervals", "suspect_intervals", "joints_out_of_range",
     "matrix", "matrix_std_error", "prior_matrix", "offset", "offset_meaning", "temperature_coefficients",
-    "temperature_coefficients_unit", "lambda", "lambda_insitu_ft_analysis", "lambda_curve", "holdout_rms",
+    "temperature_coefficients_unit", "lambda", "lambda_insitu_ft_analysis", "axes", "lambda_curve", "holdout_rms",
     "rms_meaning", "validation", "validity", "noise", "noise_unit", "condition_number", "singular_values", "excitation_lever_m",
     "weak_directions", "identifiable", "identifiability", "full_scale", "q15", "overflow_verdicts", "checks",
     "calibration_files", "calibration_withheld",
@@ -129,6 +130,9 @@ def result_document(run) -> dict:
         "checks": [c.summary() for c in run.checks],
         "calibration_files": list(run.files), "calibration_withheld": run.withheld,
     }
+    if parts["axes"] is not None:
+        passed = axis_verdicts(run.checks)
+        parts["axes"] = {axis: {**choice, "pass": passed[axis]} for axis, choice in parts["axes"].items()}
     return {key: parts[key] for key in RESULT_KEYS}
 
 
@@ -165,7 +169,9 @@ def write_samples(path: Path, run) -> None:
     time_s (as the intervals count them; NaN without time), log_row (the row index the
     intervals' start_row/end_row count; null for a sample left out on reading: stale,
     in a state gap), use (train, holdout, excluded), reason (why excluded; empty
-    otherwise), expected_* (the model; NaN without a posture), prior_* (the readings
+    otherwise), the raw readings (:func:`reading_columns`), temperature_c (when the log
+    has it), the joint positions the model used (q_<joint>_rad, _m for a prismatic joint;
+    float32; NaN for a sample dropped on reading), expected_* (the model; NaN without a posture), prior_* (the readings
     through the prior matrix with its offset refitted: the "prior + offset" of the
     verdict), new_* (the new calibration; not with --evaluate-only). N and N m.
     """
@@ -205,6 +211,8 @@ def write_samples(path: Path, run) -> None:
         "reason": pa.DictionaryArray.from_arrays(pa.array(merged(screen.reason.astype(np.int32), lost_reason)),
                                                  pa.array(names)),
     }
+    for name, values, dropped in _raw_columns(run, missing):
+        columns[name] = pa.array(merged(values, dropped))
     models = [("expected", run.samples.expected, None if lost is None else np.full((missing, 6), np.nan))]
     models += [(prefix, predictions[name], None if lost is None else lost_predictions[name])
                for prefix, name in (("prior", "prior_offset"), ("new", "new")) if name in predictions]
@@ -215,6 +223,39 @@ def write_samples(path: Path, run) -> None:
         {"calib": f"calib {__version__} ft-insitu samples; forces N, torques N m"})
     # dictionaries only for the two text columns: attempting them on floats costs half the write
     pq.write_table(table, output_path(path), compression="zstd", use_dictionary=["use", "reason"])
+
+
+def reading_columns(kind: str) -> list[str]:
+    """samples.parquet's names of the six raw readings: ch0_counts..ch5_counts, the
+    gauge voltages g0_v..g5_v (an ATI .cal prior), or the board's wrench
+    board_fx_n..board_tz_nm (wholeBodyDynamics' input)."""
+    if kind == "counts":
+        return [f"{channel}_counts" for channel in CHANNELS]
+    if kind == KIND_VOLTS:
+        return [f"{gauge}_v" for gauge in GAUGES]
+    return [f"board_{axis}_{'n' if k < 3 else 'nm'}" for k, axis in enumerate(AXES)]
+
+
+def _raw_columns(run, missing: int):
+    """(name, values per row read, values per sample dropped on reading) of the raw
+    readings, the temperature and the joint positions the model used (q_<joint>_rad, or
+    _m for a prismatic joint; NaN for a dropped sample, which has no posture)."""
+    log, model = run.source.log, run.sensor_model
+    lost = log.lost if missing else None
+    readings = np.asarray(log.readings)
+    if log.kind == "counts" and lost is None and np.array_equal(readings, np.rint(readings)):
+        readings = readings.astype(np.int32)  # whole counts, exactly (and a third of the write time)
+    else:
+        readings = readings.astype(float)
+    for k, name in enumerate(reading_columns(log.kind)):
+        yield name, readings[:, k], None if lost is None else np.asarray(lost.dropped_readings, dtype=float)[:, k]
+    if log.temperature_c is not None:
+        yield "temperature_c", np.asarray(log.temperature_c, dtype=float), None if lost is None else np.full(missing, np.nan)
+    revolute = np.asarray(model.revolute, dtype=bool)
+    positions = np.asarray(log.q_rad, dtype=np.float32)  # 1e-7 rad: far finer than any limit or margin
+    for j, joint in enumerate(model.joints):
+        yield (f"q_{joint}_{'rad' if revolute[j] else 'm'}", positions[:, j],
+               None if lost is None else np.full(missing, np.nan, dtype=np.float32))
 
 
 def prior_as_given_hidden(kind: str, prior) -> str:
@@ -331,6 +372,8 @@ def _report_tables(run) -> list:
         tables.append(("Change from the prior, relative to each row's largest prior entry", ["component", *columns],
                        [[axis, *change[k]] for k, axis in enumerate(AXES)],
                        "(new - prior) / max_j |prior_ij|: 0.1 is a 10 % change of the row's scale."))
+    if not options.evaluate_only:
+        tables.append(_axes_table(run))
     temperature = beta[7] if options.temperature else None
     tables.append(("Offset" + (" and temperature coefficients" if options.temperature else ""),
                    ["component", f"offset [{ {'counts': 'counts', KIND_VOLTS: 'V'}.get(log.kind, 'N or N m')}]",
@@ -348,6 +391,25 @@ def _report_tables(run) -> list:
     return tables
 
 
+def _axes_table(run) -> tuple:
+    """Per axis: kept or replaced, its lambda, the cross-validated RMS of its model and of
+    the prior + refitted offset by time and by posture, the margin, its verdict."""
+    unit = {"counts": "counts²", KIND_VOLTS: "V²"}.get(run.source.log.kind, "N²")
+    passed = axis_verdicts(run.checks)
+
+    def pair(values):
+        return (None, None) if values is None else values
+    rows = [[f"{c.axis} [{AXIS_UNITS[k]}]", "kept (prior's row)" if c.kept else "replaced", c.lam,
+             *pair(c.rms_time), *pair(c.rms_posture), c.margin, "pass" if passed[c.axis] else "FAIL"]
+            for k, c in enumerate(run.fit.axes)]
+    return ("Per axis: the prior's row kept or replaced",
+            ["axis", "choice", f"lambda [{unit}]", "by time: new", "by time: prior + offset", "by posture: new",
+             "by posture: prior + offset", "standard errors better than the prior", "verdict"], rows,
+            "Each axis chooses its lambda on samples the fit has not seen (folds by time and by posture): the most "
+            "conservative candidate (the prior's row first, then the largest lambda) within one standard error of "
+            "the best. RMS in the axis's unit; empty cells: lambda given (--lambda) or no folds.")
+
+
 def outcome(run) -> Outcome:
     """What the command prints, and its exit code."""
     log, screen, fit, options = run.source.log, run.screen, run.fit, run.request.options
@@ -356,8 +418,9 @@ def outcome(run) -> Outcome:
              f"{run.sensor_model.total_mass_kg:.4g} kg",
              f"{n} rows: {int(screen.fit_rows.sum())} fitted, {int((screen.use == HOLDOUT).sum())} held out, "
              f"{int((screen.use == EXCLUDED).sum())} excluded (the stretches below, with 0.1 s on each side of those "
-             f"not excluded by hand); {int(screen.recording.max() + 1)} recordings"
-             + ("" if options.evaluate_only or fit.lam is None else f", lambda {fit.lam:.4g}")]
+             f"not excluded by hand); {int(screen.recording.max() + 1)} recordings"]
+    if not options.evaluate_only:
+        lines.append(axes_line(fit))
     dropped = {k: v for k, v in log.dropped.items() if v}
     if dropped:
         lines.append("dropped on reading: " + ", ".join(f"{v} {k}" for k, v in dropped.items()))
@@ -385,6 +448,13 @@ def outcome(run) -> Outcome:
                    title=title(run),
                    summary=f"{n} rows; {fit.judged_on} RMS force/torque, {MODEL_TITLES[fit.judged]}: "
                            f"{max(fit.rms[fit.judged][:3]):.3g} N / {max(fit.rms[fit.judged][3:]):.3g} N m")
+
+
+def axes_line(fit) -> str:
+    """Per axis: its lambda, or kept (the prior's row with its offset refitted)."""
+    parts = [f"{c.axis} kept" if c.kept else f"{c.axis} lambda {c.lam:.3g}" for c in fit.axes]
+    return "per axis: " + ", ".join(parts) + (" (kept: the prior's row, offset refitted)"
+                                              if any(c.kept for c in fit.axes) else "")
 
 
 def _interval_lines(kind: str, found) -> list[str]:
