@@ -20,7 +20,9 @@ The package: :mod:`.equations` (the normal equations and their solves), :mod:`.f
 (blocked cross-validation), :mod:`.fit` (the fit of one log and its choice of lambda),
 :mod:`.suspects` (the robust provisional fit that finds stretches the model cannot
 explain), :mod:`.uncertainty` (standard errors that hold under correlated residuals),
-:mod:`.validity` (excitation, probes beyond the log, identifiability) and
+:mod:`.validity` (excitation, probes at the loads of service, identifiability),
+:mod:`.unmodelled` (is the residual a mass missing from the model?), :mod:`.plausibility`
+(is the new matrix one a sensor in service could need?) and
 :mod:`.verdict` (the checks). Every function is pure; the results are frozen
 dataclasses with a JSON-safe ``summary()``.
 """
@@ -71,6 +73,8 @@ from .validity import (
     validity_probes,
     weak_direction_moves,
 )
+from .plausibility import Plausibility, plausibility
+from .unmodelled import UnmodelledMass, rows_used, unmodelled_mass
 from .uncertainty import block_covariance, error_blocks, inverse_system, matrix_std
 from .verdict import verdict
 
@@ -124,4 +128,9 @@ __all__ = [
     "inverse_system",
     "matrix_std",
     "verdict",
+    "Plausibility",
+    "plausibility",
+    "UnmodelledMass",
+    "rows_used",
+    "unmodelled_mass",
 ]

@@ -18,6 +18,8 @@ from ..errors import DataError, InputFileError, OptionError
 from ..firmware import board_source, choose_serial, format_matrix_txt, quantize, read_firmware_file
 from ..insitu import (
     InsituFit,
+    Plausibility,
+    UnmodelledMass,
     Prior,
     Samples,
     Validation,
@@ -25,7 +27,11 @@ from ..insitu import (
     evaluate,
     fit_insitu,
     identifiability,
+    plausibility,
+    predict,
     recordings,
+    rows_used,
+    unmodelled_mass,
     validity,
     verdict,
 )
@@ -156,6 +162,8 @@ class InsituRun:
     validations: list[Validation] = field(default_factory=list)
     checks: list = field(default_factory=list)
     validity: Validity | None = None
+    unmodelled: UnmodelledMass | None = None
+    plausibility: Plausibility | None = None
     identifiability: str = ""
     firmware_form: object = None  # the new matrix in Q1.15 (counts)
     files: dict = field(default_factory=dict)
@@ -176,6 +184,7 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
     run.validations = _validations(run)
     run.checks = verdict(run.fit, run.validations, run.prior.matrix, (options.tolerance_n, options.tolerance_nm),
                          show_prior=not outputs.prior_as_given_hidden(run.source.log.kind, run.prior))
+    run.checks += _model_errors(run)
     run.validity = validity(run.fit, run.samples.expected[run.screen.fit_rows], run.prior.matrix)
     run.identifiability = identifiability(run.fit, run.prior)
     if run.source.log.kind == "counts" and not options.evaluate_only:
@@ -229,6 +238,25 @@ def _samples(log: InsituLog, sensor_model, payloads, options: InsituOptions) -> 
         expected = sensor_model.expected_wrench(log.q_rad, row_masses)
     return Samples(log.readings, expected, log.temperature_c, options.t0_c, log.time_s,
                    recordings(log.payload, log.time_s, log.recording))
+
+
+def _model_errors(run: InsituRun) -> list:
+    """Before the residual is blamed on the sensor: is it a mass missing beyond it
+    (:mod:`calib.insitu.unmodelled`), and is the new calibration one a sensor in service
+    could need (:mod:`calib.insitu.plausibility`; not for an evaluation)? Their checks."""
+    samples, fit = run.samples, run.fit
+    index = rows_used(run.screen.fit_rows)
+    temperature = None if samples.temperature_c is None else samples.temperature_c[index]
+    residual = predict(samples.readings[index], temperature, samples.t0_c, fit.betas["prior_offset"])
+    residual -= samples.expected[index]
+    with progress.step("Testing for a mass missing from the model"):
+        gravity = run.sensor_model.gravity_in_sensor(run.source.log.q_rad[index])
+    run.unmodelled = unmodelled_mass(gravity, residual, None if samples.time_s is None else samples.time_s[index],
+                                     fit.rms["prior_offset"], fit.rms["new"], run.sensor_model.sensor_frame)
+    if fit.evaluate_only:
+        return [run.unmodelled.check()]
+    run.plausibility = plausibility(fit.betas["new"][:6].T, run.prior.matrix, fit.excitation.lever_m)
+    return [run.unmodelled.check(), run.plausibility.check()]
 
 
 def _validations(run: InsituRun) -> list[Validation]:

@@ -26,7 +26,8 @@ def calibration_files(run) -> tuple[dict, list[str]]:
     """The files to flash (counts) or load (wholeBodyDynamics XML), under the rules of
     ft-matrix; a file written despite a failed check says so (an XML comment, or
     FAILED_CHECKS.txt beside firmware files, whose format has no comments)."""
-    failed = [c.name for c in run.checks if not c.passed]
+    # a yes/no check (unit "") carries its reason in its detail: the file says it too
+    failed = [c.name + (f" ({c.detail})" if c.unit == "" and c.detail else "") for c in run.checks if not c.passed]
     options = run.request.options
     if options.evaluate_only:
         return {}, []
@@ -95,7 +96,8 @@ RESULT_KEYS = (
     "matrix", "matrix_std_error", "prior_matrix", "offset", "offset_meaning", "temperature_coefficients",
     "temperature_coefficients_unit", "lambda", "lambda_insitu_ft_analysis", "lambda_curve", "holdout_rms",
     "rms_meaning", "validation", "validity", "noise", "noise_unit", "condition_number", "singular_values", "excitation_lever_m",
-    "weak_directions", "identifiable", "identifiability", "full_scale", "q15", "overflow_verdicts", "checks",
+    "weak_directions", "identifiable", "identifiability", "full_scale", "q15", "overflow_verdicts",
+    "unmodelled_mass", "plausibility", "checks",
     "calibration_files", "calibration_withheld",
 )
 
@@ -116,6 +118,8 @@ def result_document(run) -> dict:
         "full_scale": None if firmware is None else firmware.full_scale.tolist(),
         "q15": None if firmware is None else firmware.q.tolist(),
         "overflow_verdicts": None if firmware is None else firmware.verdicts,
+        "unmodelled_mass": run.unmodelled.summary(),
+        "plausibility": None if run.plausibility is None else run.plausibility.summary(),
         "checks": [c.summary() for c in run.checks],
         "calibration_files": list(run.files), "calibration_withheld": run.withheld,
     }
