@@ -125,3 +125,138 @@ def test_a_perfect_model_and_sensor_is_not_flagged(run_cli, tmp_path):
     assert result.exit_code == 0, result.output
     found = document["unmodelled_mass"]
     assert found["tested"] and not found["flagged"] and abs(found["mass_z"]) < 5
+
+
+def _plausibility_of(secondary: np.ndarray):
+    from calib.insitu import plausibility
+
+    return plausibility(secondary, np.eye(6), lever_m=0.1)
+
+
+def test_implausible_changes_fail_with_their_reason():
+    """A near-zero singular value (one direction switched off while every diagonal stays
+    above 0.5), an inverted axis, an axis amplified 1.5 times: each named; a change like
+    a real recalibration's passes."""
+    u = np.array([1.0, 1.0, 0, 0, 0, 0]) / np.sqrt(2)
+    switched_off = np.eye(6) - 0.97 * np.outer(u, u)
+    result = _plausibility_of(switched_off)
+    assert np.diag(switched_off).min() > 0.5 and len(result.reasons) == 1
+    assert result.singular_values[-1] == pytest.approx(0.03)
+    assert "nearly switches off 1 direction of wrench space" in result.reasons[0] and "0.03 < 0.15" in result.reasons[0]
+    inverted = np.eye(6)
+    inverted[1, 1] = -0.9
+    assert _plausibility_of(inverted).reasons == ("it inverts fy (diagonal of the change from the prior -0.9 < 0)",)
+    amplified = np.eye(6)
+    amplified[2, 2] = 1.5
+    [reason] = _plausibility_of(amplified).reasons
+    assert reason.startswith("it amplifies fz 1.5 times") and "> 1.45" in reason
+    assert _plausibility_of(_miscalibration(3)).plausible
+    check = _plausibility_of(amplified).check()
+    assert not check.passed and check.detail == reason
+
+
+def test_the_change_is_judged_from_the_prior_in_commensurate_units():
+    """S = C_new C_prior^-1: a new matrix equal to the prior is the identity change,
+    whatever the prior; a coupling of 5 N per N m is 0.5 at a lever arm of 0.1 m."""
+    from calib.insitu import plausibility
+
+    prior = _miscalibration(7) * np.array([1, 1, 1, 0.02, 0.02, 0.02])
+    same = plausibility(prior, prior, lever_m=0.1)
+    np.testing.assert_allclose(same.diagonal, 1.0)
+    np.testing.assert_allclose(same.singular_values, 1.0)
+    coupled = np.eye(6)
+    coupled[0, 5] = 5.0
+    result = plausibility(coupled, np.eye(6), lever_m=0.1)
+    expected = np.linalg.svd(np.eye(6) + 0.5 * np.outer(np.eye(6)[0], np.eye(6)[5]), compute_uv=False)
+    np.testing.assert_allclose(result.singular_values, expected)
+    assert result.plausible
+
+
+def test_an_amplified_axis_fails_the_run_and_a_file_written_anyway_says_why(run_cli, tmp_path):
+    """Wrench readings of the iCub arm whose true secondary matrix amplifies fz 1.5
+    times: the fit finds it, and the run fails with that reason; with
+    --write-firmware-on-fail the XML holds the reason."""
+    from calib.robot import load_ft_sensor
+    from calib.robot.icub import ARM_JOINTS
+    from calib.synth import simulate_insitu_log
+
+    log, _, _, _ = simulate_insitu_log(seed=2, rows=4000, payloads={})
+    model = load_ft_sensor(sensor="r_arm_ft", fixed_frame="root_link")
+    columns = [f"q_{j[2:]}" if j[2:] in ARM_JOINTS else f"q_{j}" for j in model.joints]
+    expected = model.expected_wrench(np.deg2rad(log[columns].to_numpy()))
+    truth = np.eye(6)
+    truth[2, 2] = 1.5
+    board = expected @ np.linalg.inv(truth).T + np.random.default_rng(0).normal(0, [0.05] * 3 + [0.005] * 3,
+                                                                                 expected.shape)
+    frame = log[columns + ["time_s"]].copy()
+    for k, axis in enumerate(("fx", "fy", "fz", "tx", "ty", "tz")):
+        frame[axis] = board[:, k]
+    frame.to_csv(tmp_path / "log.csv", index=False)
+    result = run_cli("ft-insitu", tmp_path / "log.csv", "--out", tmp_path / "out", "--no-report",
+                     "--write-firmware-on-fail")
+    assert result.exit_code == 1, result.output
+    document = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert document["plausibility"]["change_diagonal"]["fz"] == pytest.approx(1.5, abs=0.02)
+    [reason] = document["plausibility"]["reasons"]
+    assert reason.startswith("it amplifies fz 1.5 times")
+    assert "new calibration plausible (its change from the prior within what sensors show in service): NO (it " \
+           "amplifies fz 1.5 times" in unwrapped(result.stdout)
+    xml = unwrapped((tmp_path / "out" / "wholebodydynamics_r_arm_ft.xml").read_text())
+    assert "WRITTEN DESPITE FAILED CHECKS" in xml and "it amplifies fz 1.5 times" in xml
+    assert not document["unmodelled_mass"]["flagged"]
+
+
+def test_probes_are_at_the_loads_of_service():
+    """A leg sensor is probed at least at the robot's weight (total URDF mass x g), in
+    words that fit a leg; an arm at its free side with the heaviest payload, or at the
+    firmware file's full scale where that is larger; never at a multiple of the log."""
+    from calib.insitu import service_loads
+    from calib.robot import load_ft_sensor
+    from calib.sources.payloads import read_payloads
+
+    small = np.full((10, 6), 0.5)
+    leg = load_ft_sensor(sensor="r_leg_ft", fixed_frame="l_sole")
+    robot_kg = sum(inertia.mass for inertia in leg.model.inertias)
+    assert 30 < robot_kg < 40  # iCubGenova04, far more than the free leg's 4.73 kg
+    loads = service_loads(leg, {"none": []}, None, small, lever_m=0.05)
+    assert loads.kind == "leg"
+    np.testing.assert_allclose(loads.loads, [robot_kg * 9.81] * 3 + [robot_kg * 9.81 * 0.05] * 3)
+    assert all("a leg in stance" in source for source in loads.sources)
+    arm = load_ft_sensor(sensor="r_arm_ft", fixed_frame="root_link")
+    payloads = {"none": [], "bottle": [arm.point_mass_in_frame("r_hand", 0.8, [0, 0, 0])]}
+    carried = (arm.total_mass_kg + 0.8) * 9.81
+    loads = service_loads(arm, payloads, None, small, lever_m=0.1)
+    assert loads.kind == "arm" and not any("leg" in source for source in loads.sources)
+    np.testing.assert_allclose(loads.loads, [carried] * 3 + [carried * 0.1] * 3)
+    assert loads.sources[0] == f"the arm's free side with its heaviest payload, {arm.total_mass_kg + 0.8:.3g} kg"
+    full_scale = np.array([1645, 1601, 1883, 35, 35, 21])
+    loads = service_loads(arm, payloads, full_scale, small, lever_m=0.1)
+    np.testing.assert_allclose(loads.loads, full_scale)
+    assert set(loads.sources) == {"the firmware file's full scale"}
+    big = np.full((10, 6), 5000.0)  # a log that already carries more: its own largest
+    assert service_loads(arm, payloads, full_scale, big, lever_m=0.1).sources == ("the log's largest",) * 6
+    assert read_payloads(None, arm) == {"none": []}
+
+
+def test_the_demo_passes_with_its_new_checks(run_cli, tmp_path):
+    """The shipped demo's in-situ calibration (an arm, raw counts, run as `calib demo`
+    runs it) passes its two new checks, is probed at the prior firmware file's full
+    scale, and says nothing of legs."""
+    from calib.firmware import read_firmware_file
+    from calib.resources import datasets_dir
+
+    data = datasets_dir() / "insitu"
+    result = run_cli("ft-insitu", data / "log.csv", "--prior", data / "matrix_PRIOR.txt", "--payloads",
+                     data / "payloads.yaml", "--serial", "SN000", "--temperature", "--lambda-sweep", "--no-report",
+                     "--out", tmp_path / "out")
+    assert result.exit_code == 0, result.output
+    document = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert document["pass"] and len(document["checks"]) == 8
+    found = document["unmodelled_mass"]
+    assert found["tested"] and not found["flagged"] and found["share_of_matrix_gain"] < 0.8
+    assert document["plausibility"]["plausible"]
+    loads = document["validity"]["service_loads"]
+    assert loads["sensor_kind"] == "arm"
+    full_scale = read_firmware_file(data / "matrix_PRIOR.txt").full_scale
+    assert [loads["loads"][a]["load"] for a in ("fx", "fy", "fz", "tx", "ty", "tz")] == full_scale.tolist()
+    assert "leg" not in json.dumps(document["validity"])

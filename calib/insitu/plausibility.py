@@ -22,7 +22,10 @@ wholeBodyDynamics configurations of the robots in use) have diagonals from 0.48 
 and singular values from 0.19 to 3.7; the reference in-situ tool's own foot matrices in
 service are rank 3, which no tool guards against. The limits below are that range
 widened by a margin for an honest recalibration of a sensor far from its workbench
-matrix: anything beyond them is a matrix no sensor in service shows.
+matrix (below by about a fifth; above up to a sensor that reads 30 % low, 1.45, as the
+far secondary matrix of the dumper simulator, whose largest diagonal is 1.41): anything
+beyond them is a matrix no sensor in service shows, and an axis amplified 1.5 times
+fails.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from .. import AXES
 from ..checks import Check
 
 MIN_DIAGONAL = 0.40  # in service from 0.48: below, the calibration scales that axis towards zero
-MAX_DIAGONAL = 1.25  # in service up to 1.02: above, it amplifies that axis beyond what sensors show
+MAX_DIAGONAL = 1.45  # in service up to 1.02; room for a sensor reading 30 % low (a workbench matrix far off)
 MIN_SINGULAR = 0.15  # in service from 0.19: below, a direction of wrench space is nearly switched off
 MAX_SINGULAR = 4.5  # in service up to 3.7
 

@@ -1,4 +1,4 @@
-"""How much of wrench space the log covers, and what the new calibration changes beyond it."""
+"""How much of wrench space the log covers, and what the new calibration changes at the loads of service."""
 
 from __future__ import annotations
 
@@ -61,10 +61,69 @@ def excitation(wrench: np.ndarray) -> Excitation:
     return Excitation(singular, directions, lever, weak, tuple(describe_directions(directions[weak], names)))
 
 
-PROBE_RANGE_FACTOR = 3.0  # validity probes reach 3x the largest expected load of each axis
 PROBE_CHANGE_SHARE = 0.10  # a change above 10 % of the probe is worth a warning when undetermined
 PROBE_Z = 2.0  # "determined" = more than two standard errors from zero
 PROBE_WEAK_SHARE = 0.5  # a probe lying mostly (over half its squared norm) along weak directions
+LEG_WORDS = ("leg", "foot", "ankle", "sole")  # a sensor named so, or with such a link beyond it, carries the robot
+
+
+@dataclass(frozen=True)
+class ServiceLoads:
+    """The load (N, N m) each probe applies on its axis, and where it comes from: what
+    the sensor carries in use, at least the log's largest.
+
+    A leg or foot sensor carries the whole robot in stance: at least the robot's weight
+    (total URDF mass x |g|) on every force axis, and that weight at the log's lever arm L
+    on every torque axis. An arm's sensor carries its free side with the heaviest
+    payload, and its firmware file (raw counts) states the full scale it is built for:
+    the larger of the two on each axis."""
+
+    kind: str  # "leg" or "arm"
+    loads: np.ndarray  # (6,) N, N m
+    sources: tuple[str, ...]  # (6,) in words
+
+    def summary(self) -> dict:
+        return {"sensor_kind": self.kind,
+                "loads": {a: {"load": float(v), "source": w} for a, v, w in zip(AXES, self.loads, self.sources)}}
+
+
+def log_loads(expected: np.ndarray) -> ServiceLoads:
+    """The log's largest |expected| per axis: the probes when nothing else is known."""
+    largest = np.abs(expected).max(axis=0) if len(expected) else np.zeros(6)
+    return ServiceLoads("unknown", largest, ("the log's largest",) * 6)
+
+
+def service_loads(sensor_model, payloads: dict, full_scale, expected: np.ndarray, lever_m: float) -> ServiceLoads:
+    """The probes of :class:`ServiceLoads` for `sensor_model` (an
+    :class:`calib.robot.ft_sensor.FTSensorModel`), its payloads (label -> point masses),
+    the firmware file's full scale (6, N and N m; None without one), the fit rows'
+    expected wrench and the log's lever arm (m)."""
+    names = [sensor_model.sensor, *(sensor_model.free_links if sensor_model.free_side == "child" else ())]
+    leg = any(word in name.lower() for name in names for word in LEG_WORDS)
+    gravity = float(np.linalg.norm(sensor_model.gravity_m_per_s2))
+    logged = log_loads(expected)
+    if leg:
+        robot_kg = float(sum(inertia.mass for inertia in sensor_model.model.inertias))
+        weight, what = robot_kg * gravity, f"the robot's weight, {robot_kg:.3g} kg: a leg in stance carries it"
+        candidates = [(np.array([weight] * 3 + [weight * lever_m] * 3), (what,) * 3 +
+                       (f"{what}, at the log's lever arm {lever_m:.3g} m",) * 3)]
+        kind = "leg"
+    else:
+        heaviest = max((sum(p.mass_kg for p in points) for points in payloads.values()), default=0.0)
+        carried = sensor_model.total_mass_kg + heaviest
+        what = (f"the arm's free side with its heaviest payload, {carried:.3g} kg" if heaviest > 0 else
+                f"the arm's free side, {carried:.3g} kg")
+        candidates = [(np.array([carried * gravity] * 3 + [carried * gravity * lever_m] * 3),
+                       (what,) * 3 + (f"{what}, at the log's lever arm {lever_m:.3g} m",) * 3)]
+        if full_scale is not None:
+            candidates.append((np.asarray(full_scale, dtype=float), ("the firmware file's full scale",) * 6))
+        kind = "arm"
+    loads, sources = logged.loads.copy(), list(logged.sources)
+    for values, words in candidates:
+        larger = values > loads
+        loads[larger] = values[larger]
+        sources = [w if up else old for w, up, old in zip(words, larger, sources)]
+    return ServiceLoads(kind, loads, tuple(sources))
 
 
 @dataclass(frozen=True)
@@ -73,6 +132,7 @@ class Probe:
 
     axis: str
     load: float  # N or N m, on `axis` alone
+    source: str  # where the load comes from (:class:`ServiceLoads`)
     change: np.ndarray  # (6,), N and N m
     std_error: np.ndarray  # (6,)
     relative_change: float  # |change| / |load|, torques divided by the lever arm
@@ -80,26 +140,28 @@ class Probe:
     warning: str | None
 
     def summary(self) -> dict:
-        return {"axis": self.axis, "load": self.load,
+        return {"axis": self.axis, "load": self.load, "source": self.source,
                 "change": {a: float(v) for a, v in zip(AXES, self.change)},
                 "std_error": {a: float(v) for a, v in zip(AXES, self.std_error)},
                 "relative_change": self.relative_change, "weak_share": self.weak_share, "warning": self.warning}
 
 
-def validity_probes(expected: np.ndarray, new_beta: np.ndarray, prior_matrix: np.ndarray, covariance: np.ndarray,
+def validity_probes(loads: ServiceLoads, new_beta: np.ndarray, prior_matrix: np.ndarray, covariance: np.ndarray,
                     excitation_: Excitation) -> list[Probe]:
-    """What the new calibration changes beyond the log, per axis.
+    """What the new calibration changes at the loads of service, per axis.
 
-    For a probe load w = a e_k (a = 3 x the largest |expected| of axis k in the log), the
-    reading that the prior maps to w is v = C_prior^-1 w, and the new calibration outputs
-    C_new v for it: the change is (C_new - C_prior) v (offsets excluded: they are fitted
-    and do not extrapolate). Its standard error per component i is sqrt(v^T Cov_i v),
-    `covariance` (6, p, p) the unregularised block covariance of the coefficients
-    (:mod:`.uncertainty`: what the data alone determine, with the residuals' correlation).
-    A probe gets a warning
-    when the change exceeds 10 % of the probe while the log does not determine it:
-    within two standard errors of zero on every component that moved by more than 10 %,
-    or with the probe lying mostly along directions the log barely excites.
+    For a probe load w = a e_k (a the service load of axis k, :class:`ServiceLoads`),
+    the reading that the prior maps to w is v = C_prior^-1 w, and the new calibration
+    outputs C_new v for it: the change is (C_new - C_prior) v (offsets excluded: they
+    are fitted and do not extrapolate). Its standard error per component i is
+    sqrt(v^T Cov_i v), `covariance` (6, p, p) the unregularised block covariance of the
+    coefficients (:mod:`.uncertainty`: what the data alone determine, with the
+    residuals' correlation). A probe gets a warning when the change exceeds 10 % of the
+    probe while the log does not determine it: within two standard errors of zero on a
+    component that moved by more than 10 % (the same errors and the same two standard
+    errors as every "determined" sentence). A change the errors determine but whose probe
+    lies mostly along barely excited directions is warned of as such, never as "not
+    determined": no two sentences of a run contradict each other.
     """
     new_matrix = new_beta[:6].T
     lever = excitation_.lever_m
@@ -107,8 +169,8 @@ def validity_probes(expected: np.ndarray, new_beta: np.ndarray, prior_matrix: np
     weak_directions = excitation_.directions[excitation_.weak]
     probes = []
     for k, axis in enumerate(AXES):
-        load = PROBE_RANGE_FACTOR * float(np.abs(expected[:, k]).max()) if len(expected) else 0.0
-        if load == 0:
+        load = float(loads.loads[k])
+        if not load > 0:
             continue
         w = np.zeros(6)
         w[k] = load
@@ -125,12 +187,15 @@ def validity_probes(expected: np.ndarray, new_beta: np.ndarray, prior_matrix: np
         undetermined = large & (np.abs(change) <= PROBE_Z * std)
         warning = None
         if relative > PROBE_CHANGE_SHARE and (undetermined.any() or weak_share > PROBE_WEAK_SHARE):
-            why = ("within two standard errors of zero on " + ", ".join(a for a, u in zip(AXES, undetermined) if u)
-                   if undetermined.any() else f"{100 * weak_share:.0f} % along directions the log barely excites")
-            warning = (f"a load of {load:.3g} {'N' if k < 3 else 'N m'} on {axis} alone would read "
-                       f"{100 * relative:.0f} % differently from the prior, and the log does not determine that "
-                       f"change ({why})")
-        probes.append(Probe(axis, load, change, std, relative, weak_share, warning))
+            start = (f"a load of {load:.3g} {'N' if k < 3 else 'N m'} on {axis} alone ({loads.sources[k]}) would "
+                     f"read {100 * relative:.0f} % differently from the prior")
+            if undetermined.any():
+                warning = (f"{start}, and the log does not determine that change (within two standard errors of zero "
+                           "on " + ", ".join(a for a, u in zip(AXES, undetermined) if u) + ")")
+            else:
+                warning = (f"{start}; the log determines that change, but {100 * weak_share:.0f} % of the probe lies "
+                           "along directions it barely excites: the change rests on a narrow range of loads")
+        probes.append(Probe(axis, load, loads.sources[k], change, std, relative, weak_share, warning))
     return probes
 
 
@@ -158,35 +223,38 @@ def weak_direction_moves(new_beta: np.ndarray, prior_matrix: np.ndarray, covaria
 
 
 
-VALIDITY_ADVICE = ("the calibration holds for loads like those in the log; check it before use under other loads "
-                   "(a leg in stance carries many times the free leg's weight)")
+VALIDITY_ADVICE = "the calibration holds for loads like those in the log; check it before use under other loads"
 
 
 @dataclass(frozen=True)
 class Validity:
-    """The range of the expected wrench over the fit rows (N, N m per axis) and the
-    probes beyond it (none for an evaluation, which changes no matrix)."""
+    """The range of the expected wrench over the fit rows (N, N m per axis), the loads
+    of service and the probes at them (none for an evaluation, which changes no matrix)."""
 
     range: dict
     probes: tuple[Probe, ...]
+    loads: ServiceLoads | None = None
 
     @property
     def warnings(self) -> list[str]:
         return [p.warning for p in self.probes if p.warning]
 
     def summary(self) -> dict:
-        return {"range": self.range, "probes": [p.summary() for p in self.probes], "warnings": self.warnings,
+        return {"range": self.range, **({} if self.loads is None else {"service_loads": self.loads.summary()}),
+                "probes": [p.summary() for p in self.probes], "warnings": self.warnings,
                 "advice": VALIDITY_ADVICE if self.warnings else None}
 
 
-def validity(fit, expected: np.ndarray, prior_matrix: np.ndarray) -> Validity:
-    """The validity of `fit` (an :class:`calib.insitu.fit.InsituFit`) beyond the log
-    whose fit rows' expected wrench is `expected`: see :func:`validity_probes`."""
+def validity(fit, expected: np.ndarray, prior_matrix: np.ndarray, loads: ServiceLoads | None = None) -> Validity:
+    """The validity of `fit` (an :class:`calib.insitu.fit.InsituFit`) at the loads of
+    service `loads` (:func:`service_loads`; None: the log's largest, :func:`log_loads`),
+    the fit rows' expected wrench being `expected`: see :func:`validity_probes`."""
     expected_range = {axis: [float(expected[:, k].min()), float(expected[:, k].max())] for k, axis in enumerate(AXES)}
+    loads = log_loads(expected) if loads is None else loads
     if fit.evaluate_only:
-        return Validity(expected_range, ())
-    return Validity(expected_range, tuple(validity_probes(expected, fit.betas["new"], prior_matrix,
-                                                          fit.data_covariance, fit.excitation)))
+        return Validity(expected_range, (), loads)
+    return Validity(expected_range, tuple(validity_probes(loads, fit.betas["new"], prior_matrix,
+                                                          fit.data_covariance, fit.excitation)), loads)
 
 
 def identifiability(fit, prior) -> str:

@@ -31,6 +31,7 @@ from ..insitu import (
     predict,
     recordings,
     rows_used,
+    service_loads,
     unmodelled_mass,
     validity,
     verdict,
@@ -185,7 +186,10 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
     run.checks = verdict(run.fit, run.validations, run.prior.matrix, (options.tolerance_n, options.tolerance_nm),
                          show_prior=not outputs.prior_as_given_hidden(run.source.log.kind, run.prior))
     run.checks += _model_errors(run)
-    run.validity = validity(run.fit, run.samples.expected[run.screen.fit_rows], run.prior.matrix)
+    expected = run.samples.expected[run.screen.fit_rows]
+    run.validity = validity(run.fit, expected, run.prior.matrix, service_loads(
+        run.sensor_model, run.payloads, None if run.firmware is None else run.firmware.full_scale, expected,
+        run.fit.excitation.lever_m))
     run.identifiability = identifiability(run.fit, run.prior)
     if run.source.log.kind == "counts" and not options.evaluate_only:
         run.firmware_form = quantize(run.fit.beta[:6].T, serial=run.file_serial)

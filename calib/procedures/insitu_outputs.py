@@ -288,10 +288,10 @@ def _screen_tables(run) -> list:
                        [[f"{axis} [{AXIS_UNITS[k]}]", *[float(v[k]) for v in rms.values()]]
                         for k, axis in enumerate(AXES)]))
     if probes:
-        tables.append(("Validity beyond the log: probe loads on one axis at 3x the log's largest",
-                       ["probe", "load", "change |new - prior| [%]", "largest change / std error", "along weak [%]",
-                        "warning"],
-                       [[p.axis, p.load, 100 * p.relative_change,
+        tables.append(("Validity at the loads of service: probe loads on one axis",
+                       ["probe", "load", "load of", "change |new - prior| [%]", "largest change / std error",
+                        "along weak [%]", "warning"],
+                       [[p.axis, p.load, p.source, 100 * p.relative_change,
                          float(np.max(np.abs(p.change) / np.maximum(p.std_error, 1e-300))), 100 * p.weak_share,
                          p.warning or ""] for p in probes],
                        "Change of the new calibration's output from the prior's for the reading the prior maps to "
