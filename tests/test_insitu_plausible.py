@@ -93,6 +93,11 @@ def test_an_unmodelled_tool_is_named_not_absorbed(run_cli, tmp_path, robot, tool
     assert f"a mass of {found['mass_kg']:.3g} kg" in verdict and f"m in the {frame} frame" in verdict
     assert "add the tool to the URDF or to --payloads" in verdict
     assert not document["calibration_files"]
+    # an evaluation of the (perfect) prior fails as well, and now says why
+    result, evaluation = _insitu(run_cli, bag, urdf, frame, tmp_path / "evaluation", "--evaluate-only")
+    assert result.exit_code == 1 and evaluation["unmodelled_mass"]["flagged"]
+    assert evaluation["unmodelled_mass"]["mass_kg"] == pytest.approx(tool_kg, rel=0.05)
+    assert evaluation["plausibility"] is None
 
 
 @pytest.mark.parametrize("robot,seed", [("ur5", 3), ("panda", 4)])

@@ -249,6 +249,10 @@ def write_report(run) -> Path:
     hidden = prior_as_given_hidden(log.kind, prior)
     notes += [hidden[0].upper() + hidden[1:] + "."] if hidden else []
     notes += [f"Validity warning: {warning}; {VALIDITY_ADVICE}." for warning in run.validity.warnings]
+    notes += [f"Mass missing from the model (docs/procedures.md, model errors and implausible calibrations): "
+              f"{run.unmodelled.detail()}."]
+    if run.plausibility is not None:
+        notes += [f"Plausibility of the change from the prior: {run.plausibility.detail()}."]
     shaded = [(i.start_s, i.end_s, "excluded") for i in screen.excluded_intervals if i.start_s is not None]
     shaded += [(i.start_s, i.end_s, "suspect") for i in screen.suspect_intervals if i.start_s is not None]
     page = InsituPage(
