@@ -49,8 +49,8 @@ from ..errors import DataError
 
 MASS_BLOCK_S = 2.0  # twice a slow model error's correlation time (about 1 s, :mod:`.uncertainty`)
 MIN_BLOCKS = 30  # a short log: 30 blocks of fewer rows, so that the ten parameters have degrees of freedom
-MAX_BLOCKS = 5000
-MAX_ROWS = 100_000  # the payload has ten parameters: this many rows estimate its error to 0.5 %
+MAX_BLOCKS = 300  # poses enough for ten parameters (each fit is an SVD of 6 rows per block); longer blocks in a long log
+MAX_ROWS = 50_000  # the payload has ten parameters: this many rows estimate its error to 0.6 %
 ASSUMED_DT_S = 0.01  # a log without time: 100 Hz
 FOLDS = 5
 MASS_Z = 5.0  # the mass is there: five standard errors from zero
