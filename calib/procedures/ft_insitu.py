@@ -253,8 +253,7 @@ def _model_errors(run: InsituRun) -> list:
     temperature = None if samples.temperature_c is None else samples.temperature_c[index]
     residual = predict(samples.readings[index], temperature, samples.t0_c, fit.betas["prior_offset"])
     residual -= samples.expected[index]
-    with progress.step("Testing for a mass missing from the model"):
-        gravity = run.sensor_model.gravity_in_sensor(run.source.log.q_rad[index])
+    gravity = run.sensor_model.gravity_in_sensor(run.source.log.q_rad[index])
     run.unmodelled = unmodelled_mass(gravity, residual, None if samples.time_s is None else samples.time_s[index],
                                      fit.rms["prior_offset"], fit.rms["new"], run.sensor_model.sensor_frame)
     if fit.evaluate_only:
