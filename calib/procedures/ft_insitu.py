@@ -187,9 +187,9 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
                          show_prior=not outputs.prior_as_given_hidden(run.source.log.kind, run.prior))
     run.checks += _model_errors(run)
     expected = run.samples.expected[run.screen.fit_rows]
+    full_scale = run.firmware.full_scale if run.source.log.kind == "counts" else None  # of the firmware file
     run.validity = validity(run.fit, expected, run.prior.matrix, service_loads(
-        run.sensor_model, run.payloads, None if run.firmware is None else run.firmware.full_scale, expected,
-        run.fit.excitation.lever_m))
+        run.sensor_model, run.payloads, full_scale, expected, run.fit.excitation.lever_m))
     run.identifiability = identifiability(run.fit, run.prior)
     if run.source.log.kind == "counts" and not options.evaluate_only:
         run.firmware_form = quantize(run.fit.beta[:6].T, serial=run.file_serial)
