@@ -256,7 +256,10 @@ def test_the_demo_passes_with_its_new_checks(run_cli, tmp_path):
                      "--out", tmp_path / "out")
     assert result.exit_code == 0, result.output
     document = json.loads((tmp_path / "out" / "result.json").read_text())
-    assert document["pass"] and len(document["checks"]) == 8
+    assert document["pass"]
+    names = [check["name"] for check in document["checks"]]
+    assert "residual not explained by a mass missing from the model" in names
+    assert "new calibration plausible (its change from the prior within what sensors show in service)" in names
     found = document["unmodelled_mass"]
     assert found["tested"] and not found["flagged"] and found["share_of_matrix_gain"] < 0.8
     assert document["plausibility"]["plausible"]

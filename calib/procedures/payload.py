@@ -1,5 +1,6 @@
 """`calib payload`: the mass, centre of mass and force/torque bias of a tool on an FT
-sensor from static poses, and (--plan) the choice of poses to record."""
+sensor from static poses (the choice of poses to record, --plan, is in
+:mod:`.payload_plan`)."""
 
 from __future__ import annotations
 
@@ -10,19 +11,16 @@ import numpy as np
 
 from .. import AXES, __version__, progress
 from ..checks import Check, exit_code, verdict_line
-from ..errors import DataError, InputFileError, OptionError
+from ..errors import DataError, OptionError
 from ..io import (
     csv_text,
     describe_input,
-    numeric_columns,
-    read_table,
     shown,
     write_json,
     write_text,
 )
 from ..payload import (
     KTH_SIGN_COMMENT,
-    MIN_POSES,
     NonPositiveMass,
     PayloadFit,
     fit_payload,
@@ -30,14 +28,14 @@ from ..payload import (
     force_torque_tools_parameters,
     ft_tools_parameters,
     parameters_yaml,
-    plan_poses,
 )
 from ..sources.align import AlignOptions, stale_mask
 from ..sources.log import KIND_WRENCH, RobotLog
 from ..sources.static import StaticOptions, Stretches, average_wrench, find_static, joint_motion, segment_means
-from ..sources.table import (GRAVITY, QUATERNION, TableRequest, joint_columns, postures as table_postures,
-                             quaternion_matrices, read_table_log)
+from ..sources.table import TableRequest, read_table_log
 from . import Outcome, command_line, writes_output_folder
+from .payload_checks import (COM_TOL_M, MASS_TOL_KG, expectation_checks, expectation_lines, screen_pose_limits,
+                             validate_expectation, withheld_files)
 from .robot_options import parse_gravity
 
 SCHEMA = "calib.payload/1"
@@ -61,6 +59,13 @@ class PayloadOptions:
     kth_before_2021: bool = False  # a kth measurement file from before PR #18: its g is the accelerometer's reading
     tolerance_n: float = 2.0  # a wrist sensor's cable pulls by up to about a newton
     tolerance_nm: float = 0.2
+    # the known-weight check, the joint-limit policy and the files a failed check withholds (payload_checks.py)
+    expect_mass_kg: float | None = None
+    expect_com_m: tuple[float, float, float] | None = None
+    mass_tol_kg: float = MASS_TOL_KG
+    com_tol_m: float = COM_TOL_M
+    allow_out_of_range: bool = False
+    write_files_on_fail: bool = False
 
     def validate(self) -> None:
         for name, value in (("--static-speed-deg-s", self.static_speed_deg_s), ("--static-min-s", self.static_min_s),
@@ -70,6 +75,7 @@ class PayloadOptions:
                 raise OptionError(f"{name} must be a positive number")
         if not (np.isfinite(self.settle_s) and self.settle_s >= 0):
             raise OptionError("--settle-s must be zero or a positive number of seconds")
+        validate_expectation(self.expect_mass_kg, self.expect_com_m, self.mass_tol_kg, self.com_tol_m)
 
     @property
     def static(self) -> StaticOptions:
@@ -197,9 +203,12 @@ def run_payload(
     log = _open_log(log_path, bag, (wrench_topic, joint_topic), dumper, ports_path, sensor_model, world_gravity,
                     options)
     poses = static_poses(log, sensor_model, options)
+    limit_notes, joint_limits = screen_pose_limits(poses.posture, sensor_model, options.allow_out_of_range, log.where)
+    log = replace(log, notes=(*log.notes, *limit_notes))
     fit = _fit(poses, log, options)
     checks = _checks(fit, options)
     code = exit_code(checks)
+    comment, withheld = withheld_files(checks, options.write_files_on_fail)
     model_mass = float(sensor_model.total_mass_kg) if sensor_model is not None else 0.0
     inputs = [describe_input(p, log.names.get(p)) for p in dict.fromkeys([*log.paths, *given])]
     parameters = _parameters(log, sensor_model, sensor, sensor_frame, world_gravity, model_mass, options,
@@ -208,11 +217,12 @@ def run_payload(
         "schema": SCHEMA, "version": __version__, "command_line": command_line(),
         "inputs": [i.summary() for i in inputs], "parameters": parameters, "pass": code == 0,
         **fit.summary(), "poses": _pose_rows(poses, fit), "dropped": poses.dropped, "notes": list(log.notes),
-        "checks": [c.summary() for c in checks],
+        "checks": [c.summary() for c in checks], "joint_limits": joint_limits, "withheld": withheld,
     }
-    _write_outputs(out_dir, document, poses, fit, sensor_frame or sensor or "sensor")
+    _write_outputs(out_dir, document, poses, fit, sensor_frame or sensor or "sensor", comment, withheld)
     report = _report(fit, poses, checks, inputs, parameters, out_dir, code == 0) if write_report else None
     lines = _summary_lines(fit, poses, log, model_mass)
+    lines += expectation_lines(fit, options, checks) + withheld
     lines.append(verdict_line(checks))
     return Outcome(exit_code=code, lines=tuple(lines), out_dir=out_dir, report=report, title="Tool payload",
                    summary=f"{fit.mass_kg:.4g} kg from {fit.n_poses} poses")
@@ -271,11 +281,13 @@ def _open_log(log_path, bag, topics, dumper, ports_path, sensor_model, world_gra
 
 
 def _checks(fit, options: PayloadOptions) -> list[Check]:
+    """The residual checks, and the known-weight checks when asked for."""
     return [
         Check("force residual RMS", fit.force_rms_n, options.tolerance_n, "N", bool(fit.force_rms_n <= options.tolerance_n),
               f"over {fit.n_poses} static poses, per axis"),
         Check("torque residual RMS", fit.torque_rms_nm, options.tolerance_nm, "N m",
               bool(fit.torque_rms_nm <= options.tolerance_nm), f"over {fit.n_poses} static poses, per axis"),
+        *expectation_checks(fit, options),
     ]
 
 
@@ -292,6 +304,10 @@ def _parameters(log, sensor_model, sensor, sensor_frame, world_gravity, model_ma
         "settle_s": options.settle_s, "max_gap_s": options.max_gap_s, "flip_sign": options.flip_sign,
         "fit_rotation": options.fit_rotation, "tolerance_n": options.tolerance_n,
         "tolerance_nm": options.tolerance_nm, "sign_convention": SIGN_CONVENTION,
+        "expect_mass_kg": options.expect_mass_kg,
+        "expect_com_m": list(options.expect_com_m) if options.expect_com_m is not None else None,
+        "mass_tol_kg": options.mass_tol_kg, "com_tol_m": options.com_tol_m,
+        "allow_out_of_range": options.allow_out_of_range, "write_firmware_on_fail": options.write_files_on_fail,
         "wrench_topic": wrench_topic, "joint_topic": joint_topic,
     }
 
@@ -308,12 +324,17 @@ def _pose_rows(poses, fit) -> list[dict]:
     } for k in range(len(poses.gravity_s))]
 
 
-def _write_outputs(out_dir: Path, document: dict, poses, fit, frame_name: str) -> None:
+def _write_outputs(out_dir: Path, document: dict, poses, fit, frame_name: str, comment: str | None = None,
+                   withheld: list[str] = ()) -> None:
+    """result.json and poses.csv; the files a consumer loads only when every check passed,
+    or with `comment` (the failed checks) first (payload_checks.withheld_files)."""
     write_json(out_dir / "result.json", document)
     write_text(out_dir / "poses.csv", csv_text(_pose_frame(poses, fit)))
-    write_text(out_dir / "ft_tools_calibration.yaml", parameters_yaml(ft_tools_parameters(fit)))
+    if withheld:
+        return
+    write_text(out_dir / "ft_tools_calibration.yaml", (comment or "") + parameters_yaml(ft_tools_parameters(fit)))
     write_text(out_dir / "force_torque_tools_calibration.yaml",
-                      KTH_SIGN_COMMENT + parameters_yaml(force_torque_tools_parameters(fit, frame_name)))
+               (comment or "") + KTH_SIGN_COMMENT + parameters_yaml(force_torque_tools_parameters(fit, frame_name)))
 
 
 def _report(fit, poses, checks, inputs, parameters, out_dir, passed):
@@ -356,77 +377,6 @@ def _summary_lines(fit: PayloadFit, poses: PoseTable, log: RobotLog, model_mass:
                      "(sensor axes relative to the model frame, rotation vector)")
     lines += [f"note: {note}" for note in log.notes]
     return lines
-
-
-# --------------------------------------------------------------------------------------
-# --plan
-
-
-def _candidate_gravity(frame, path: Path, sensor_model, world_gravity: np.ndarray) -> np.ndarray:
-    """Gravity in the sensor frame (m/s^2) of each candidate: from qx..qw, gx..gz or the
-    joints' q_<joint> columns (deg; m for a prismatic joint) and the model."""
-    if all(c in frame.columns for c in QUATERNION):
-        quaternion = numeric_columns(frame, path, "candidates", QUATERNION)
-        rotation = quaternion_matrices(quaternion / np.linalg.norm(quaternion, axis=1)[:, None])
-        return np.einsum("nba,b->na", rotation, world_gravity)
-    if all(c in frame.columns for c in GRAVITY):
-        return numeric_columns(frame, path, "candidates", GRAVITY)
-    if sensor_model is None:
-        raise InputFileError(f"candidates file {path}: no qx,qy,qz,qw or gx,gy,gz columns; for joint angles "
-                             "(q_<joint>) give --urdf and --sensor-frame")
-    missing = [j for j, c in zip(sensor_model.joints, joint_columns(frame.columns, sensor_model.joints)) if c is None]
-    if missing:
-        by_unit = [(unit, [f"q_{j}" for j in missing if sensor_model.unit(j) == unit]) for unit in ("deg", "m")]
-        listed = "; ".join(f"{', '.join(names)} ({'degrees' if unit == 'deg' else 'metres, prismatic'})"
-                           for unit, names in by_unit if names)
-        raise InputFileError(f"candidates file {path}: missing column(s) {listed}")
-    _, posture = table_postures(frame, path, "candidates", sensor_model)
-    return sensor_model.gravity_in_sensor(posture)
-
-
-@writes_output_folder
-def run_payload_plan(
-    candidates_path: Path,
-    n: int,
-    *,
-    model: str | None = None,
-    urdf: Path | None = None,
-    sensor: str | None = None,
-    sensor_frame: str | None = None,
-    fixed_frame: str | None = None,
-    gravity: str | None = None,
-    noise_n: float = 0.1,
-    noise_nm: float = 0.005,
-    out_dir: Path = Path("reports/payload-plan"),
-) -> Outcome:
-    """Choose `n` poses of a candidates file by D-optimal design and write them (plan.csv)."""
-    out_dir = Path(out_dir)
-    if not (np.isfinite(noise_n) and noise_n > 0 and np.isfinite(noise_nm) and noise_nm > 0):
-        raise OptionError("--noise-n and --noise-nm must be positive numbers")
-    if n < MIN_POSES:
-        raise OptionError(f"--plan {n}: at least {MIN_POSES} poses are needed")
-    candidates_path = Path(candidates_path)
-    world_gravity = np.asarray(parse_gravity(gravity), dtype=float)
-    sensor_model = _load_sensor(model, urdf, sensor, sensor_frame, fixed_frame, gravity)
-    frame = read_table(candidates_path, "candidates", [])
-    gravity_s = _candidate_gravity(frame, candidates_path, sensor_model, world_gravity)
-    if n > len(gravity_s):
-        raise OptionError(f"--plan {n}: the candidates file has only {len(gravity_s)} postures")
-    with progress.step("Choosing the poses (D-optimal)"):
-        plan = plan_poses(gravity_s, n, noise_n, noise_nm)
-    chosen = frame.iloc[plan.chosen].reset_index(drop=True)
-    chosen.insert(0, "pose", np.arange(1, len(chosen) + 1))
-    chosen.insert(1, "candidate_row", plan.chosen + 1)
-    write_text(out_dir / "plan.csv", csv_text(chosen))
-    s = plan.predicted_std
-    lines = [f"chose {n} of {len(frame)} candidate poses (D-optimal; noise per averaged pose {noise_n:g} N, "
-             f"{noise_nm:g} N m); predicted standard errors:",
-             f"  mass            {s[0]:.3g} kg",
-             f"  mass x COM      ({s[1]:.3g}, {s[2]:.3g}, {s[3]:.3g}) kg m (divide by the mass for the COM in m)",
-             f"  force bias      ({s[4]:.3g}, {s[5]:.3g}, {s[6]:.3g}) N",
-             f"  torque bias     ({s[7]:.3g}, {s[8]:.3g}, {s[9]:.3g}) N m",
-             "plan.csv: the candidate rows in the order to record"]
-    return Outcome(exit_code=0, lines=tuple(lines), out_dir=out_dir)
 
 
 # --------------------------------------------------------------------------------------
