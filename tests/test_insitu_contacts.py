@@ -87,8 +87,11 @@ def test_a_free_foot_the_log_barely_loads_is_not_passed(run_cli, standing, tmp_p
     result, document = _insitu(run_cli, root, tmp_path / "foot", "r_foot_ft")
     assert result.exit_code == 1, result.output
     assert truth["standing"]["sensors"]["r_foot_ft"]["carried_kg"] < 0.5  # the foot alone: under 5 N
-    [failed] = [c for c in document["checks"] if not c["pass"]]
-    assert failed["name"] == "force range the model explains / force range the sensor reads"
+    failing = {c["name"]: c for c in document["checks"] if not c["pass"]}
+    failed = failing.pop("force range the model explains / force range the sensor reads")
+    # the matrix such a log gives is one no sensor in service shows (issue 22, item 2): failed too, if at all
+    assert set(failing) <= {"new calibration plausible (its change from the prior within what sensors show in "
+                            "service)"}
     assert failed["value"] < failed["limit"] and "barely loads the sensor" in failed["detail"]
     assert "barely loads the sensor" in result.stdout or "force range the model explains" in result.stdout
     assert not document["pass"] and document["calibration_files"] == []
