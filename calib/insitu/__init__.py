@@ -21,7 +21,9 @@ The package: :mod:`.equations` (the normal equations and their solves), :mod:`.f
 choice of each axis's lambda),
 :mod:`.suspects` (the robust provisional fit that finds stretches the model cannot
 explain), :mod:`.uncertainty` (standard errors that hold under correlated residuals),
-:mod:`.validity` (excitation, probes beyond the log, identifiability) and
+:mod:`.validity` (excitation, probes at the loads of service, identifiability),
+:mod:`.unmodelled` (is the residual a mass missing from the model?), :mod:`.plausibility`
+(is the new matrix one a sensor in service could need?) and
 :mod:`.verdict` (the checks). Every function is pure; the results are frozen
 dataclasses with a JSON-safe ``summary()``.
 """
@@ -74,13 +76,18 @@ from .validity import (
     WEAK_DIRECTION_RATIO,
     Excitation,
     Probe,
+    ServiceLoads,
     Validity,
     excitation,
     identifiability,
+    log_loads,
+    service_loads,
     validity,
     validity_probes,
     weak_direction_moves,
 )
+from .plausibility import Plausibility, plausibility
+from .unmodelled import UnmodelledMass, rows_used, unmodelled_mass
 from .uncertainty import block_covariance, error_blocks, inverse_system, matrix_std
 from .verdict import verdict
 
@@ -118,9 +125,12 @@ __all__ = [
     "WEAK_DIRECTION_RATIO",
     "Excitation",
     "Probe",
+    "ServiceLoads",
     "Validity",
     "excitation",
     "identifiability",
+    "log_loads",
+    "service_loads",
     "validity",
     "validity_probes",
     "weak_direction_moves",
@@ -138,4 +148,9 @@ __all__ = [
     "inverse_system",
     "matrix_std",
     "verdict",
+    "Plausibility",
+    "plausibility",
+    "UnmodelledMass",
+    "rows_used",
+    "unmodelled_mass",
 ]

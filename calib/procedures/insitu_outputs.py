@@ -32,7 +32,8 @@ def calibration_files(run) -> tuple[dict, list[str]]:
     """The files to flash (counts) or load (wholeBodyDynamics XML), under the rules of
     ft-matrix; a file written despite a failed check says so (an XML comment, or
     FAILED_CHECKS.txt beside firmware files, whose format has no comments)."""
-    failed = [c.name for c in run.checks if not c.passed]
+    # a yes/no check (unit "") carries its reason in its detail: the file says it too
+    failed = [c.name + (f" ({c.detail})" if c.unit == "" and c.detail else "") for c in run.checks if not c.passed]
     options = run.request.options
     if options.evaluate_only:
         return {}, []
@@ -106,7 +107,8 @@ RESULT_KEYS = (
     "matrix", "matrix_std_error", "prior_matrix", "offset", "offset_meaning", "temperature_coefficients",
     "temperature_coefficients_unit", "lambda", "lambda_insitu_ft_analysis", "axes", "lambda_curve", "holdout_rms",
     "rms_meaning", "validation", "validity", "noise", "noise_unit", "condition_number", "singular_values", "excitation_lever_m",
-    "weak_directions", "identifiable", "identifiability", "full_scale", "q15", "overflow_verdicts", "checks",
+    "weak_directions", "identifiable", "identifiability", "full_scale", "q15", "overflow_verdicts",
+    "unmodelled_mass", "plausibility", "checks",
     "calibration_files", "calibration_withheld",
 )
 
@@ -127,6 +129,8 @@ def result_document(run) -> dict:
         "full_scale": None if firmware is None else firmware.full_scale.tolist(),
         "q15": None if firmware is None else firmware.q.tolist(),
         "overflow_verdicts": None if firmware is None else firmware.verdicts,
+        "unmodelled_mass": run.unmodelled.summary(),
+        "plausibility": None if run.plausibility is None else run.plausibility.summary(),
         "checks": [c.summary() for c in run.checks],
         "calibration_files": list(run.files), "calibration_withheld": run.withheld,
     }
@@ -297,6 +301,10 @@ def write_report(run) -> Path:
     hidden = prior_as_given_hidden(log.kind, prior)
     notes += [hidden[0].upper() + hidden[1:] + "."] if hidden else []
     notes += [f"Validity warning: {warning}; {VALIDITY_ADVICE}." for warning in run.validity.warnings]
+    notes += [f"Mass missing from the model (docs/procedures.md, model errors and implausible calibrations): "
+              f"{run.unmodelled.detail()}."]
+    if run.plausibility is not None:
+        notes += [f"Plausibility of the change from the prior: {run.plausibility.detail()}."]
     shaded = [(i.start_s, i.end_s, "excluded") for i in screen.excluded_intervals if i.start_s is not None]
     shaded += [(i.start_s, i.end_s, "suspect") for i in screen.suspect_intervals if i.start_s is not None]
     page = InsituPage(
@@ -337,10 +345,10 @@ def _screen_tables(run) -> list:
                        [[f"{axis} [{AXIS_UNITS[k]}]", *[float(v[k]) for v in rms.values()]]
                         for k, axis in enumerate(AXES)]))
     if probes:
-        tables.append(("Validity beyond the log: probe loads on one axis at 3x the log's largest",
-                       ["probe", "load", "change |new - prior| [%]", "largest change / std error", "along weak [%]",
-                        "warning"],
-                       [[p.axis, p.load, 100 * p.relative_change,
+        tables.append(("Validity at the loads of service: probe loads on one axis",
+                       ["probe", "load", "load of", "change |new - prior| [%]", "largest change / std error",
+                        "along weak [%]", "warning"],
+                       [[p.axis, p.load, p.source, 100 * p.relative_change,
                          float(np.max(np.abs(p.change) / np.maximum(p.std_error, 1e-300))), 100 * p.weak_share,
                          p.warning or ""] for p in probes],
                        "Change of the new calibration's output from the prior's for the reading the prior maps to "
