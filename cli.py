@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, List, Optional
 
 import typer
 
@@ -431,7 +431,7 @@ def ft_insitu(
 @app.command("payload", cls=_Command)
 def payload(
     log: Optional[Path] = typer.Argument(None, metavar="LOG", help="Log CSV/Parquet: fx..tz (N, N m) and q_<joint> (deg; m for prismatic joints; needs --urdf, --sensor-frame), or the sensor's orientation qx,qy,qz,qw in the world, or gravity gx,gy,gz in the sensor frame (m/s^2); time_s (s) (without it each row is one static pose)."),
-    bag: Optional[Path] = typer.Option(None, "--bag", help="ROS 2 bag folder (sqlite3 or mcap) with WrenchStamped and JointState topics (instead of LOG)."),
+    bag: Optional[List[Path]] = typer.Option(None, "--bag", help="ROS 2 bag folder (sqlite3 or mcap) with WrenchStamped and JointState topics (instead of LOG); repeat it for bags of a sensor zeroed anew: each bag a session with its own bias."),
     wrench_topic: Optional[str] = typer.Option(None, "--wrench-topic", help="Bag: the geometry_msgs/msg/WrenchStamped topic (default: the only one)."),
     joint_topic: Optional[str] = typer.Option(None, "--joint-topic", help="Bag: the sensor_msgs/msg/JointState topic (default: the only one)."),
     dumper: Optional[Path] = typer.Option(None, "--dumper", help="yarpdatadumper folder (iCub; with --sensor) instead of LOG."),
@@ -465,7 +465,7 @@ def payload(
         if plan is not None or candidates is not None:
             if plan is None or candidates is None:
                 raise OptionError("--plan N and --candidates FILE go together")
-            if log is not None or bag is not None or dumper is not None:
+            if log is not None or bag or dumper is not None:
                 raise OptionError("--plan chooses poses to record: it takes --candidates, not a log")
             return run_payload_plan(candidates, plan, model=model, urdf=urdf, sensor=sensor, sensor_frame=sensor_frame,
                                     fixed_frame=fixed_frame, gravity=gravity, noise_n=noise_n, noise_nm=noise_nm,
@@ -473,7 +473,7 @@ def payload(
         options = PayloadOptions(static_speed_deg_s=static_speed_deg_s, static_min_s=static_min_s, settle_s=settle_s,
                                  max_gap_s=max_gap_s, flip_sign=flip_sign, fit_rotation=fit_rotation,
                                  tolerance_n=tolerance_n, tolerance_nm=tolerance_nm)
-        return run_payload(log, bag=bag, wrench_topic=wrench_topic, joint_topic=joint_topic, dumper=dumper,
+        return run_payload(log, bag=bag or None, wrench_topic=wrench_topic, joint_topic=joint_topic, dumper=dumper,
                            ports_path=ports, model=model, urdf=urdf, sensor=sensor, sensor_frame=sensor_frame,
                            fixed_frame=fixed_frame, gravity=gravity, options=options, out_dir=out,
                            write_report=not no_report)

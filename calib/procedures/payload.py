@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -22,14 +23,21 @@ from ..io import (
 )
 from ..payload import (
     MIN_POSES,
+    DRIFT_P,
+    BiasDrift,
+    MassBeyond,
     NonPositiveMass,
     PayloadFit,
+    bias_drift,
     fit_payload,
     fit_payload_with_rotation,
     force_torque_tools_parameters,
     ft_tools_parameters,
+    model_beyond_sensor,
     parameters_yaml,
     plan_poses,
+    tool_alone,
+    total_beyond_sensor,
 )
 from ..sources.align import AlignOptions, stale_mask
 from ..sources.log import KIND_WRENCH, RobotLog
@@ -79,7 +87,9 @@ class PoseTable:
     """The static poses: per pose the mean reading (N, N m; sign convention applied), the
     gravity in the sensor frame (m/s^2), the wrench of the URDF's links beyond the sensor
     (subtracted before the fit), the stretch's times, wrench samples and their spread,
-    the mean posture (rad, m) when the input has joints, and what was dropped."""
+    the mean posture (rad, m) when the input has joints, and what was dropped; `session`
+    labels each pose's session (None: one), `timed` says whether the times are times (a
+    table without time_s numbers its rows)."""
 
     gravity_s: np.ndarray
     wrench: np.ndarray
@@ -90,6 +100,13 @@ class PoseTable:
     reading_std: np.ndarray
     posture: np.ndarray | None
     dropped: dict
+    session: np.ndarray | None = None
+    timed: bool = True
+
+    @property
+    def time_s(self) -> np.ndarray | None:
+        """Each pose's mid time (s), None without times."""
+        return (self.start_s + self.end_s) / 2 if self.timed else None
 
 
 def _motion(log: RobotLog, sensor_model) -> np.ndarray:
@@ -131,14 +148,30 @@ def static_poses(log: RobotLog, sensor_model, options: PayloadOptions) -> PoseTa
         model_wrench = np.zeros((len(start), 6))
     return PoseTable(gravity_s=gravity_s, wrench=mean[keep], model_wrench=model_wrench,
                      start_s=stretches.start_s[keep], end_s=stretches.end_s[keep], samples=counts[keep],
-                     reading_std=std[keep], posture=posture, dropped=dropped)
+                     reading_std=std[keep], posture=posture, dropped=dropped,
+                     session=None if log.session is None else np.asarray(log.session)[start], timed=not rows_are_poses)
+
+
+def _session_runs(session: np.ndarray | None, rows: int) -> list[tuple[int, int]]:
+    """Row ranges [a, b) of one session label each (the whole log without sessions)."""
+    if session is None or rows == 0:
+        return [(0, rows)]
+    labels = np.asarray(session)
+    edges = np.flatnonzero(labels[1:] != labels[:-1]) + 1
+    bounds = [0, *edges.tolist(), rows]
+    return list(zip(bounds[:-1], bounds[1:]))
 
 
 def _stretches(log: RobotLog, motion_time: np.ndarray, sensor_model, options: PayloadOptions) -> Stretches:
+    """The static stretches, none across a change of session (the sensor zeroed anew)."""
     if log.time_s is None:
         index = np.arange(log.rows)
         return Stretches(start=index, end=index + 1, start_s=motion_time, end_s=motion_time)
-    stretches = find_static(motion_time, _motion(log, sensor_model), options.static)
+    motion = _motion(log, sensor_model)
+    parts = [(a, find_static(motion_time[a:b], motion[a:b], options.static))
+             for a, b in _session_runs(log.session, log.rows)]
+    stretches = Stretches(*(np.concatenate([getattr(part, name) + (a if name in ("start", "end") else 0)
+                                            for a, part in parts]) for name in ("start", "end", "start_s", "end_s")))
     if len(stretches.start) == 0:
         raise DataError(f"{log.source}: no static stretch (no run in which everything is slower than "
                         f"{options.static_speed_deg_s:g} deg/s for at least {options.static_min_s:g} s after "
@@ -163,11 +196,27 @@ def _load_sensor(model, urdf, sensor, sensor_frame, fixed_frame, gravity):
                               gravity=parse_gravity(gravity) if gravity is not None else None, sensor_frame=sensor_frame)
 
 
+@dataclass(frozen=True)
+class Carried:
+    """What the sensor carries: the fitted tool, the URDF's links beyond the sensor and
+    their total (what ft_tools and kth must subtract)."""
+
+    tool: MassBeyond
+    urdf: MassBeyond
+    total: MassBeyond
+
+    def summary(self) -> dict:
+        total = self.total.summary()
+        total["urdf_links"] = {**self.urdf.summary(), "rigidity_misfit_nm": float(self.urdf.spread_nm)}
+        del total["urdf_links"]["std"]
+        return {"tool": self.tool.summary(), "total": total}
+
+
 @writes_output_folder
 def run_payload(
     log_path: Path | None = None,
     *,
-    bag: Path | None = None,
+    bag: Path | Sequence[Path] | None = None,
     wrench_topic: str | None = None,
     joint_topic: str | None = None,
     dumper: Path | None = None,
@@ -182,20 +231,25 @@ def run_payload(
     out_dir: Path = Path("reports/payload"),
     write_report: bool = True,
 ) -> Outcome:
-    """Identify the tool on an FT sensor from the static poses of a log, bag or dumper log."""
+    """Identify the tool on an FT sensor from the static poses of a log, bags (one session
+    each) or dumper log."""
     out_dir = Path(out_dir)
     options.validate()
-    _check_inputs(log_path, bag, dumper, model, urdf, sensor)
+    bags = _bag_list(bag)
+    _check_inputs(log_path, bags or None, dumper, model, urdf, sensor)
     given = [Path(p) for p in (log_path, urdf, ports_path) if p]
     world_gravity = np.asarray(parse_gravity(gravity), dtype=float)
     sensor_model = _load_sensor(model, urdf, sensor, sensor_frame, fixed_frame, gravity)
-    if (bag is not None or dumper is not None) and sensor_model is None:
-        raise OptionError(f"{'--bag' if bag is not None else '--dumper'} gives joint angles: give --urdf (or --model) "
+    if (bags or dumper is not None) and sensor_model is None:
+        raise OptionError(f"{'--bag' if bags else '--dumper'} gives joint angles: give --urdf (or --model) "
                           "and --sensor-frame so that gravity can be found in the sensor frame")
-    log = _open_log(log_path, bag, (wrench_topic, joint_topic), dumper, ports_path, sensor_model, world_gravity,
-                    options)
-    poses = static_poses(log, sensor_model, options)
+    logs = [_open_log(log_path, one, (wrench_topic, joint_topic), dumper, ports_path, sensor_model, world_gravity,
+                      options) for one in (bags or [None])]
+    poses = _session_poses([static_poses(one, sensor_model, options) for one in logs], bags)
+    log = _combined(logs)
     fit = _fit(poses, log, options)
+    drift = bias_drift(poses.gravity_s, poses.wrench - poses.model_wrench, poses.time_s, poses.session)
+    carried = _carried(fit, poses)
     checks = _checks(fit, options)
     code = exit_code(checks)
     model_mass = float(sensor_model.total_mass_kg) if sensor_model is not None else 0.0
@@ -205,25 +259,76 @@ def run_payload(
     document = {
         "schema": SCHEMA, "version": __version__, "command_line": command_line(),
         "inputs": [i.summary() for i in inputs], "parameters": parameters, "pass": code == 0,
-        **fit.summary(), "poses": _pose_rows(poses, fit), "dropped": poses.dropped, "notes": list(log.notes),
-        "checks": [c.summary() for c in checks],
+        **fit.summary(), **carried.summary(), "drift": drift.summary(), "poses": _pose_rows(poses, fit),
+        "dropped": poses.dropped, "notes": list(log.notes), "checks": [c.summary() for c in checks],
     }
-    _write_outputs(out_dir, document, poses, fit, sensor_frame or sensor or "sensor")
-    report = _report(fit, poses, checks, inputs, parameters, out_dir, code == 0) if write_report else None
-    lines = _summary_lines(fit, poses, log, model_mass)
+    _write_outputs(out_dir, document, poses, fit, (sensor_frame or sensor or "sensor", carried.total))
+    report = (_report(fit, poses, checks, inputs, parameters, out_dir, code == 0, (carried, drift))
+              if write_report else None)
+    lines = _summary_lines(fit, poses, log, carried, drift)
     lines.append(verdict_line(checks))
     return Outcome(exit_code=code, lines=tuple(lines), out_dir=out_dir, report=report, title="Tool payload",
                    summary=f"{fit.mass_kg:.4g} kg from {fit.n_poses} poses")
 
 
+def _bag_list(bag) -> list[Path]:
+    """The --bag folders given (none, one, or several: one session each); one folder
+    given twice is refused."""
+    if bag is None:
+        return []
+    bags = [Path(bag)] if isinstance(bag, (str, Path)) else [Path(b) for b in bag]
+    seen = [b.resolve() for b in bags]
+    for k, folder in enumerate(seen):
+        if folder in seen[:k]:
+            raise OptionError(f"--bag {shown(str(bags[k]))} is given twice; give each session's bag once")
+    return bags
+
+
+def _session_poses(tables: list[PoseTable], bags: list[Path]) -> PoseTable:
+    """The poses of every log as one table; with several bags, each bag a session named
+    by its folder as given."""
+    if len(tables) == 1:
+        return tables[0]
+    names = [str(b) for b in bags]
+    first = tables[0]
+    dropped = {key: sum(t.dropped.get(key, 0) for t in tables) for t in tables for key in t.dropped}
+
+    def joined(name):
+        values = [getattr(t, name) for t in tables]
+        return None if values[0] is None else np.concatenate(values)
+
+    return replace(first, **{name: joined(name) for name in (
+        "gravity_s", "wrench", "model_wrench", "start_s", "end_s", "samples", "reading_std", "posture")},
+        dropped=dropped, session=np.concatenate([np.full(len(t.gravity_s), n, dtype=object)
+                                                 for t, n in zip(tables, names)]))
+
+
+def _combined(logs: list[RobotLog]) -> RobotLog:
+    """One log standing for several bags in messages, inputs and notes."""
+    if len(logs) == 1:
+        return logs[0]
+    names = {path: name for one in logs for path, name in one.names.items()}
+    return replace(logs[0], source=f"{len(logs)} {logs[0].source.replace('ROS 2 bag', 'ROS 2 bags')}, one session each",
+                   where=f"{len(logs)} bags", paths=tuple(p for one in logs for p in one.paths), names=names,
+                   notes=tuple(n for one in logs for n in one.notes))
+
+
 def _fit(poses: PoseTable, log: RobotLog, options: PayloadOptions) -> PayloadFit:
-    """The payload fit of the poses, the URDF's links beyond the sensor subtracted."""
+    """The payload fit of the poses, the URDF's links beyond the sensor subtracted, with a
+    bias per session when the poses have sessions."""
     with progress.step("Fitting the payload"):
         try:
             return (fit_payload_with_rotation if options.fit_rotation else fit_payload)(
-                poses.gravity_s, poses.wrench - poses.model_wrench, f"{log.source}")
+                poses.gravity_s, poses.wrench - poses.model_wrench, f"{log.source}", poses.session)
         except NonPositiveMass as exc:
             raise DataError(f"{exc}; pass --flip-sign, or check --sensor-frame and --gravity") from None
+
+
+def _carried(fit: PayloadFit, poses: PoseTable) -> Carried:
+    """The tool, the URDF's links beyond the sensor (from the model's wrench at the poses)
+    and their total."""
+    urdf = model_beyond_sensor(poses.gravity_s, poses.model_wrench)
+    return Carried(tool=tool_alone(fit), urdf=urdf, total=total_beyond_sensor(fit, urdf))
 
 
 def _check_inputs(log_path, bag, dumper, model, urdf, sensor) -> None:
@@ -254,11 +359,23 @@ def _open_log(log_path, bag, topics, dumper, ports_path, sensor_model, world_gra
                                                    f"be in {sensor_model.sensor}'s axes"))
         return log
     if dumper is not None:
-        return read_dumper_log(Path(dumper), sensor_model.joints, sensor_model.revolute, read_port_map(ports_path),
-                               sensor_model.sensor, AlignOptions(max_gap_s=options.max_gap_s))
+        log = read_dumper_log(Path(dumper), sensor_model.joints, sensor_model.revolute, read_port_map(ports_path),
+                              sensor_model.sensor, AlignOptions(max_gap_s=options.max_gap_s))
+        return _recordings_as_sessions(log)
     needed_for = "" if sensor_model is None else f"turning {sensor_model.sensor} relative to gravity"
     return read_table_log(Path(log_path), TableRequest(space=sensor_model, needed_for=needed_for,
                                                        kinds=(KIND_WRENCH,), world_gravity=world_gravity))
+
+
+def _recordings_as_sessions(log: RobotLog) -> RobotLog:
+    """A dumper log of several recordings (the FT stream stopped between them): each is a
+    session, with its own bias, since the sensor may be zeroed when the stream restarts."""
+    if log.recording is None or len(np.unique(log.recording)) < 2:
+        return log
+    session = np.array([f"recording {int(r) + 1}" for r in log.recording], dtype=object)
+    return replace(log, session=session, notes=(*log.notes, f"{log.where}: {len(np.unique(log.recording))} recordings "
+                                                            "(gaps in the FT stream): each is a session with its own "
+                                                            "bias"))
 
 
 def _checks(fit, options: PayloadOptions) -> list[Check]:
@@ -299,18 +416,21 @@ def _pose_rows(poses, fit) -> list[dict]:
     } for k in range(len(poses.gravity_s))]
 
 
-def _write_outputs(out_dir: Path, document: dict, poses, fit, frame_name: str) -> None:
+def _write_outputs(out_dir: Path, document: dict, poses, fit, files) -> None:
+    """result.json, poses.csv, and the ft_tools and kth files of `files` (the sensor
+    frame's name, and what the sensor carries: the files hold the total)."""
+    frame_name, carried = files
     write_json(out_dir / "result.json", document)
     write_text(out_dir / "poses.csv", csv_text(_pose_frame(poses, fit)))
-    write_text(out_dir / "ft_tools_calibration.yaml", parameters_yaml(ft_tools_parameters(fit)))
+    write_text(out_dir / "ft_tools_calibration.yaml", parameters_yaml(ft_tools_parameters(fit, carried)))
     write_text(out_dir / "force_torque_tools_calibration.yaml",
-                      parameters_yaml(force_torque_tools_parameters(fit, frame_name)))
+                      parameters_yaml(force_torque_tools_parameters(fit, frame_name, carried)))
 
 
-def _report(fit, poses, checks, inputs, parameters, out_dir, passed):
+def _report(fit, poses, checks, inputs, parameters, out_dir, passed, extra):
     from ..report.payload import payload_report
 
-    return payload_report(fit, poses, checks, inputs, parameters, out_dir, passed)
+    return payload_report(fit, poses, checks, inputs, parameters, out_dir, passed, extra)
 
 
 def _pose_frame(poses: PoseTable, fit: PayloadFit):
@@ -327,26 +447,69 @@ def _pose_frame(poses: PoseTable, fit: PayloadFit):
     return pd.DataFrame(columns)
 
 
-def _summary_lines(fit: PayloadFit, poses: PoseTable, log: RobotLog, model_mass: float) -> list[str]:
-    def vector(values, std, scale=1.0, digits=4):
-        return "(" + ", ".join(f"{v * scale:.{digits}g} +- {s * scale:.2g}" for v, s in zip(values, std)) + ")"
+def _vector(values, std, scale=1.0, digits=4) -> str:
+    return "(" + ", ".join(f"{v * scale:.{digits}g} +- {s * scale:.2g}" for v, s in zip(values, std)) + ")"
 
+
+def _summary_lines(fit: PayloadFit, poses: PoseTable, log: RobotLog, carried: Carried, drift: BiasDrift) -> list[str]:
     lines = [f"{log.source}: {fit.n_poses} static poses (gravity spread {fit.direction_spread:.2f}, "
              f"condition number {fit.condition_number:.3g})"]
-    if model_mass > 0:
-        lines.append(f"the URDF's links beyond the sensor ({model_mass:.4g} kg) are subtracted: the result is the rest")
+    if carried.urdf.mass_kg > 0:
+        lines.append(f"the URDF's links beyond the sensor ({carried.urdf.mass_kg:.4g} kg) are subtracted: the result "
+                     "is the rest")
     lines += [
         f"mass          {fit.mass_kg:.5g} +- {fit.std['mass_kg']:.2g} kg",
-        f"centre of mass {vector(fit.com_m, fit.std['com_m'], 1000.0)} mm (sensor frame)",
-        f"force bias    {vector(fit.force_bias_n, fit.std['force_bias_n'])} N",
-        f"torque bias   {vector(fit.torque_bias_nm, fit.std['torque_bias_nm'])} N m",
+        f"centre of mass {_vector(fit.com_m, fit.std['com_m'], 1000.0)} mm (sensor frame)",
+        *_bias_lines(fit),
         f"residual RMS  {fit.force_rms_n:.3g} N, {fit.torque_rms_nm:.3g} N m per axis",
     ]
     if fit.rotation_rad is not None:
-        lines.append(f"mounting rotation {vector(np.rad2deg(fit.rotation_rad), np.rad2deg(fit.rotation_std_rad))} deg "
+        lines.append(f"mounting rotation {_vector(np.rad2deg(fit.rotation_rad), np.rad2deg(fit.rotation_std_rad))} deg "
                      "(sensor axes relative to the model frame, rotation vector)")
+    lines += _carried_lines(carried) + _drift_lines(drift)
     lines += [f"note: {note}" for note in log.notes]
     return lines
+
+
+def _bias_lines(fit: PayloadFit) -> list[str]:
+    if fit.sessions is None:
+        return [f"force bias    {_vector(fit.force_bias_n, fit.std['force_bias_n'])} N",
+                f"torque bias   {_vector(fit.torque_bias_nm, fit.std['torque_bias_nm'])} N m"]
+    lines = [f"{len(fit.sessions)} sessions (the sensor zeroed anew in each), a bias each:"]
+    for session in fit.sessions:
+        lines += [f"  {shown(session.name)} ({session.n_poses} pose{'s' if session.n_poses > 1 else ''}): force "
+                  f"{_vector(session.force_bias_n, session.force_bias_std_n)} N, torque "
+                  f"{_vector(session.torque_bias_nm, session.torque_bias_std_nm)} N m"]
+        if session.from_others:
+            lines.append(f"  note: session {shown(session.name)} has one pose: it tells nothing about the tool, and its "
+                         "bias is its reading less the tool fitted from the other sessions")
+    lines.append(f"the files hold the last session's bias ({shown(fit.sessions[-1].name)})")
+    return lines
+
+
+def _carried_lines(carried: Carried) -> list[str]:
+    if carried.urdf.mass_kg <= 0:
+        return ["the ft_tools and kth files hold the tool (nothing beyond the sensor in the model)"]
+    total = carried.total
+    lines = [f"total beyond the sensor {total.mass_kg:.5g} +- {total.mass_std_kg:.2g} kg at "
+             f"{_vector(total.com_m, total.com_std_m, 1000.0)} mm (the tool and the URDF's links): what the ft_tools "
+             "and kth files hold, since they know nothing of the URDF"]
+    if carried.urdf.spread_nm > 1e-6:
+        lines.append(f"note: the URDF's links beyond the sensor move between the poses: one fixed centre of mass misses "
+                     f"their torque by {carried.urdf.spread_nm:.2g} N m RMS; the files' total is the poses' "
+                     "least-squares average")
+    return lines
+
+
+def _drift_lines(drift: BiasDrift) -> list[str]:
+    if not drift.estimated:
+        return [f"bias drift not estimated: {drift.reason}"]
+    if drift.warning:
+        return [f"warning: {drift.warning}"]
+    return [f"bias drift over {drift.span_s:.3g} s: ({', '.join(f'{v:+.2g}' for v in drift.force_n)}) N, "
+            f"({', '.join(f'{v:+.2g}' for v in drift.torque_nm)}) N m, at most {float(drift.z.max()):.1f} standard "
+            f"errors: within the noise (a chance of {drift.p_value:.2g} for noise alone; a warning below "
+            f"{DRIFT_P:g})"]
 
 
 # --------------------------------------------------------------------------------------

@@ -78,7 +78,56 @@ def payload_sphere_figure(out_dir: Path, gravity_s: np.ndarray, residual_force_n
         "direction undetermined, which calib refuses. Use --plan to choose poses that spread them.")
 
 
-def payload_report(fit, poses, checks, inputs, parameters, out_dir: Path, passed: bool) -> Path:
+def _carried_table(carried) -> Table:
+    rows = []
+    for name, part, has_std in (("tool (fitted)", carried.tool, True), ("URDF links beyond the sensor", carried.urdf,
+                                                                        False), ("total", carried.total, True)):
+        rows.append([name, part.mass_kg, part.mass_std_kg if has_std else "known",
+                     *[v * 1000.0 for v in part.com_m],
+                     *([v * 1000.0 for v in part.com_std_m] if has_std else ["known"] * 3)])
+    return Table(
+        "What the sensor carries", ["part", "mass [kg]", "± [kg]", "COM x [mm]", "COM y [mm]", "COM z [mm]",
+                                    "± x [mm]", "± y [mm]", "± z [mm]"], rows,
+        "Centres of mass in the sensor frame. ft_tools_calibration.yaml (mass, sensor_frame_to_com) and "
+        "force_torque_tools_calibration.yaml (gripper_mass, gripper_com_pose) hold the total: those tools subtract "
+        "one mass and know nothing of the URDF. result.json keeps both: tool and total."
+        + (f" The URDF's links move between the poses: one fixed centre of mass misses their torque by "
+           f"{carried.urdf.spread_nm:.2g} N m RMS." if carried.urdf.spread_nm > 1e-6 else ""))
+
+
+def _sessions_table(fit) -> Table:
+    rows = [[s.name, s.n_poses, *s.force_bias_n, *s.torque_bias_nm, *s.force_bias_std_n, *s.torque_bias_std_nm]
+            for s in fit.sessions]
+    single = [s.name for s in fit.sessions if s.from_others]
+    return Table(
+        "Bias of each session", ["session", "poses", "f0 x [N]", "f0 y [N]", "f0 z [N]", "t0 x [N m]", "t0 y [N m]",
+                                 "t0 z [N m]", "± fx [N]", "± fy [N]", "± fz [N]", "± tx [N m]", "± ty [N m]",
+                                 "± tz [N m]"], rows,
+        "The sensor was zeroed anew in each session: one tool, a force and torque bias per session. The files hold "
+        f"the last session's bias ({fit.sessions[-1].name})."
+        + (f" Sessions of one pose ({', '.join(single)}) tell nothing about the tool: their bias is their reading "
+           "less the tool fitted from the others." if single else ""))
+
+
+def _drift_table(drift) -> Table:
+    if not drift.estimated:
+        return Table("Bias drift over the recording", ["result"], [[f"not estimated: {drift.reason}"]],
+                     "A bias linear in time within each session is fitted with the tool when the poses have times.")
+    rows = [[axis, value, error, abs(value) / error, unit]
+            for axis, value, error, unit in zip(["force x", "force y", "force z", "torque x", "torque y", "torque z"],
+                                                [*drift.force_n, *drift.torque_nm],
+                                                [*drift.force_std_n, *drift.torque_std_nm], ["N"] * 3 + ["N m"] * 3)]
+    return Table(
+        "Bias drift over the recording", ["axis", "drift", "standard error", "drift / error", "unit"], rows,
+        f"The payload model with a bias changing linearly in time within each session; the change over "
+        f"{drift.span_s:.3g} s (the longest session, first to last pose). "
+        + (f"Warning: {drift.warning}." if drift.warning else
+           f"Within the noise: noise alone makes a drift this large with a chance of {drift.p_value:.2g} "
+           "(a warning below 0.001)."))
+
+
+def payload_report(fit, poses, checks, inputs, parameters, out_dir: Path, passed: bool, extra=None) -> Path:
+    """The report; `extra` the carried masses and the bias drift (procedures.payload)."""
     residual_force = np.linalg.norm(fit.residuals[:, :3], axis=1)
     residual_torque = np.linalg.norm(fit.residuals[:, 3:], axis=1)
     figures = draw_figures([
@@ -109,13 +158,19 @@ def payload_report(fit, poses, checks, inputs, parameters, out_dir: Path, passed
               "Each stretch in which the robot stood still, after settling; its wrench samples averaged. Gravity is "
               "given in the sensor frame."),
     ]
+    if extra is not None:
+        carried, drift = extra
+        tables[1:1] = [_carried_table(carried), *([_sessions_table(fit)] if fit.sessions is not None else []),
+                       _drift_table(drift)]
     doc = ReportDoc(
         title="Tool payload and sensor bias", command="calib payload", passed=passed, inputs=inputs,
         parameters=parameters, checks=checks, tables=tables, figures=figures,
         notes=[parameters["sign_convention"],
                "ft_tools_calibration.yaml is the calibration file of ros2 ft_tools; "
                "force_torque_tools_calibration.yaml holds the parameters of kth force_torque_tools' "
-               "gravity_compensation node (the same numbers)."],
+               "gravity_compensation node (the same numbers): the total mass beyond the sensor (tool and URDF links) "
+               "and its centre of mass, with the bias.",
+               *([f"Warning: {extra[1].warning}"] if extra is not None and extra[1].warning else [])],
         outputs=["result.json", "poses.csv", "ft_tools_calibration.yaml", "force_torque_tools_calibration.yaml",
                  *[f.filename for f in figures], "report.html"],
     )

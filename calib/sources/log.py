@@ -27,7 +27,8 @@ class RobotLog:
     joints: `gravity_s` (m/s^2 in the sensor frame) and `rotation` (sensor in the world,
     rows x 3 x 3).
 
-    `recording` numbers the runs between FT gaps; `dropped` counts what was left out on
+    `recording` numbers the runs between FT gaps; `session` labels each row's session (a
+    payload log's `session` column: the sensor zeroed anew in each); `dropped` counts what was left out on
     reading and why, `lost` holds those samples; `paths` are the files read and `names`
     the names they go by in result.json (a dumper's data.log by its port folder);
     `where` names the log in messages ("bag X", "dumper log X", "log file X").
@@ -48,6 +49,7 @@ class RobotLog:
     gravity_s: np.ndarray | None = None
     rotation: np.ndarray | None = None
     recording: np.ndarray | None = None
+    session: np.ndarray | None = None
     dropped: dict = field(default_factory=dict)
     lost: Lost | None = None
     paths: tuple[Path, ...] = ()

@@ -85,7 +85,8 @@ def read_table_log(path: Path, request: TableRequest) -> RobotLog:
     path = Path(path)
     payload_log = request.world_gravity is not None
     frame = read_table(path, "log", list(AXES) if payload_log else [],
-                       text_columns=["payload"] if request.payloads is not None else [])
+                       text_columns=(["payload"] if request.payloads is not None else [])
+                       + (["session"] if payload_log else []))
     if payload_log:
         return _payload_log(frame, path, request)
     readings, kind = _readings(frame, path, request)
@@ -214,6 +215,7 @@ def _payload_log(frame, path: Path, request: TableRequest) -> RobotLog:
     return RobotLog(joints=joints, position=position, time_s=None if time_s is None else time_s[motion_rows],
                     where=f"log file {path}", source=source, readings=wrench, kind=KIND_WRENCH,
                     reading_time_s=None if time_s is None else time_s[wrench_rows], paths=(path,), notes=notes,
+                    session=frame["session"].astype(str).to_numpy()[rows] if "session" in frame.columns else None,
                     **attitude)
 
 
