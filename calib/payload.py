@@ -377,7 +377,7 @@ def fit_payload_with_rotation(gravity_s: np.ndarray, wrench: np.ndarray,
 
 # A drift is reported as a warning when noise alone would make one as large, on any of the
 # six axes, with a chance below this (Student t of each block's degrees of freedom,
-# Bonferroni over the axes): with 6 poses a warning above about 6.5 standard errors.
+# Bonferroni over the axes): with 6 poses a warning above 5.6 to 6.2 standard errors.
 DRIFT_P = 0.001
 
 

@@ -346,3 +346,60 @@ def test_the_drift_is_not_estimated_without_times():
     g = _directions(6, rng)
     drift = bias_drift(g, predicted_wrench(np.concatenate([TOOL, BIASES["noon"]]), g), None)
     assert not drift.estimated and drift.warning is None and "no time" in drift.summary()["reason"]
+
+
+def test_the_mounting_rotation_is_fitted_with_sessions():
+    from calib.payload import fit_payload_with_rotation, rotation_matrix
+
+    g, wrench, labels = _sessions_poses(np.random.default_rng(3), (8, 8, 8))
+    rotation = np.deg2rad([1.0, -2.0, 0.5])
+    fit = fit_payload_with_rotation(g @ rotation_matrix(rotation).T, wrench, sessions=labels)  # the model's frame
+    _within(fit.rotation_rad, rotation, fit.rotation_std_rad)
+    _within(fit.mass_kg, TOOL[0], fit.std["mass_kg"])
+    for session in fit.sessions:
+        _within(session.force_bias_n, BIASES[session.name][:3], session.force_bias_std_n)
+
+
+def test_a_dumper_log_of_two_recordings_is_two_sessions(run_cli, tmp_path):
+    """The FT stream stops for 0.5 s and restarts zeroed anew (4 N and 0.1 N m off): each
+    recording gets its own bias, one tool for both."""
+    from calib.robot import load_ft_sensor
+    from calib.synth import simulate_dumper_log
+
+    model = load_ft_sensor(sensor="r_arm_ft", fixed_frame="root_link")
+    rng = np.random.default_rng(11)
+    lower, upper = model.lower_rad, model.upper_rad
+    postures = rng.uniform(lower + 0.1 * (upper - lower), upper - 0.1 * (upper - lower), size=(10, len(model.joints)))
+
+    def trajectory(t):
+        index = np.clip((t // 4.0).astype(int), 0, len(postures) - 2)
+        phase = np.clip((t - index * 4.0 - 3.0) / 1.0, 0.0, 1.0)  # 3 s still, 1 s moving
+        blend = 0.5 - 0.5 * np.cos(np.pi * phase)
+        return postures[index] + blend[:, None] * (postures[index + 1] - postures[index])
+
+    offset = np.array([3.0, -2.0, 5.0, 0.2, -0.1, 0.05])
+    shift = np.array([4.0, 0.0, -1.0, 0.1, 0.0, -0.05])
+    simulate_dumper_log(tmp_path / "dump", seed=3, seconds=38.0, sensor="r_arm_ft", fixed_frame="root_link",
+                        secondary=np.eye(6), offset=offset, gap=None, stale=None, trajectory=trajectory,
+                        payload=(0.5, [0.01, 0.0, -0.05]))
+    ft_log = tmp_path / "dump" / "icub" / "right_arm" / "analog:o" / "data.log"
+    rows = [line.split() for line in ft_log.read_text().splitlines()]
+    start = float(rows[0][1])
+    kept = []
+    for row in rows:  # the stream stops while moving (19.2 to 19.7 s) and restarts with another zero
+        t = float(row[1]) - start
+        if 19.2 <= t < 19.7:
+            continue
+        values = np.array(row[2:], dtype=float) + (shift if t >= 19.7 else 0.0)
+        kept.append(" ".join(row[:2] + [f"{v:.6f}" for v in values]))
+    ft_log.write_text("\n".join(kept) + "\n")
+    result = run_cli("payload", "--dumper", tmp_path / "dump", "--model", "iCubGenova04", "--sensor", "r_arm_ft",
+                     "--fixed-frame", "root_link", "--out", tmp_path / "out", "--no-report")
+    assert result.exit_code == 0, result.output
+    assert "2 recordings (gaps in the FT stream): each is a session" in result.stdout
+    document = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert [s["name"] for s in document["sessions"]] == ["recording 1", "recording 2"]
+    assert document["mass_kg"] == pytest.approx(0.5, abs=4 * document["std"]["mass_kg"])
+    for session, bias in zip(document["sessions"], (offset, offset + shift)):
+        _within(session["force_bias_n"], bias[:3], session["std"]["force_bias_n"])
+        _within(session["torque_bias_nm"], bias[3:], session["std"]["torque_bias_nm"])

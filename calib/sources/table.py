@@ -185,7 +185,8 @@ def _time_column(frame, path: Path) -> np.ndarray | None:
 def _payload_log(frame, path: Path, request: TableRequest) -> RobotLog:
     """A payload log: fx..tz and the joints (q_<joint>, needs the model) or the attitude
     (qx..qw or gx..gz); with time_s two streams may be merged, without it every row is
-    one static pose."""
+    one static pose. A `session` column labels each row's session (kept for the motion
+    rows)."""
     time_s = _time_column(frame, path)
     notes = () if time_s is not None else (f"log file {path} has no time_s: every row is one static pose",)
     has_q = all(c in frame.columns for c in QUATERNION)
