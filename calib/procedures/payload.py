@@ -472,8 +472,9 @@ def _summary_lines(fit: PayloadFit, poses: PoseTable, log: RobotLog, carried: Ca
 
 
 def _bias_lines(fit: PayloadFit) -> list[str]:
-    if fit.sessions is None:
-        return [f"force bias    {_vector(fit.force_bias_n, fit.std['force_bias_n'])} N",
+    if fit.sessions is None or len(fit.sessions) == 1:
+        return [*([f"one session: {shown(fit.sessions[0].name)}"] if fit.sessions else []),
+                f"force bias    {_vector(fit.force_bias_n, fit.std['force_bias_n'])} N",
                 f"torque bias   {_vector(fit.torque_bias_nm, fit.std['torque_bias_nm'])} N m"]
     lines = [f"{len(fit.sessions)} sessions (the sensor zeroed anew in each), a bias each:"]
     for session in fit.sessions:
