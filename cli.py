@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, List, Optional
 
 import typer
 
@@ -431,7 +431,7 @@ def ft_insitu(
 @app.command("payload", cls=_Command)
 def payload(
     log: Optional[Path] = typer.Argument(None, metavar="LOG", help="Log CSV/Parquet: fx..tz (N, N m) and q_<joint> (deg; m for prismatic joints; needs --urdf, --sensor-frame), or the sensor's orientation qx,qy,qz,qw in the world, or gravity gx,gy,gz in the sensor frame (m/s^2); time_s (s) (without it each row is one static pose). Or kth force_torque_tools' ft_calib_meas.txt (found by its '%' header; no URDF needed)."),
-    bag: Optional[Path] = typer.Option(None, "--bag", help="ROS 2 bag folder (sqlite3 or mcap) with WrenchStamped and JointState topics (instead of LOG)."),
+    bag: Optional[List[Path]] = typer.Option(None, "--bag", help="ROS 2 bag folder (sqlite3 or mcap) with WrenchStamped and JointState topics (instead of LOG); repeat it for bags of a sensor zeroed anew: each bag a session with its own bias."),
     wrench_topic: Optional[str] = typer.Option(None, "--wrench-topic", help="Bag: the geometry_msgs/msg/WrenchStamped topic (default: the only one)."),
     joint_topic: Optional[str] = typer.Option(None, "--joint-topic", help="Bag: the sensor_msgs/msg/JointState topic (default: the only one)."),
     dumper: Optional[Path] = typer.Option(None, "--dumper", help="yarpdatadumper folder (iCub; with --sensor) instead of LOG."),
@@ -474,7 +474,7 @@ def payload(
         if plan is not None or candidates is not None:
             if plan is None or candidates is None:
                 raise OptionError("--plan N and --candidates FILE go together")
-            if log is not None or bag is not None or dumper is not None:
+            if log is not None or bag or dumper is not None:
                 raise OptionError("--plan chooses poses to record: it takes --candidates, not a log")
             return run_payload_plan(candidates, plan, model=model, urdf=urdf, sensor=sensor, sensor_frame=sensor_frame,
                                     fixed_frame=fixed_frame, gravity=gravity, noise_n=noise_n, noise_nm=noise_nm,
@@ -485,7 +485,7 @@ def payload(
                                  expect_mass_kg=expect_mass, expect_com_m=parse_com(expect_com),
                                  mass_tol_kg=mass_tol_kg, com_tol_m=com_tol_m, allow_out_of_range=allow_out_of_range,
                                  write_files_on_fail=write_firmware_on_fail)
-        return run_payload(log, bag=bag, wrench_topic=wrench_topic, joint_topic=joint_topic, dumper=dumper,
+        return run_payload(log, bag=bag or None, wrench_topic=wrench_topic, joint_topic=joint_topic, dumper=dumper,
                            ports_path=ports, model=model, urdf=urdf, sensor=sensor, sensor_frame=sensor_frame,
                            fixed_frame=fixed_frame, gravity=gravity, options=options, out_dir=out,
                            write_report=not no_report)
