@@ -104,7 +104,7 @@ def test_an_unmodelled_tool_is_named_not_absorbed(run_cli, tmp_path, robot, tool
 def test_a_miscalibrated_sensor_with_nothing_missing_is_recalibrated(run_cli, tmp_path, robot, seed):
     """The same robots with a genuinely miscalibrated sensor and no missing mass: the
     unmodelled-mass test does not fire, the change is plausible, the run passes and the
-    new matrix is closer to the truth on the wrenches the log carries than the prior."""
+    new matrix is closer to the truth than the prior on other postures."""
     truth = _miscalibration(seed)
     bag, urdf, frame, sensor = _bag(tmp_path, robot, tool_kg=0.0, secondary=truth, seed=seed)
     result, document = _insitu(run_cli, bag, urdf, frame, tmp_path / "out")
@@ -117,9 +117,15 @@ def test_a_miscalibrated_sensor_with_nothing_missing_is_recalibrated(run_cli, tm
     q = rng.uniform(lower, upper, (200, len(sensor.joints)))  # other postures, within the limits
     carried = sensor.expected_wrench(q)
     readings = carried @ np.linalg.inv(truth).T
-    new_error = np.abs(readings @ np.array(document["matrix"]).T - carried).max()
-    prior_error = np.abs(readings - carried).max()
-    assert new_error < 0.2 * prior_error
+    # per axis (N or N m), on postures the log may not have held: the per-axis choice is
+    # conservative there (issue 22 item 3: no axis worse than the prior by more than 15 %,
+    # the matrix no farther from the truth than the prior)
+    new_error = np.abs(readings @ np.array(document["matrix"]).T - carried).max(axis=0)
+    prior_error = np.abs(readings - carried).max(axis=0)
+    assert (new_error <= 1.15 * prior_error).all(), (new_error, prior_error)
+    # the forces, which gravity excites in every direction at a wrist, are put right
+    # (about 100x better here; the torques, weakly excited, stay near the prior's rows)
+    assert (new_error[:3] < 0.2 * prior_error[:3]).all(), (new_error, prior_error)
 
 
 def test_a_perfect_model_and_sensor_is_not_flagged(run_cli, tmp_path):
