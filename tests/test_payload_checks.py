@@ -309,7 +309,7 @@ def test_plan_noise_out_of_range_is_refused(run_cli, tmp_path, option):
 @pytest.mark.parametrize("rows, fragment", [
     ({"gx": [1e150], "gy": [0.0], "gz": [0.0]}, "row 4 (line 5): gravity gx,gy,gz has norm 1e+150 m/s^2, not about 9.81"),
     ({"gx": [0.0], "gy": [0.0], "gz": [1e-3]}, "row 4 (line 5): gravity gx,gy,gz has norm 0.001 m/s^2"),
-    ({"qx": [0.0], "qy": [0.0], "qz": [0.0], "qw": [0.0]}, "row 4 (line 5): the quaternion qx,qy,qz,qw has norm 0"),
+    ({"qx": [0.0], "qy": [0.0], "qz": [0.0], "qw": [0.0]}, "row 4 (line 5): the quaternion qx,qy,qz,qw is all zeros"),
 ])
 def test_candidates_with_absurd_gravity_are_refused_naming_the_row(run_cli, tmp_path, rows, fragment):
     if "qx" in rows:
