@@ -119,7 +119,7 @@ class UnmodelledMass:
         if not self.tested:
             return f"not tested: {self.note}"
         statistic = (f"{self.z:.3g} standard errors from zero, explaining {100 * self.share:.0f} % of what a new "
-                     f"matrix explains on held-out data (limits {MASS_Z:g} and {100 * AS_WELL_SHARE:.0f} %)")
+                     f"matrix explains on held-out data (limits {MASS_Z:g} standard errors and {100 * AS_WELL_SHARE:.0f} %)")
         if self.flagged:
             what = ("add the tool to the URDF or to --payloads" if self.mass_kg > 0 else
                     "correct the URDF's or --payloads' masses beyond the sensor")
