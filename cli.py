@@ -581,7 +581,7 @@ def simulate_payload(
     pose_error: Optional[str] = typer.Option(None, "--pose-error", help="FORCE_N,TORQUE_NM: error per held pose that averaging keeps (default 0.15,0.002, an ATI Axia80's)."),
 ) -> None:
     """Synthetic ROS 2 bag (or log) of a robot with a known tool on a wrist FT sensor, with truth."""
-    from calib.procedures.payload import run_simulate_payload
+    from calib.procedures.simulate_payload import run_simulate_payload
 
     _run(lambda: run_simulate_payload(out, urdf=urdf, sensor_frame=sensor_frame, storage=storage, seed=seed,
                                       poses=poses, force=force, noise=noise, pose_error=pose_error))
