@@ -60,7 +60,8 @@ def main() -> None:
         scale = insitu.column_scale(counts, temperature, 20.0)
         rows = np.ones(len(counts), bool)
         samples = insitu.Samples(counts, wrench, temperature, 20.0, None, recording)
-        fold_sets = [insitu.blocked_folds(samples, rows, scale, 5), insitu.posture_folds(samples, rows, scale, 5)]
+        centred = samples.centred(rows, scale)
+        fold_sets = [insitu.blocked_folds(centred, 5), insitu.posture_folds(centred, 5)]
         for lam in [0.0, *np.logspace(3, 13, 21)]:
             for folds in fold_sets:
                 insitu.cross_validated_sse(folds, lambda train: insitu.solve(train, prior.matrix, lam,

@@ -262,7 +262,7 @@ def detect_shifts(residual: np.ndarray, time_s: np.ndarray | None, segment: np.n
     if len(residual) > COMPRESS_ABOVE and time_s is not None:
         bins = Bins.of(segment, len(residual))
         compressed = bins.compress(residual, time_s, usable)
-        found = _detect_shifts(*compressed, detector, bins.compress(residual, time_s, reference)[3])
+        found = _detect_shifts(*compressed, detector, bins.held(reference))
         return Shifts(bins.expand(found.mask) & usable, tuple(bins.interval(i, time_s) for i in found.stretches),
                       found.scale, found.window_samples * bins.size, found.notes)
     return _detect_shifts(residual, time_s, segment, usable, detector, reference)
@@ -511,6 +511,10 @@ class Bins:
             means = np.add.reduceat(values, self.starts, axis=0) / counts[:, None]
         times = np.add.reduceat(np.asarray(time_s, dtype=float), self.starts) / (self.ends - self.starts)
         return means, times, self.segments, counts > 0
+
+    def held(self, mask: np.ndarray) -> np.ndarray:
+        """Whether each bin holds a row of `mask` (as :meth:`compress` tells of its usable rows)."""
+        return np.add.reduceat(np.asarray(mask, dtype=np.int64), self.starts) > 0
 
     def expand(self, mask: np.ndarray) -> np.ndarray:
         """A mask over the bins as a mask over the rows."""

@@ -304,7 +304,7 @@ def test_blocked_folds_spread_through_the_log_and_buffer_the_judged_blocks():
     rows[500:520] = False  # rows outside the fit are in no fold
     scale = insitu.column_scale(counts, None, 20.0)
     samples = insitu.Samples(counts, wrench, None, 20.0, None, np.zeros(n, int))
-    folds = insitu.blocked_folds(samples, rows, scale, n_folds=5, buffer_rows=7)
+    folds = insitu.blocked_folds(samples.centred(rows, scale), n_folds=5, buffer_rows=7)
     assert set(folds.fold_of_row[~rows]) == {-1}
     for k in range(5):
         judged = np.flatnonzero(folds.fold_of_row == k)

@@ -254,7 +254,7 @@ def test_posture_folds_hold_out_regions_of_load_space():
     rows = np.ones(n, bool)
     rows[:10] = False
     scale = insitu.column_scale(readings, None, 20.0)
-    folds = insitu.posture_folds(samples, rows, scale, 3)
+    folds = insitu.posture_folds(samples.centred(rows, scale), 3)
     assert folds.n_folds == 3 and set(folds.fold_of_row[~rows]) == {-1}
     for k in range(3):
         train, test = folds.train_test(k)
@@ -262,7 +262,7 @@ def test_posture_folds_hold_out_regions_of_load_space():
         judged = folds.fold_of_row == k
         assert np.ptp(np.round(wrench[judged].mean(axis=1) / 10)) == 0  # one cluster of the three
         np.testing.assert_allclose(test.xtx, insitu.accumulate(readings, None, 20.0, wrench, judged, scale).xtx)
-    again = insitu.posture_folds(samples, rows, scale, 3)
+    again = insitu.posture_folds(samples.centred(rows, scale), 3)
     np.testing.assert_array_equal(again.fold_of_row, folds.fold_of_row)
 
 

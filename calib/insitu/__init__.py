@@ -30,6 +30,7 @@ dataclasses with a JSON-safe ``summary()``.
 
 from .equations import (
     CHUNK_ROWS,
+    CentredRows,
     NormalEquations,
     Samples,
     accumulate,
@@ -80,6 +81,8 @@ from .validity import (
     Validity,
     excitation,
     identifiability,
+    load_excitation,
+    load_space,
     log_loads,
     service_loads,
     validity,
@@ -88,11 +91,12 @@ from .validity import (
 )
 from .plausibility import Plausibility, plausibility
 from .unmodelled import UnmodelledMass, rows_used, unmodelled_mass
-from .uncertainty import block_covariance, error_blocks, inverse_system, matrix_std
+from .uncertainty import block_covariance, error_blocks, inverse_system, matrix_std, median_step
 from .verdict import verdict
 
 __all__ = [
     "CHUNK_ROWS",
+    "CentredRows",
     "NormalEquations",
     "Samples",
     "accumulate",
@@ -128,6 +132,8 @@ __all__ = [
     "ServiceLoads",
     "Validity",
     "excitation",
+    "load_excitation",
+    "load_space",
     "identifiability",
     "log_loads",
     "service_loads",
@@ -145,6 +151,7 @@ __all__ = [
     "robust_fit",
     "block_covariance",
     "error_blocks",
+    "median_step",
     "inverse_system",
     "matrix_std",
     "verdict",

@@ -4,7 +4,7 @@ See :mod:`calib.insitu` for the model and the objective."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -121,47 +121,99 @@ def regressor(counts: np.ndarray, temperature_c: np.ndarray | None, t0_c: float)
 def accumulate(counts, temperature_c, t0_c, wrench, rows: np.ndarray, scale: np.ndarray) -> NormalEquations:
     """Normal equations of the selected rows (boolean mask), accumulated in chunks about
     the log's reference row (:func:`reference_row`)."""
-    index = np.flatnonzero(rows)
-    return _accumulate_pieces(counts, temperature_c, t0_c, wrench, index, np.array([0, len(index)]), scale)[0]
+    samples = Samples(counts, wrench, temperature_c, t0_c, None, None)
+    return CentredRows.of(samples, np.flatnonzero(rows), scale, keep=False).equations()
 
 
 def accumulate_ranges(samples: Samples, index: np.ndarray, bounds: np.ndarray, scale: np.ndarray
                       ) -> list[NormalEquations]:
     """Normal equations of consecutive pieces of the rows `index` of `samples`: piece k
     holds index[bounds[k]:bounds[k + 1]]. One pass over the data."""
-    return _accumulate_pieces(samples.readings, samples.temperature_c, samples.t0_c, samples.expected, index,
-                              bounds, scale)
+    return CentredRows.of(samples, index, scale, keep=False).pieces(bounds)
 
 
-def _accumulate_pieces(counts, temperature_c, t0_c, wrench, index: np.ndarray, bounds: np.ndarray,
-                       scale: np.ndarray) -> list[NormalEquations]:
-    """Piece k of index[bounds[k]:bounds[k + 1]], each in chunks of at most CHUNK_ROWS rows.
+KEEP_CENTRED_ROWS = 2_000_000  # up to this many rows (112 bytes each with a temperature), centred rows are kept
 
-    Every chunk's regressor rows are gathered, centred and scaled in place in one buffer,
-    and its wrench centred into another, both reused from chunk to chunk: a fresh array
-    per chunk and step (the regressor, its centred copy, its scaled copy) costs more than
-    the products themselves. The same numbers as :meth:`NormalEquations.add`."""
-    x_ref, y_ref = reference_row(counts, temperature_c, t0_c, wrench)
-    p = len(x_ref)
-    scale = np.asarray(scale, dtype=float)
-    size = int(min(CHUNK_ROWS, max(np.max(np.diff(bounds), initial=0), 1)))
-    xs_buffer, y_buffer = np.empty((size, p)), np.empty((size, 6))
-    pieces = []
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        equations = NormalEquations.empty(scale, x_ref, y_ref)
-        for start in range(a, b, CHUNK_ROWS):
-            chunk = index[start : min(start + CHUNK_ROWS, b)]
-            xs, y = xs_buffer[: len(chunk)], y_buffer[: len(chunk)]
-            xs[:, :6] = counts[chunk]
-            xs[:, 6] = 1.0
-            if temperature_c is not None:
-                np.subtract(np.asarray(temperature_c, dtype=float)[chunk], t0_c, out=xs[:, 7])
-            np.subtract(xs, x_ref, out=xs)
-            np.divide(xs, scale, out=xs)
-            np.subtract(wrench[chunk], y_ref, out=y)
-            equations.add_centred(xs, y)
-        pieces.append(equations)
-    return pieces
+
+@dataclass(frozen=True)
+class CentredRows:
+    """The rows `index` of `samples` as every set of normal equations of one log
+    accumulates them: X' = (X - x_ref) / scale and Y' = Y - y_ref, about the log's
+    reference row (:func:`reference_row`).
+
+    The in-situ fit accumulates the same rows four times (all of them, the folds by time,
+    by posture and the error blocks); kept (`xs`, `y`: at most KEEP_CENTRED_ROWS rows),
+    they are gathered, centred and scaled once instead of on every pass. Longer logs are
+    centred chunk by chunk on each pass, so that millions of rows never become a giant
+    regressor. The numbers are the same either way: the same elementwise operations on
+    the same values, and the same chunks multiplied."""
+
+    samples: Samples
+    index: np.ndarray  # rows of samples
+    scale: np.ndarray
+    x_ref: np.ndarray
+    y_ref: np.ndarray
+    xs: np.ndarray | None  # (len(index) x p), kept
+    y: np.ndarray | None  # (len(index) x 6), kept
+
+    @classmethod
+    def of(cls, samples: Samples, index: np.ndarray, scale: np.ndarray, keep: bool = True) -> "CentredRows":
+        x_ref, y_ref = reference_row(samples.readings, samples.temperature_c, samples.t0_c, samples.expected)
+        rows = cls(samples, np.asarray(index), np.asarray(scale, dtype=float), x_ref, y_ref, None, None)
+        if not (keep and len(index) <= KEEP_CENTRED_ROWS):
+            return rows
+        xs, y = np.empty((len(index), len(x_ref))), np.empty((len(index), 6))
+        for start in range(0, len(index), CHUNK_ROWS):
+            chunk = slice(start, start + CHUNK_ROWS)
+            rows._centre(chunk, xs[chunk], y[chunk])
+        return replace(rows, xs=xs, y=y)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def _centre(self, positions, xs: np.ndarray, y: np.ndarray) -> None:
+        """Fill xs and y with the centred rows index[positions] (a slice or an array)."""
+        chunk = self.index[positions]
+        if isinstance(positions, slice) and len(chunk) and chunk[-1] - chunk[0] == len(chunk) - 1:
+            chunk = slice(int(chunk[0]), int(chunk[-1]) + 1)  # consecutive rows: a view, not a gather
+        s = self.samples
+        xs[:, :6] = s.readings[chunk]
+        xs[:, 6] = 1.0
+        if s.temperature_c is not None:
+            np.subtract(np.asarray(s.temperature_c, dtype=float)[chunk], s.t0_c, out=xs[:, 7])
+        np.subtract(xs, self.x_ref, out=xs)
+        np.divide(xs, self.scale, out=xs)
+        np.subtract(s.expected[chunk], self.y_ref, out=y)
+
+    def equations(self) -> NormalEquations:
+        """Normal equations of every row."""
+        return self.pieces(np.array([0, len(self.index)]))[0]
+
+    def pieces(self, bounds: np.ndarray, order: np.ndarray | None = None) -> list[NormalEquations]:
+        """Normal equations of consecutive pieces of the rows (of the rows in `order`,
+        positions into `index`, when given): piece k holds positions bounds[k]:bounds[k + 1],
+        each accumulated in chunks of at most CHUNK_ROWS rows. One pass."""
+        size = int(min(CHUNK_ROWS, max(np.max(np.diff(bounds), initial=0), 1)))
+        buffers = None if self.xs is not None else (np.empty((size, len(self.x_ref))), np.empty((size, 6)))
+        pieces = []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            equations = NormalEquations.empty(self.scale, self.x_ref, self.y_ref)
+            for start in range(a, b, CHUNK_ROWS):
+                positions = slice(start, min(start + CHUNK_ROWS, b))
+                if order is not None:
+                    positions = order[positions]
+                equations.add_centred(*self._chunk(positions, buffers))
+            pieces.append(equations)
+        return pieces
+
+    def _chunk(self, positions, buffers) -> tuple[np.ndarray, np.ndarray]:
+        """The centred rows at `positions` (C-contiguous): kept, or centred into `buffers`."""
+        if buffers is None:
+            return self.xs[positions], self.y[positions]
+        length = len(self.index[positions])
+        xs, y = buffers[0][:length], buffers[1][:length]
+        self._centre(positions, xs, y)
+        return xs, y
 
 
 def column_scale(counts: np.ndarray, temperature_c: np.ndarray | None, t0_c: float) -> np.ndarray:
@@ -224,7 +276,11 @@ class Samples:
 
     def equations(self, rows: np.ndarray, scale: np.ndarray) -> NormalEquations:
         """Normal equations of the rows `rows` (boolean mask)."""
-        return accumulate(self.readings, self.temperature_c, self.t0_c, self.expected, rows, scale)
+        return self.centred(rows, scale, keep=False).equations()
+
+    def centred(self, rows: np.ndarray, scale: np.ndarray, keep: bool = True) -> "CentredRows":
+        """The rows `rows` (boolean mask) centred and scaled, for several accumulations."""
+        return CentredRows.of(self, np.flatnonzero(rows), scale, keep)
 
     def predict(self, beta: np.ndarray) -> np.ndarray:
         return predict(self.readings, self.temperature_c, self.t0_c, beta)
@@ -255,14 +311,18 @@ def noise_counts(counts: np.ndarray, recording: np.ndarray) -> np.ndarray:
     same = (recording[2:] == recording[1:-1]) & (recording[1:-1] == recording[:-2])
     if not same.any():
         return np.zeros(counts.shape[1])
+    every = bool(same.all())
     variance = np.zeros(counts.shape[1])
+    d2 = np.empty(len(counts) - 2)
     for k, channel in enumerate(np.ascontiguousarray(counts.T)):  # channel by channel, each contiguous
-        d2 = (channel[2:] - 2 * channel[1:-1] + channel[:-2])[same]
+        np.subtract(channel[2:], 2 * channel[1:-1], out=d2)
+        np.add(d2, channel[:-2], out=d2)
+        within = d2 if every else d2[same]
         # A robust scale first (the median absolute deviation), then the variance of the
         # differences within 5 of those scales: precise on integer counts, blind to jumps.
-        sample = d2[:: max(1, len(d2) // 200_000)]  # the threshold only needs a robust scale, not every row
+        sample = within[:: max(1, len(within) // 200_000)]  # the threshold only needs a robust scale, not every row
         robust = 1.4826 * np.median(np.abs(sample - np.median(sample)))
-        inside = d2[np.abs(d2) <= 5 * max(robust, 1.0)]
+        inside = within[np.abs(within) <= 5 * max(robust, 1.0)]
         variance[k] = np.mean(inside**2) if len(inside) else 0.0
     return np.sqrt(variance / 6.0)
 

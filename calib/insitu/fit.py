@@ -10,6 +10,7 @@ import numpy as np
 from .. import AXES, progress
 from ..errors import DataError
 from .equations import (
+    CentredRows,
     NormalEquations,
     Samples,
     check_rows,
@@ -20,8 +21,8 @@ from .equations import (
     solve,
 )
 from .folds import blocked_folds, fold_sse, posture_folds
-from .uncertainty import block_covariance, error_blocks, inverse_system, matrix_std
-from .validity import Excitation, excitation
+from .uncertainty import block_covariance, error_blocks, inverse_system, matrix_std, median_step
+from .validity import Excitation, load_excitation, load_space
 
 MODELS = ("prior", "prior_offset", "new")
 MODEL_TITLES = {"prior": "prior as given", "prior_offset": "prior + refitted offset", "new": "new fit"}
@@ -164,13 +165,18 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
     its own lambda (:func:`choose_per_axis`)."""
     check_rows(int(rows.sum()), samples.temperature_c is not None)
     scale = deviation_scale(samples.readings, samples.temperature_c, samples.t0_c)
-    equations = samples.equations(rows, scale)
-    noise = noise_counts(samples.readings[rows], samples.recording[rows])
+    centred = samples.centred(rows, scale)  # gathered, centred and scaled once for the four accumulations
+    equations = centred.equations()
+    every = len(centred) == len(samples)  # every row fitted: the readings as they are, not a copy
+    noise = noise_counts(*((samples.readings, samples.recording) if every else
+                           (samples.readings[rows], samples.recording[rows])))
     noise_var = noise**2 if settings.noise_correction else None
     p = len(scale)
     betas = {"prior": prior_coefficients(prior.matrix, prior.offset_term, p, prior.temperature),
              "prior_offset": solve(equations, prior.matrix, 0.0, offset_only=True)}
-    fold_sets = _fold_sets(samples, rows, scale, settings.folds)
+    space = load_space(samples.expected[rows])
+    step_s = median_step(samples.time_s, centred.index)
+    fold_sets = _fold_sets(centred, space[0], step_s, settings.folds)
 
     def fitter(lam):
         if lam == PRIOR_OFFSET:
@@ -180,8 +186,9 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
         return lambda train: solve(train, prior.matrix, lam, noise_var_counts=noise_var)
 
     grid_unit = equations.n * float(np.mean(samples.column_scale()[:6] ** 2))
-    excited = excitation(samples.expected[rows])
-    blocks = error_blocks(samples, rows, scale)
+    excited = load_excitation(*space)
+    blocks = error_blocks(centred, step_s)
+    del centred, space
     choice = choose_per_axis(fold_sets, fitter, settings.lam, grid_unit, p > 7,
                              _weak_direction_guard(equations, prior, noise_var, excited, blocks))
     kept = {PRIOR_OFFSET: betas["prior_offset"], None: solve(equations, prior.matrix, 0.0, matrix_fixed=True)}
@@ -203,41 +210,30 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
                      fold_sets[1].n_folds if len(fold_sets) > 1 else 0)
 
 
-def _fold_sets(samples: Samples, rows: np.ndarray, scale: np.ndarray, n_folds: int | None) -> tuple:
-    """(folds by time, folds by posture), or () with fewer than 2 folds (`n_folds` None:
-    DEFAULT_FOLDS, or as many as the log has blocks of MIN_FOLD_BLOCK_S).
+def _fold_sets(rows: CentredRows, points: np.ndarray, step_s: float, n_folds: int | None) -> tuple:
+    """(folds by time, folds by posture) of the fit rows (`rows`; `points` their load
+    space, :func:`.validity.load_space`; `step_s` their median sample step), or () with
+    fewer than 2 folds (`n_folds` None: DEFAULT_FOLDS, or as many as the log has blocks of
+    MIN_FOLD_BLOCK_S).
     The blocks by time last at least MIN_FOLD_BLOCK_S: a shorter block is predicted by its
     neighbours (slow model errors last about a second), and its error says little of
     postures the fit has not seen; folds that would cut shorter blocks are refused."""
-    n_rows = int(rows.sum())
-    step = _median_step(samples.time_s, rows)
-    block_rows = max(20, int(np.ceil(MIN_FOLD_BLOCK_S / step - 1e-6)))
+    n_rows = len(rows)
+    block_rows = max(20, int(np.ceil(MIN_FOLD_BLOCK_S / step_s - 1e-6)))
     if n_folds is None:
         n_folds = min(DEFAULT_FOLDS, n_rows // block_rows)
     if n_folds < 2:
         return ()
     if n_rows < n_folds * block_rows:
         most = n_rows // block_rows
-        raise DataError(f"{n_folds} folds cut the {n_rows * step:.3g} s of fitted samples into blocks of "
-                        f"{n_rows * step / n_folds:.2g} s, shorter than {MIN_FOLD_BLOCK_S:g} s: a block that short is "
-                        "predicted by its neighbours, and the cross-validation would judge the fit on its own data; "
+        raise DataError(f"{n_folds} folds cut the {n_rows * step_s:.3g} s of fitted samples into blocks of "
+                        f"{n_rows * step_s / n_folds:.2g} s, shorter than {MIN_FOLD_BLOCK_S:g} s: a block that short "
+                        "is predicted by its neighbours, and the cross-validation would judge the fit on its own data; "
                         + (f"pass --folds {most} or fewer" if most >= 2 else
                            f"record at least {2 * MIN_FOLD_BLOCK_S:g} s of usable samples"))
-    by_time = blocked_folds(samples, rows, scale, n_folds, buffer_rows=buffer_rows(samples.time_s, rows),
-                            min_block_rows=block_rows)
-    by_posture = posture_folds(samples, rows, scale, n_folds)
+    by_time = blocked_folds(rows, n_folds, buffer_rows=buffer_rows(step_s), min_block_rows=block_rows)
+    by_posture = posture_folds(rows, n_folds, points)
     return (by_time,) if by_posture is None else (by_time, by_posture)
-
-
-def _median_step(time_s: np.ndarray | None, rows: np.ndarray) -> float:
-    """The median sample step of the rows (s; ASSUMED_DT_S without time)."""
-    from .uncertainty import ASSUMED_DT_S
-
-    if time_s is None:
-        return ASSUMED_DT_S
-    steps = np.diff(np.asarray(time_s, dtype=float)[rows])
-    steps = steps[steps > 0]
-    return float(np.median(steps)) if steps.size else ASSUMED_DT_S
 
 
 def _matrix_std(blocks, beta, equations, lams, noise_var) -> np.ndarray:
@@ -288,13 +284,9 @@ def _solve_or_refuse(equations, prior: Prior, lam: float, noise_var, evaluate_on
                         + (", or --no-noise-correction" if noise_var is not None else "")) from None
 
 
-def buffer_rows(time_s: np.ndarray | None, rows: np.ndarray) -> int:
-    """Rows in BLOCK_BUFFER_S at the log's sample rate (50 without time)."""
-    if time_s is None:
-        return 50
-    steps = np.diff(time_s[rows])
-    steps = steps[steps > 0]
-    return int(np.clip(round(BLOCK_BUFFER_S / float(np.median(steps))), 1, 10_000)) if steps.size else 50
+def buffer_rows(step_s: float) -> int:
+    """Rows in BLOCK_BUFFER_S at the log's median sample step (s, :func:`.uncertainty.median_step`)."""
+    return int(np.clip(round(BLOCK_BUFFER_S / step_s), 1, 10_000))
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .equations import NormalEquations, Samples, accumulate_ranges
+from .equations import CentredRows, NormalEquations
 
 
 @dataclass(frozen=True)
@@ -49,12 +49,12 @@ class BlockedFolds:
         return train, test
 
 
-def blocked_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_folds: int,
-                  blocks_per_fold: int = 2, buffer_rows: int = 50, min_block_rows: int = 20) -> BlockedFolds:
-    """Cut the fit rows of `samples` into blocks and accumulate their normal equations (see
-    :class:`BlockedFolds`). Fewer blocks when the log is short (at least `min_block_rows`
-    rows each)."""
-    index = np.flatnonzero(fit_rows)
+def blocked_folds(rows: CentredRows, n_folds: int, blocks_per_fold: int = 2, buffer_rows: int = 50,
+                  min_block_rows: int = 20) -> BlockedFolds:
+    """Cut the fit rows (`rows`, :meth:`.equations.Samples.centred`) into blocks and
+    accumulate their normal equations (see :class:`BlockedFolds`). Fewer blocks when the
+    log is short (at least `min_block_rows` rows each)."""
+    index = rows.index
     n_blocks = max(n_folds, min(n_folds * blocks_per_fold, len(index) // max(min_block_rows, 1)))
     n_blocks -= n_blocks % n_folds
     block_bounds = np.linspace(0, len(index), n_blocks + 1).astype(int)
@@ -63,8 +63,8 @@ def blocked_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_f
         edge = min(buffer_rows, (b - a) // 10)
         bounds += [a, a + edge, b - edge]
     bounds.append(len(index))
-    pieces = accumulate_ranges(samples, index, np.array(bounds), scale)
-    fold_of_row = np.full(len(fit_rows), -1, dtype=np.int64)
+    pieces = rows.pieces(np.array(bounds))
+    fold_of_row = np.full(len(rows.samples), -1, dtype=np.int64)
     for b, (a, e) in enumerate(zip(block_bounds[:-1], block_bounds[1:])):
         fold_of_row[index[a:e]] = b % n_folds
     return BlockedFolds(n_folds, fold_of_row, tuple(pieces), n_blocks // n_folds)
@@ -92,41 +92,35 @@ class PostureFolds:
 POSTURE_SAMPLE_ROWS = 5000  # the clusters' centres from at most this many regularly spaced rows
 
 
-def posture_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_folds: int) -> PostureFolds | None:
-    """Group the fit rows into `n_folds` regions of load space (see :class:`PostureFolds`):
-    k-means (k-means++ start, fixed seed: the same log gives the same folds) on at most
-    POSTURE_SAMPLE_ROWS regularly spaced rows, every fit row then in the region of its
-    nearest centre. None when fewer than two regions hold rows."""
+def posture_folds(rows: CentredRows, n_folds: int, points: np.ndarray | None = None) -> PostureFolds | None:
+    """Group the fit rows (`rows`, :meth:`.equations.Samples.centred`) into `n_folds`
+    regions of load space (see :class:`PostureFolds`; `points`: their expected wrenches in
+    load space, :func:`.validity.load_space`, when already at hand): k-means (k-means++
+    start, fixed seed: the same log gives the same folds) on at most POSTURE_SAMPLE_ROWS
+    regularly spaced rows, every fit row then in the region of its nearest centre. None
+    when fewer than two regions hold rows."""
     from scipy.cluster.vq import kmeans2
 
-    index = np.flatnonzero(fit_rows)
-    points = _load_space(samples.expected[index])
+    from .validity import load_space
+
+    if points is None:
+        points = load_space(rows.samples.expected[rows.index])[0]
     sample = points[:: max(1, len(points) // POSTURE_SAMPLE_ROWS)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # an empty cluster is dropped below
         centres, _ = kmeans2(sample, n_folds, minit="++", seed=np.random.default_rng(0))
     # nearest centre: |x - c|^2 = |x|^2 - 2 x.c + |c|^2, and |x|^2 is the same for every c
     region = np.argmin(np.einsum("ij,kj->ik", points, -2.0 * centres) + np.sum(centres**2, axis=1), axis=1)
-    used = np.unique(region)
-    if len(used) < 2:
+    sizes = np.bincount(region, minlength=len(centres))
+    if np.count_nonzero(sizes) < 2:
         return None
-    region = np.searchsorted(used, region)
-    order = np.argsort(region, kind="stable")
-    bounds = np.searchsorted(region[order], np.arange(len(used) + 1))
-    pieces = tuple(accumulate_ranges(samples, index[order], bounds, scale))
-    fold_of_row = np.full(len(fit_rows), -1, dtype=np.int64)
-    fold_of_row[index] = region
-    return PostureFolds(len(used), fold_of_row, pieces)
-
-
-def _load_space(wrench: np.ndarray) -> np.ndarray:
-    """Expected wrenches with torques divided by their lever arm RMS|tau| / RMS|f| (all
-    six in N, as :func:`.validity.excitation` measures the log's excitation)."""
-    wrench = np.asarray(wrench, dtype=float)
-    force = float(np.sqrt(np.mean(np.sum(wrench[:, :3] ** 2, axis=1))))
-    torque = float(np.sqrt(np.mean(np.sum(wrench[:, 3:] ** 2, axis=1))))
-    lever = torque / force if force > 0 and torque > 0 else 1.0
-    return wrench * np.array([1, 1, 1, 1 / lever, 1 / lever, 1 / lever])
+    region = (np.cumsum(sizes > 0) - 1)[region]  # the regions that hold rows, numbered from 0
+    members = [np.flatnonzero(region == k) for k in range(int(region.max()) + 1)]
+    order = np.concatenate(members)  # by region, each in time order
+    bounds = np.concatenate([[0], np.cumsum([len(m) for m in members])])
+    fold_of_row = np.full(len(rows.samples), -1, dtype=np.int64)
+    fold_of_row[rows.index] = region
+    return PostureFolds(len(members), fold_of_row, tuple(rows.pieces(bounds, order)))
 
 
 def fold_sse(folds, fit) -> np.ndarray:

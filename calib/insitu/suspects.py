@@ -24,18 +24,22 @@ def distinct_postures(expected: np.ndarray, rows: np.ndarray, limit: int | None 
     double support at two still postures outweigh a minute of motion, and the matrix
     that fits them exactly (one that maps the extra foot's push to nothing) wins the
     reweighting; counted once per posture, they are two rows among thousands."""
+    import pandas as pd
+
     index = np.flatnonzero(rows)
     if not len(index):
         return index
-    values = np.asarray(expected, dtype=float).T[:, index]  # axis by axis: reductions along rows are slow
-    low = values.min(axis=1)
-    span = values.max(axis=1) - low
-    width = np.where(span > 0, span / POSTURE_CELLS, 1.0)
+    expected = np.asarray(expected, dtype=float)
     key = np.zeros(len(index), dtype=np.int64)  # one integer per cell
-    for k, axis_values in enumerate(values):
-        key += np.floor((axis_values - low[k]) / width[k]).astype(np.int64) * (POSTURE_CELLS + 1) ** k
-    _, first = np.unique(key, return_index=True)
-    index = index[np.sort(first)]
+    cell = np.empty(len(index))
+    for k in range(expected.shape[1]):  # axis by axis, in place: no (rows x 6) temporaries
+        values = expected[:, k] if len(index) == len(expected) else expected[index, k]
+        low = values.min()
+        span = values.max() - low
+        np.subtract(values, low, out=cell)
+        np.floor(np.divide(cell, span / POSTURE_CELLS if span > 0 else 1.0, out=cell), out=cell)
+        key += cell.astype(np.int64) * (POSTURE_CELLS + 1) ** k
+    index = index[~pd.Series(key).duplicated().to_numpy()]  # by hashing: no sort of the keys
     return index if limit is None else index[:: max(1, len(index) // limit)]
 
 
@@ -127,13 +131,15 @@ def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray
     counted[distinct_postures(samples.expected, candidates, limit=None)] = True
     beta = robust_fit(samples, fit_rows & counted if (fit_rows & counted).sum() >= 8 else fit_rows, scale,
                       prior_matrix, start, tiny)
-    residual = samples.expected - samples.predict(beta)
+    residual = _residual(samples, beta)
     stepped = step_stretches(residual, samples.time_s, samples.recording, candidates, counted=counted)
+    fresh = not stepped.any()  # the residual is still that of beta
     if stepped.any():
         beta = solve(samples.equations(fit_rows & ~stepped, scale), prior_matrix, tiny)
     suspect = None
     for _ in range(SUSPECT_ITERATIONS):
-        residual = samples.expected - samples.predict(beta)
+        residual = residual if fresh else _residual(samples, beta)
+        fresh = False
         shifts = detect_shifts(residual, samples.time_s, samples.recording, candidates, reference=~stepped)
         if (suspect is not None and np.array_equal(shifts.mask, suspect)) or (
                 suspect is None and not stepped.any() and not shifts.mask.any()):
@@ -147,6 +153,12 @@ def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray
         except np.linalg.LinAlgError:
             break
     return Suspects(shifts, _outliers(residual, candidates & watch, trusted & ~shifts.mask))
+
+
+def _residual(samples: Samples, beta: np.ndarray) -> np.ndarray:
+    """expected - predicted (N, N m) of every row, in one array."""
+    predicted = samples.predict(beta)
+    return np.subtract(samples.expected, predicted, out=predicted)
 
 
 def _outliers(residual: np.ndarray, watched: np.ndarray, reference: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .equations import NormalEquations, Samples, _lhs, accumulate_ranges
+from .equations import CentredRows, NormalEquations, _lhs
 
 ERROR_BLOCK_S = 20.0  # blocks of the error estimate: 20 times a slow model error's correlation time of 1 s
 BLOCKS_PER_COEFFICIENT = 4  # ... or shorter, so that a short log still has 4 blocks per coefficient
@@ -30,22 +30,26 @@ MIN_BLOCK_ROWS = 20
 ASSUMED_DT_S = 0.01  # a log without time: 100 Hz
 
 
-def error_blocks(samples: Samples, rows: np.ndarray, scale: np.ndarray) -> tuple[NormalEquations, ...]:
-    """Normal equations of contiguous blocks of the rows `rows`, each about ERROR_BLOCK_S
-    long at the log's median sample step, shorter in a log too short for
+def error_blocks(rows: CentredRows, dt_s: float) -> tuple[NormalEquations, ...]:
+    """Normal equations of contiguous blocks of the fit rows (`rows`,
+    :meth:`.equations.Samples.centred`), each about ERROR_BLOCK_S long at the log's median
+    sample step `dt_s` (:func:`median_step`), shorter in a log too short for
     BLOCKS_PER_COEFFICIENT blocks per coefficient (at least MIN_BLOCK_ROWS rows and 2
     blocks, at most MAX_ERROR_BLOCKS blocks)."""
-    index = np.flatnonzero(rows)
-    dt = ASSUMED_DT_S
-    if samples.time_s is not None and len(index) > 1:
-        steps = np.diff(np.asarray(samples.time_s, dtype=float)[index])
-        steps = steps[steps > 0]
-        dt = float(np.median(steps)) if steps.size else ASSUMED_DT_S
-    p = len(scale)
-    per_block = max(MIN_BLOCK_ROWS, min(int(round(ERROR_BLOCK_S / dt)), len(index) // (BLOCKS_PER_COEFFICIENT * p)))
-    n_blocks = int(np.clip(len(index) // per_block, 2, MAX_ERROR_BLOCKS))
-    bounds = np.linspace(0, len(index), n_blocks + 1).astype(int)
-    return tuple(accumulate_ranges(samples, index, bounds, scale))
+    n_rows, p = len(rows), len(rows.scale)
+    per_block = max(MIN_BLOCK_ROWS, min(int(round(ERROR_BLOCK_S / dt_s)), n_rows // (BLOCKS_PER_COEFFICIENT * p)))
+    n_blocks = int(np.clip(n_rows // per_block, 2, MAX_ERROR_BLOCKS))
+    return tuple(rows.pieces(np.linspace(0, n_rows, n_blocks + 1).astype(int)))
+
+
+def median_step(time_s: np.ndarray | None, index: np.ndarray) -> float:
+    """The median positive step between the rows `index` (s; ASSUMED_DT_S without time
+    or steps): the sample step the blocks of the folds and of the errors are cut by."""
+    if time_s is None or len(index) < 2:
+        return ASSUMED_DT_S
+    steps = np.diff(np.asarray(time_s, dtype=float)[index])
+    steps = steps[steps > 0]
+    return float(np.median(steps)) if steps.size else ASSUMED_DT_S
 
 
 def inverse_system(equations: NormalEquations, lam: float, noise_var_counts, pseudo: bool = False) -> np.ndarray:

@@ -39,14 +39,27 @@ class Excitation:
                 "weak_directions": list(self.weak_wrench_directions), "identifiable": self.identifiable}
 
 
-def excitation(wrench: np.ndarray) -> Excitation:
-    from ..ft import describe_directions
-
+def load_space(wrench: np.ndarray) -> tuple[np.ndarray, float]:
+    """Wrenches (N, N m) with torques divided by the log's lever arm L = RMS|tau| / RMS|f|
+    (all six in N, 1 m without force or torque), and L (m): the space in which the
+    excitation is measured and the posture folds are cut."""
     wrench = np.asarray(wrench, dtype=float)
     force_rms = float(np.sqrt(np.mean(np.sum(wrench[:, :3] ** 2, axis=1))))
     torque_rms = float(np.sqrt(np.mean(np.sum(wrench[:, 3:] ** 2, axis=1))))
     lever = torque_rms / force_rms if force_rms > 0 and torque_rms > 0 else 1.0
-    scaled = wrench * np.array([1, 1, 1, 1 / lever, 1 / lever, 1 / lever])
+    return wrench * np.array([1, 1, 1, 1 / lever, 1 / lever, 1 / lever]), lever
+
+
+def excitation(wrench: np.ndarray) -> Excitation:
+    """The excitation of the expected wrenches `wrench` (N, N m)."""
+    return load_excitation(*load_space(wrench))
+
+
+def load_excitation(scaled: np.ndarray, lever: float) -> Excitation:
+    """The excitation of wrenches already in load space (:func:`load_space`: `scaled`, at
+    the lever arm `lever`, m)."""
+    from ..ft import describe_directions
+
     centred = scaled - scaled.mean(axis=0)
     gram = np.zeros((6, 6))
     for start in range(0, len(centred), CHUNK_ROWS):
