@@ -246,7 +246,8 @@ def _robust_spread(values: np.ndarray, limit: int = 100_000) -> tuple[np.ndarray
 
 
 def detect_shifts(residual: np.ndarray, time_s: np.ndarray | None, segment: np.ndarray, usable: np.ndarray,
-                  detector: ShiftDetector = ShiftDetector(), reference: np.ndarray | None = None) -> Shifts:
+                  detector: ShiftDetector = ShiftDetector(), reference: np.ndarray | None = None,
+                  binned: "Binned | None" = None) -> Shifts:
     """Suspect stretches: the residual (N, N m) shifts on some axis and stays shifted.
 
     `segment` numbers the contiguous recordings (no window straddles two); `usable`
@@ -255,14 +256,15 @@ def detect_shifts(residual: np.ndarray, time_s: np.ndarray | None, segment: np.n
     from (default: the usable rows; ft-insitu: those outside the pieces the steps set
     apart, which may be most of a standing log).
     A log longer than COMPRESS_ABOVE rows is judged on the means of bins of a few rows
-    (see :class:`Bins`): the windows hold several bins, and the ends are found to a bin.
+    (see :class:`Bins`; `binned`: this residual's, when already at hand): the windows hold
+    several bins, and the ends are found to a bin.
     """
     usable = np.asarray(usable, dtype=bool)
     reference = usable if reference is None else usable & np.asarray(reference, dtype=bool)
-    if len(residual) > COMPRESS_ABOVE and time_s is not None:
-        bins = Bins.of(segment, len(residual))
-        compressed = bins.compress(residual, time_s, usable)
-        found = _detect_shifts(*compressed, detector, bins.held(reference))
+    binned = Binned.of(residual, time_s, segment, usable) if binned is None else binned.judging(usable)
+    if binned is not None:
+        bins = binned.bins
+        found = _detect_shifts(*binned.compressed, detector, bins.held(reference))
         return Shifts(bins.expand(found.mask) & usable, tuple(bins.interval(i, time_s) for i in found.stretches),
                       found.scale, found.window_samples * bins.size, found.notes)
     return _detect_shifts(residual, time_s, segment, usable, detector, reference)
@@ -362,14 +364,17 @@ def _refine_edge(cumulative, counts, edge, half, axes_hit, scale, seg_start, seg
 
 
 def step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np.ndarray, usable: np.ndarray,
-                   detector: ShiftDetector = ShiftDetector(), counted: np.ndarray | None = None) -> np.ndarray:
-    """See :func:`_step_stretches`; a long log is judged on bin means, as in :func:`detect_shifts`.
+                   detector: ShiftDetector = ShiftDetector(), counted: np.ndarray | None = None,
+                   binned: "Binned | None" = None) -> np.ndarray:
+    """See :func:`_step_stretches`; a long log is judged on bin means, as in :func:`detect_shifts`
+    (`binned`: this residual's, when already at hand).
     `counted` marks the rows that count towards a piece's size (default: every usable row;
     ft-insitu: one row per posture)."""
     counted = np.asarray(usable if counted is None else counted, dtype=float)
-    if len(residual) > COMPRESS_ABOVE and time_s is not None:
-        bins = Bins.of(segment, len(residual))
-        return bins.expand(_step_stretches(*bins.compress(residual, time_s, usable), detector,
+    binned = Binned.of(residual, time_s, segment, usable) if binned is None else binned.judging(usable)
+    if binned is not None:
+        bins = binned.bins
+        return bins.expand(_step_stretches(*binned.compressed, detector,
                                            np.add.reduceat(counted, bins.starts))) & usable
     return _step_stretches(residual, time_s, segment, usable, detector, counted)
 
@@ -497,15 +502,16 @@ class Bins:
     def of(cls, segment: np.ndarray, n: int) -> "Bins":
         size = int(np.ceil(n / COMPRESS_ABOVE))
         segment = np.asarray(segment)
-        seg_start, _ = _segment_bounds(segment)
-        starts = np.flatnonzero(((np.arange(n) - seg_start) % size) == 0)
+        change = np.flatnonzero(np.diff(segment) != 0) + 1
+        starts = np.concatenate([np.arange(a, b, size) for a, b in zip(np.append(0, change), np.append(change, n))])
         return cls(starts, np.append(starts[1:], n), segment[starts], size)
 
     def compress(self, residual, time_s, usable):
         """Bin means of the usable rows' residual (NaN for a bin without one), the bins'
         mean times, their recordings and whether they hold a usable row."""
         usable = np.asarray(usable, dtype=bool)
-        values = np.where(usable[:, None], residual, 0.0)
+        every = usable.all() and isinstance(residual, np.ndarray) and residual.dtype == float and residual.flags.c_contiguous
+        values = residual if every else np.where(usable[:, None], residual, 0.0)  # the same array when every row is usable
         counts = np.add.reduceat(usable.astype(np.int64), self.starts)
         with np.errstate(invalid="ignore", divide="ignore"):
             means = np.add.reduceat(values, self.starts, axis=0) / counts[:, None]
@@ -525,3 +531,32 @@ class Bins:
         start, end = int(self.starts[found.start_row]), int(self.ends[found.end_row])
         return replace(found, start_row=start, end_row=end - 1, start_s=float(time_s[start]),
                        end_s=float(time_s[end - 1]), samples=end - start)
+
+
+@dataclass(frozen=True)
+class Binned:
+    """A long residual as the detectors judge it: its bins (:class:`Bins`) and their means
+    over the usable rows (:meth:`Bins.compress`). Made once, it serves
+    :func:`step_stretches` and :func:`detect_shifts` of the same residual and usable rows
+    (ft-insitu judges one residual with both)."""
+
+    bins: Bins
+    compressed: tuple
+    usable: np.ndarray
+
+    @classmethod
+    def of(cls, residual: np.ndarray, time_s: np.ndarray | None, segment: np.ndarray, usable: np.ndarray,
+           bins: Bins | None = None) -> "Binned | None":
+        """None for a log judged row by row (at most COMPRESS_ABOVE rows, or no time);
+        `bins`: the log's, when already at hand (they depend on its recordings only)."""
+        if len(residual) <= COMPRESS_ABOVE or time_s is None:
+            return None
+        bins = Bins.of(segment, len(residual)) if bins is None else bins
+        usable = np.asarray(usable, dtype=bool)
+        return cls(bins, bins.compress(residual, time_s, usable), usable)
+
+    def judging(self, usable: np.ndarray) -> "Binned":
+        """Itself, after checking that it was made for these usable rows."""
+        if not np.array_equal(self.usable, usable):
+            raise ValueError("bin means made for other usable rows")
+        return self

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..screening import Shifts, detect_shifts, step_stretches
+from ..screening import Binned, Shifts, detect_shifts, step_stretches
 from .equations import Samples, regressor, solve
 
 TUKEY_C = 4.685  # Tukey's biweight constant; rows beyond c robust scales get no weight at all
@@ -131,16 +131,18 @@ def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray
     counted[distinct_postures(samples.expected, candidates, limit=None)] = True
     beta = robust_fit(samples, fit_rows & counted if (fit_rows & counted).sum() >= 8 else fit_rows, scale,
                       prior_matrix, start, tiny)
-    residual = _residual(samples, beta)
-    stepped = step_stretches(residual, samples.time_s, samples.recording, candidates, counted=counted)
+    residual, binned = _residual(samples, beta, candidates)
+    stepped = step_stretches(residual, samples.time_s, samples.recording, candidates, counted=counted, binned=binned)
     fresh = not stepped.any()  # the residual is still that of beta
     if stepped.any():
         beta = solve(samples.equations(fit_rows & ~stepped, scale), prior_matrix, tiny)
     suspect = None
     for _ in range(SUSPECT_ITERATIONS):
-        residual = residual if fresh else _residual(samples, beta)
+        if not fresh:
+            residual, binned = _residual(samples, beta, candidates, binned)
         fresh = False
-        shifts = detect_shifts(residual, samples.time_s, samples.recording, candidates, reference=~stepped)
+        shifts = detect_shifts(residual, samples.time_s, samples.recording, candidates, reference=~stepped,
+                               binned=binned)
         if (suspect is not None and np.array_equal(shifts.mask, suspect)) or (
                 suspect is None and not stepped.any() and not shifts.mask.any()):
             break  # stable, or a clean log whose robust fit is already the least-squares one
@@ -155,10 +157,15 @@ def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray
     return Suspects(shifts, _outliers(residual, candidates & watch, trusted & ~shifts.mask))
 
 
-def _residual(samples: Samples, beta: np.ndarray) -> np.ndarray:
-    """expected - predicted (N, N m) of every row, in one array."""
+def _residual(samples: Samples, beta: np.ndarray, usable: np.ndarray, previous: Binned | None = None
+              ) -> tuple[np.ndarray, Binned | None]:
+    """expected - predicted (N, N m) of every row, in one array, and its bin means over the
+    rows `usable` for both detectors (None for a log judged row by row; the bins of
+    `previous` reused)."""
     predicted = samples.predict(beta)
-    return np.subtract(samples.expected, predicted, out=predicted)
+    residual = np.subtract(samples.expected, predicted, out=predicted)
+    return residual, Binned.of(residual, samples.time_s, samples.recording, usable,
+                               None if previous is None else previous.bins)
 
 
 def _outliers(residual: np.ndarray, watched: np.ndarray, reference: np.ndarray) -> np.ndarray:
