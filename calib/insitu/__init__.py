@@ -66,6 +66,7 @@ from .folds import (
     blocked_folds,
     cross_validated_sse,
     fold_sse,
+    kmeans,
     posture_folds,
     recordings,
 )
@@ -145,6 +146,7 @@ __all__ = [
     "blocked_folds",
     "cross_validated_sse",
     "fold_sse",
+    "kmeans",
     "posture_folds",
     "recordings",
     "find_suspects",
