@@ -234,6 +234,22 @@ def _window_sums(cumulative: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.n
     return cumulative[hi] - cumulative[lo]
 
 
+def median(values: np.ndarray):
+    """np.median(values, axis=0), the same numbers (a float for 1-D values), by one
+    partition of each column at its upper middle rank and, for an even count, the largest
+    value below it: np.median partitions at both middle ranks (and at the last, for NaN),
+    several times slower on the long columns the screening takes medians of. A column
+    with NaN, or no values: np.median's own answer."""
+    columns = np.array(np.asarray(values, dtype=float).T, order="C")  # a copy: partitioned in place
+    n = columns.shape[-1]
+    if n == 0 or np.isnan(columns).any():
+        return np.median(values, axis=0)
+    half = n // 2
+    columns.partition(half, axis=-1)
+    upper = columns[..., half]
+    return (upper if n % 2 else (columns[..., :half].max(axis=-1) + upper) / 2)[()]  # [()]: a float for 1-D values
+
+
 def _robust_spread(values: np.ndarray, limit: int = 100_000) -> tuple[np.ndarray, np.ndarray]:
     """Median and 1.4826 MAD per column, over the rows without NaN (a regular subsample
     of at most `limit` of them)."""
@@ -241,8 +257,8 @@ def _robust_spread(values: np.ndarray, limit: int = 100_000) -> tuple[np.ndarray
     sample = sample[np.all(np.isfinite(sample), axis=1)]
     if not len(sample):
         return np.zeros(values.shape[1]), np.zeros(values.shape[1])
-    centre = np.median(sample, axis=0)
-    return centre, 1.4826 * np.median(np.abs(sample - centre), axis=0)
+    centre = median(sample)
+    return centre, 1.4826 * median(np.abs(sample - centre))
 
 
 def detect_shifts(residual: np.ndarray, time_s: np.ndarray | None, segment: np.ndarray, usable: np.ndarray,
@@ -282,7 +298,7 @@ def _detect_shifts(residual, time_s, segment, usable, detector: ShiftDetector, r
     steps = np.diff(time_s)
     same = np.diff(segment) == 0
     typical = steps[same & (steps > 0)]
-    dt = float(np.median(typical)) if typical.size else detector.assumed_dt_s
+    dt = float(median(typical)) if typical.size else detector.assumed_dt_s
     half = max(1, int(round(detector.window_s / 2 / dt)))
     empty = Shifts(np.zeros(n, bool), (), np.zeros(6), 2 * half + 1, tuple(notes))
     if usable.sum() < 4 * half:
@@ -325,7 +341,7 @@ def _detect_shifts(residual, time_s, segment, usable, detector: ShiftDetector, r
         if b <= a or time_s[b - 1] - time_s[a] < detector.min_duration_s:
             continue
         inside = usable[a:b]
-        shift = np.median(residual[a:b][inside], axis=0) - raw_centre
+        shift = median(residual[a:b][inside]) - raw_centre
         stretches.append(_interval(a, b, time_s if has_time else None, "residual shifted (contact, cable?)",
                                    {axis: (float(shift[k]) if axes_hit[k] else None) for k, axis in enumerate(AXES)}))
         mask[a:b] = True
@@ -412,7 +428,7 @@ def _step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np
     steps = np.diff(time_s)
     same = np.diff(segment) == 0
     typical = steps[same & (steps > 0)]
-    dt = float(np.median(typical)) if typical.size else detector.assumed_dt_s
+    dt = float(median(typical)) if typical.size else detector.assumed_dt_s
     half = max(2, int(round(detector.window_s / 2 / dt)))
     mask = np.zeros(n, dtype=bool)
     if usable.sum() < 8 * half:
@@ -462,7 +478,7 @@ def _model_pieces(residual: np.ndarray, usable: np.ndarray, piece: np.ndarray, c
     step a detector would see) or `threshold` robust spreads of the residual about its
     piece's level, whichever is larger (:func:`_step_stretches`)."""
     levels, sizes = _piece_levels(residual, usable, piece, counted)
-    within = 1.4826 * np.median(np.abs(residual - levels[piece])[usable], axis=0)  # the pieces' own spread
+    within = 1.4826 * median(np.abs(residual - levels[piece])[usable])  # the pieces' own spread
     tolerance = np.maximum(step_tolerance, threshold * np.nan_to_num(within))
     apart = np.abs(levels[:, None, :] - levels[None, :, :]) / tolerance  # pieces x pieces x axes
     agree = np.all(np.nan_to_num(apart, nan=np.inf) < 1.0, axis=2)
@@ -480,7 +496,7 @@ def _piece_levels(residual: np.ndarray, usable: np.ndarray, piece: np.ndarray, c
     for k, (lo, hi) in enumerate(zip(np.concatenate([[0], bounds]), np.concatenate([bounds, [len(piece)]]))):
         rows = residual[lo:hi][usable[lo:hi]]
         if len(rows):
-            levels[int(piece[lo])] = np.median(rows, axis=0)
+            levels[int(piece[lo])] = median(rows)
     return levels, sizes
 
 

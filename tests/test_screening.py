@@ -355,3 +355,18 @@ def test_firmware_files_written_on_fail_name_the_failed_checks(tmp_path):
     assert "written with --write-firmware-on-fail" in note and "prior + refitted offset RMS fx" not in note
     assert "new fit RMS fx (cross-validated)" in note
     assert (tmp_path / "out" / "matrix_SN7.txt").is_file()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_median_is_numpys(seed):
+    """screening.median gives np.median(axis=0)'s numbers exactly: odd and even counts,
+    columns and 1-D values, ties, infinities, NaN, one or two values."""
+    from calib import screening
+
+    rng = np.random.default_rng(seed)
+    cases = [rng.normal(size=(int(rng.integers(1, 2000)), 6)) * 100, rng.integers(-3, 4, (1001, 3)).astype(float),
+             rng.normal(size=int(rng.integers(1, 5000))), np.array([[1.0, -np.inf], [np.inf, 2.0], [3.0, np.inf]]),
+             np.array([[1.0, np.nan], [2.0, 3.0]]), np.array([5.0, 7.0]), np.array([[2.0, 1.0]])]
+    for values in cases:
+        np.testing.assert_array_equal(screening.median(values), np.median(values, axis=0))
+    assert isinstance(screening.median(cases[2]), float)

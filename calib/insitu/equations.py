@@ -305,6 +305,8 @@ def noise_counts(counts: np.ndarray, recording: np.ndarray) -> np.ndarray:
     trajectory adds little to d2 when sampled fast (a log sampled slowly during fast
     motion overestimates the noise: then pass --no-noise-correction).
     """
+    from ..screening import median
+
     counts = np.asarray(counts, dtype=float)
     if len(counts) < 3:
         return np.zeros(counts.shape[1])
@@ -321,7 +323,7 @@ def noise_counts(counts: np.ndarray, recording: np.ndarray) -> np.ndarray:
         # A robust scale first (the median absolute deviation), then the variance of the
         # differences within 5 of those scales: precise on integer counts, blind to jumps.
         sample = within[:: max(1, len(within) // 200_000)]  # the threshold only needs a robust scale, not every row
-        robust = 1.4826 * np.median(np.abs(sample - np.median(sample)))
+        robust = 1.4826 * median(np.abs(sample - median(sample)))
         inside = within[np.abs(within) <= 5 * max(robust, 1.0)]
         variance[k] = np.mean(inside**2) if len(inside) else 0.0
     return np.sqrt(variance / 6.0)

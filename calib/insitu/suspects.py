@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..screening import Binned, Shifts, detect_shifts, step_stretches
+from ..screening import Binned, Shifts, detect_shifts, median, step_stretches
 from .equations import Samples, regressor, solve
 
 TUKEY_C = 4.685  # Tukey's biweight constant; rows beyond c robust scales get no weight at all
@@ -70,9 +70,8 @@ def robust_fit(samples: Samples, rows: np.ndarray, scale: np.ndarray, prior_matr
     beta_scaled = np.asarray(start) * scale[:, None]
     for iteration in range(iterations):
         residual = y - np.einsum("ij,jk->ik", xs, beta_scaled)  # OpenBLAS's gemm is slow for (n x 8) @ (8 x 6)
-        centre = np.median(residual, axis=0)
-        spread = 1.4826 * np.median(np.abs(residual - centre), axis=0)
-        z = np.max(np.abs(residual - centre) / np.maximum(spread, 1e-12), axis=1)
+        deviation = np.abs(residual - median(residual))
+        z = np.max(deviation / np.maximum(1.4826 * median(deviation), 1e-12), axis=1)
         c = TUKEY_C * max(1.0, 4.0 / 2**iteration)
         weight = np.where(z < c, (1 - (z / c) ** 2) ** 2, 0.0)
         weighted = xs * weight[:, None]
@@ -173,7 +172,7 @@ def _outliers(residual: np.ndarray, watched: np.ndarray, reference: np.ndarray) 
     (1.4826 MAD over the `reference` rows) from the reference median on some axis."""
     if not watched.any() or reference.sum() < 8:
         return np.zeros(len(watched), bool)
-    centre = np.median(residual[reference], axis=0)
-    spread = np.maximum(1.4826 * np.median(np.abs(residual[reference] - centre), axis=0), 1e-12)
+    centre = median(residual[reference])
+    spread = np.maximum(1.4826 * median(np.abs(residual[reference] - centre)), 1e-12)
     far = np.max(np.abs(residual - centre) / spread, axis=1) > OUTLIER_SPREADS
     return far & watched

@@ -45,11 +45,13 @@ def error_blocks(rows: CentredRows, dt_s: float) -> tuple[NormalEquations, ...]:
 def median_step(time_s: np.ndarray | None, index: np.ndarray) -> float:
     """The median positive step between the rows `index` (s; ASSUMED_DT_S without time
     or steps): the sample step the blocks of the folds and of the errors are cut by."""
+    from ..screening import median
+
     if time_s is None or len(index) < 2:
         return ASSUMED_DT_S
     steps = np.diff(np.asarray(time_s, dtype=float)[index])
     steps = steps[steps > 0]
-    return float(np.median(steps)) if steps.size else ASSUMED_DT_S
+    return float(median(steps)) if steps.size else ASSUMED_DT_S
 
 
 def inverse_system(equations: NormalEquations, lam: float, noise_var_counts, pseudo: bool = False) -> np.ndarray:

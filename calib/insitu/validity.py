@@ -44,10 +44,18 @@ def load_space(wrench: np.ndarray) -> tuple[np.ndarray, float]:
     (all six in N, 1 m without force or torque), and L (m): the space in which the
     excitation is measured and the posture folds are cut."""
     wrench = np.asarray(wrench, dtype=float)
-    force_rms = float(np.sqrt(np.mean(np.sum(wrench[:, :3] ** 2, axis=1))))
-    torque_rms = float(np.sqrt(np.mean(np.sum(wrench[:, 3:] ** 2, axis=1))))
+    force_rms, torque_rms = _rms_norm(wrench[:, :3]), _rms_norm(wrench[:, 3:])
     lever = torque_rms / force_rms if force_rms > 0 and torque_rms > 0 else 1.0
     return wrench * np.array([1, 1, 1, 1 / lever, 1 / lever, 1 / lever]), lever
+
+
+def _rms_norm(vectors: np.ndarray) -> float:
+    """RMS of the rows' norms, the squares summed column by column in order (the numbers
+    of np.sum(vectors**2, axis=1), without an (n x 3) temporary)."""
+    total = vectors[:, 0] ** 2
+    for k in range(1, vectors.shape[1]):
+        total += vectors[:, k] ** 2
+    return float(np.sqrt(np.mean(total)))
 
 
 def excitation(wrench: np.ndarray) -> Excitation:
