@@ -70,8 +70,9 @@ def robust_fit(samples: Samples, rows: np.ndarray, scale: np.ndarray, prior_matr
     beta_scaled = np.asarray(start) * scale[:, None]
     for iteration in range(iterations):
         residual = y - np.einsum("ij,jk->ik", xs, beta_scaled)  # OpenBLAS's gemm is slow for (n x 8) @ (8 x 6)
-        deviation = np.abs(residual - median(residual))
-        z = np.max(deviation / np.maximum(1.4826 * median(deviation), 1e-12), axis=1)
+        by_axis = np.ascontiguousarray(residual.T)  # (6 x rows): long inner loops, the same numbers
+        deviation = np.abs(by_axis - median(residual)[:, None])
+        z = np.max(deviation / np.maximum(1.4826 * median(deviation.T), 1e-12)[:, None], axis=0)
         c = TUKEY_C * max(1.0, 4.0 / 2**iteration)
         weight = np.where(z < c, (1 - (z / c) ** 2) ** 2, 0.0)
         weighted = xs * weight[:, None]

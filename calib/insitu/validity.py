@@ -46,7 +46,10 @@ def load_space(wrench: np.ndarray) -> tuple[np.ndarray, float]:
     wrench = np.asarray(wrench, dtype=float)
     force_rms, torque_rms = _rms_norm(wrench[:, :3]), _rms_norm(wrench[:, 3:])
     lever = torque_rms / force_rms if force_rms > 0 and torque_rms > 0 else 1.0
-    return wrench * np.array([1, 1, 1, 1 / lever, 1 / lever, 1 / lever]), lever
+    scaled = wrench.copy(order="K")
+    for k in range(3, scaled.shape[1]):  # column by column: a row of six is too short an inner loop
+        scaled[:, k] *= 1 / lever
+    return scaled, lever
 
 
 def _rms_norm(vectors: np.ndarray) -> float:
