@@ -11,6 +11,7 @@ from .. import AXES, progress
 from ..errors import DataError
 from .equations import (
     CentredRows,
+    in_background,
     NormalEquations,
     Samples,
     check_rows,
@@ -165,18 +166,17 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
     its own lambda (:func:`choose_per_axis`)."""
     check_rows(int(rows.sum()), samples.temperature_c is not None)
     scale = deviation_scale(samples.readings, samples.temperature_c, samples.t0_c)
+    noise_job = in_background(_noise, samples, rows)  # alongside the accumulations
     centred = samples.centred(rows, scale)  # gathered, centred and scaled once for the four accumulations
     equations = centred.equations()
-    every = len(centred) == len(samples)  # every row fitted: the readings as they are, not a copy
-    noise = noise_counts(*((samples.readings, samples.recording) if every else
-                           (samples.readings[rows], samples.recording[rows])))
-    noise_var = noise**2 if settings.noise_correction else None
     p = len(scale)
     betas = {"prior": prior_coefficients(prior.matrix, prior.offset_term, p, prior.temperature),
              "prior_offset": solve(equations, prior.matrix, 0.0, offset_only=True)}
     space = load_space(samples.expected[rows])
     step_s = median_step(samples.time_s, centred.index)
     fold_sets = _fold_sets(centred, space[0], step_s, settings.folds)
+    noise = noise_job.result()
+    noise_var = noise**2 if settings.noise_correction else None
 
     def fitter(lam):
         if lam == PRIOR_OFFSET:
@@ -208,6 +208,14 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
                      excited, "prior_offset" if settings.evaluate_only else "new",
                      std, data_covariance, max(conditions) if conditions else 1.0,
                      fold_sets[1].n_folds if len(fold_sets) > 1 else 0)
+
+
+def _noise(samples: Samples, rows: np.ndarray) -> np.ndarray:
+    """:func:`.equations.noise_counts` of the rows `rows` (every row: the readings as they
+    are, not a copy)."""
+    if rows.all():
+        return noise_counts(samples.readings, samples.recording)
+    return noise_counts(samples.readings[rows], samples.recording[rows])
 
 
 def _fold_sets(rows: CentredRows, points: np.ndarray, step_s: float, n_folds: int | None) -> tuple:

@@ -5,6 +5,7 @@ fit has not seen)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -29,7 +30,15 @@ class BlockedFolds:
     blocks_per_fold: int
 
     def train_test(self, k: int) -> tuple[NormalEquations, NormalEquations]:
-        """Training and test normal equations of fold k."""
+        """Training and test normal equations of fold k (summed once: every candidate of
+        the lambda choice is judged on the same folds)."""
+        return self._splits[k]
+
+    @cached_property
+    def _splits(self) -> tuple:
+        return tuple(self._sum_fold(k) for k in range(self.n_folds))
+
+    def _sum_fold(self, k: int) -> tuple[NormalEquations, NormalEquations]:
         n_blocks = len(self.pieces) // 3
         fold = [b % self.n_folds for b in range(n_blocks)]
         test = train = None
@@ -82,10 +91,15 @@ class PostureFolds:
     pieces: tuple  # NormalEquations of each region's fit rows
 
     def train_test(self, k: int) -> tuple[NormalEquations, NormalEquations]:
+        """Training and test normal equations of fold k."""
+        return self._total - self.pieces[k], self.pieces[k]
+
+    @cached_property
+    def _total(self) -> NormalEquations:
         total = self.pieces[0]
         for piece in self.pieces[1:]:
             total = total + piece
-        return total - self.pieces[k], self.pieces[k]
+        return total
 
 
 POSTURE_SAMPLE_ROWS = 5000  # the clusters' centres from at most this many regularly spaced rows

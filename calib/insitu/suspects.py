@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..screening import Binned, Shifts, detect_shifts, median, step_stretches
-from .equations import Samples, regressor, solve
+from .equations import Samples, in_background, regressor, solve
 
 TUKEY_C = 4.685  # Tukey's biweight constant; rows beyond c robust scales get no weight at all
 ROBUST_MAX_ROWS = 50_000
@@ -121,6 +121,7 @@ def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray
     if trusted.sum() < TRUSTED_SHARE * fit_rows.sum():
         trusted = fit_rows  # nearly every row is watched: they are all the evidence there is
     fit_rows = trusted
+    postures = in_background(distinct_postures, samples.expected, candidates, None)  # alongside the equations
     scale = samples.column_scale()
     equations = samples.equations(fit_rows, scale)
     tiny = 1e-6 * equations.n * float(np.mean(scale[:6] ** 2))
@@ -128,7 +129,7 @@ def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray
     if samples.temperature_c is not None and start.shape[0] > 7:
         start[7] = 0.0
     counted = np.zeros(n, dtype=bool)  # one row per posture
-    counted[distinct_postures(samples.expected, candidates, limit=None)] = True
+    counted[postures.result()] = True
     beta = robust_fit(samples, fit_rows & counted if (fit_rows & counted).sum() >= 8 else fit_rows, scale,
                       prior_matrix, start, tiny)
     residual, binned = _residual(samples, beta, candidates)
