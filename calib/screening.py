@@ -254,7 +254,9 @@ def _robust_spread(values: np.ndarray, limit: int = 100_000) -> tuple[np.ndarray
     """Median and 1.4826 MAD per column, over the rows without NaN (a regular subsample
     of at most `limit` of them)."""
     sample = values[:: max(1, len(values) // limit)]
-    sample = sample[np.all(np.isfinite(sample), axis=1)]
+    finite = np.isfinite(sample)
+    if not finite.all():
+        sample = sample[finite.all(axis=1)]
     if not len(sample):
         return np.zeros(values.shape[1]), np.zeros(values.shape[1])
     centre = median(sample)
@@ -462,10 +464,10 @@ def _step_signal(residual: np.ndarray, usable: np.ndarray, segment: np.ndarray, 
     seg_start, seg_end = _segment_bounds(segment)
     index = np.arange(n)
     lo, hi = np.maximum(index - half, seg_start), np.minimum(index + half, seg_end)
-    n_before, n_after = counts[index] - counts[lo], counts[hi] - counts[index]
+    at = cumulative[:n]  # cumulative[index], as a view
+    n_before, n_after = counts[:n] - counts[lo], counts[hi] - counts[:n]
     with np.errstate(invalid="ignore", divide="ignore"):
-        edge = ((cumulative[hi] - cumulative[index]) / n_after[:, None]
-                - (cumulative[index] - cumulative[lo]) / n_before[:, None])
+        edge = (cumulative[hi] - at) / n_after[:, None] - (at - cumulative[lo]) / n_before[:, None]
     edge[(n_before < half) | (n_after < half)] = np.nan
     _, spread = _robust_spread(edge[usable])
     return edge, np.maximum(np.nan_to_num(spread), 1e-12)
