@@ -270,7 +270,8 @@ def numeric_columns(frame: pd.DataFrame, path: Path, what: str, columns: Iterabl
             out[:, k] = series.to_numpy()
             continue
         if pd.api.types.is_numeric_dtype(series):
-            values = series.to_numpy(dtype=np.float64, na_value=np.nan)
+            values = (series.to_numpy() if isinstance(series.dtype, np.dtype)  # NaN is its own missing value
+                      else series.to_numpy(dtype=np.float64, na_value=np.nan))  # a nullable extension dtype
         else:
             values = pd.to_numeric(series, errors="coerce").to_numpy(dtype=np.float64, na_value=np.nan)
             text = series.astype("string")
@@ -281,19 +282,23 @@ def numeric_columns(frame: pd.DataFrame, path: Path, what: str, columns: Iterabl
                     f"{what} file {path}, {row_label(path, row)}, column {name}: "
                     f"'{series.iloc[row]}' is not a number"
                 )
-        nan = np.isnan(values)
-        if nan.any():
-            row = int(np.flatnonzero(nan)[0])
-            raise InputFileError(
-                f"{what} file {path}, {row_label(path, row)}, column {name}: missing value (NaN); "
-                f"{int(nan.sum())} such value(s) in this column; fill or remove those rows"
-            )
-        inf = np.isinf(values)
-        if inf.any():
-            row = int(np.flatnonzero(inf)[0])
-            raise InputFileError(f"{what} file {path}, {row_label(path, row)}, column {name}: infinite value")
         out[:, k] = values
+        if not np.isfinite(out[:, k]).all():  # one pass in the common case
+            _refuse_not_finite(out[:, k], path, what, name)
     return out
+
+
+def _refuse_not_finite(values: np.ndarray, path: Path, what: str, name: str) -> None:
+    """The refusal of a column holding a missing (NaN) or infinite value, at its first."""
+    nan = np.isnan(values)
+    if nan.any():
+        row = int(np.flatnonzero(nan)[0])
+        raise InputFileError(
+            f"{what} file {path}, {row_label(path, row)}, column {name}: missing value (NaN); "
+            f"{int(nan.sum())} such value(s) in this column; fill or remove those rows"
+        )
+    row = int(np.flatnonzero(np.isinf(values))[0])
+    raise InputFileError(f"{what} file {path}, {row_label(path, row)}, column {name}: infinite value")
 
 
 def check_outputs_do_not_overwrite_inputs(inputs: Iterable[Path], outputs: Iterable[Path]) -> None:

@@ -213,8 +213,7 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
         for path in dict.fromkeys(others)]
     run.predictions = {name: run.samples.predict(run.fit.betas[name]) for name in ("prior_offset", "new")
                        if name in run.fit.shown}
-    outputs.write_outputs(run)
-    run.report = outputs.write_report(run) if write_report else None
+    run.report = outputs.write_outputs(run, report=write_report)
     return outputs.outcome(run)
 
 

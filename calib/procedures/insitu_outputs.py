@@ -159,12 +159,25 @@ def input_label(path: Path, roots) -> str | None:
     return None
 
 
-def write_outputs(run) -> None:
-    """The calibration files, samples.parquet and result.json."""
-    for name, (text, newline) in run.files.items():
-        write_text(run.out_dir / name, text, newline=newline)
-    write_samples(run.out_dir / "samples.parquet", run)
-    write_json(run.out_dir / "result.json", result_document(run))
+def write_outputs(run, report: bool = True) -> Path | None:
+    """The calibration files, samples.parquet, result.json and (with `report`) the report;
+    the report's path. samples.parquet is written by a second thread meanwhile: pyarrow
+    encodes and compresses without the GIL, so on a million-row log its half second hides
+    behind the figures. Its error, if any, is raised once the rest is written; on any
+    error the thread is waited for, so nothing writes into the folder after the run ends."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="calib-samples")
+    try:
+        samples = pool.submit(write_samples, run.out_dir / "samples.parquet", run)
+        for name, (text, newline) in run.files.items():
+            write_text(run.out_dir / name, text, newline=newline)
+        write_json(run.out_dir / "result.json", result_document(run))
+        path = write_report(run) if report else None
+    finally:
+        pool.shutdown(wait=True)
+    samples.result()
+    return path
 
 
 def write_samples(path: Path, run) -> None:

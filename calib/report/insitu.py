@@ -38,19 +38,19 @@ def _envelope(x: np.ndarray, values: np.ndarray, columns: int = PLOT_COLUMNS) ->
     if n <= 2 * columns:
         return [(x, values[:, k]) for k in range(m)]
     size = n // columns
-    by_axis = values.T  # (m, n): a run is a contiguous stretch of one axis
-    if np.isnan(by_axis).any():  # a NaN sample is never a run's extreme
-        missing = np.isnan(by_axis)
-        low_values, high_values = np.where(missing, np.inf, by_axis), np.where(missing, -np.inf, by_axis)
-    else:
-        low_values = high_values = by_axis
     starts = np.arange(columns) * size
     tail = size * columns
     out = []
     for k in range(m):
-        low = np.argmin(low_values[k, :tail].reshape(columns, size), axis=1) + starts
-        high = np.argmax(high_values[k, :tail].reshape(columns, size), axis=1) + starts
-        rest = [tail + np.argmin(low_values[k, tail:]), tail + np.argmax(high_values[k, tail:])] if tail < n else []
+        column = np.ascontiguousarray(values[:, k])  # a run is a contiguous stretch of one axis
+        missing = np.isnan(column)
+        if missing.any():  # a NaN sample is never a run's extreme
+            low_values, high_values = np.where(missing, np.inf, column), np.where(missing, -np.inf, column)
+        else:
+            low_values = high_values = column
+        low = np.argmin(low_values[:tail].reshape(columns, size), axis=1) + starts
+        high = np.argmax(high_values[:tail].reshape(columns, size), axis=1) + starts
+        rest = [tail + np.argmin(low_values[tail:]), tail + np.argmax(high_values[tail:])] if tail < n else []
         rows = np.unique(np.concatenate([low, high, np.asarray(rest, dtype=np.int64)]))
         out.append((x[rows], values[rows, k]))
     return out
@@ -256,6 +256,17 @@ class InsituPage:
     hide_prior: bool = False  # the prior as given removes no offset: its RMS says little (see the notes)
 
 
+def _error_histograms(predicted: np.ndarray, expected: np.ndarray, rows: np.ndarray, bins: int = 50) -> list:
+    """Per axis, np.histogram (counts, edges) of predicted - expected (n x 6) on the
+    `rows` (a mask), column by column: no (n x 6) copies, no row index when every row counts."""
+    every = bool(rows.all())
+    found = []
+    for k in range(predicted.shape[1]):
+        error = np.subtract(predicted[:, k], expected[:, k])
+        found.append(np.histogram(error if every else error[rows], bins=bins))
+    return found
+
+
 def insitu_report(page: InsituPage, out_dir: Path) -> Path:
     """The in-situ report. The figures get the time series as envelopes of PLOT_COLUMNS
     runs (:func:`_envelope`), the force space decimated to MAX_PLOTTED_POINTS rows and the
@@ -274,9 +285,7 @@ def insitu_report(page: InsituPage, out_dir: Path) -> Path:
     use = np.asarray(use)
     held = use == 1
     rows = held if held.any() else use == 0
-    index = np.flatnonzero(rows)  # column by column: no (n x 6) copies
-    histograms = {name: [np.histogram(predictions[name][:, k][index] - expected[:, k][index], bins=50)
-                         for k in range(6)] for name in shown_models}
+    histograms = {name: _error_histograms(predictions[name], expected, rows) for name in shown_models}
     payload_kept = np.asarray([str(label) for label in np.asarray(payload)[keep]], dtype=object)
     curves = {"expected": _envelope(x_all, expected), **{name: _envelope(x_all, predictions[name])
                                                           for name in shown_models}}

@@ -91,9 +91,13 @@ class JointSpace:
         return "m" if self.kinds[self.joints.index(joint)] == PRISMATIC else "deg"
 
     def to_si(self, values: np.ndarray) -> np.ndarray:
-        """Positions in boundary units (deg; m for a prismatic joint) -> rad, m."""
-        values = np.asarray(values, dtype=float)
-        return np.where(self.revolute, np.deg2rad(values), values)
+        """Positions in boundary units (deg; m for a prismatic joint) -> rad, m (a new
+        array; the angles times pi/180, as np.deg2rad computes them, column by column: no
+        temporary the size of the log)."""
+        si = np.array(values, dtype=float, order="K")
+        for k in np.flatnonzero(self.revolute):
+            si[..., k] *= np.pi / 180
+        return si
 
     def from_si(self, values: np.ndarray) -> np.ndarray:
         """rad, m -> boundary units (deg; m for a prismatic joint)."""

@@ -197,13 +197,16 @@ def _payload_labels(frame, path: Path, known) -> np.ndarray | None:
         return None
     if "payload" not in frame.columns:
         return np.full(len(frame), "none", dtype=object)
-    labels = frame["payload"].astype(str).to_numpy()
-    unknown = np.flatnonzero(~np.isin(labels, list(known)))
+    column = frame["payload"]  # read_table's text column: a categorical of stripped strings
+    categories = np.asarray([str(label) for label in column.cat.categories], dtype=object)
+    codes = column.cat.codes.to_numpy()  # label by label, not row by row: a million rows cost nothing
+    unknown = np.flatnonzero(np.isin(codes, [k for k, label in enumerate(categories) if label not in known]))
     if unknown.size:
         row = int(unknown[0])
         raise InputFileError(f"log file {path}, {row_label(path, row)}, column payload: unknown payload "
-                             f"'{shown(labels[row])}'; define it in --payloads (known: {shown(', '.join(sorted(known)))})")
-    return labels
+                             f"'{shown(categories[codes[row]])}'; define it in --payloads (known: "
+                             f"{shown(', '.join(sorted(known)))})")
+    return categories[codes]
 
 
 def _time_column(frame, path: Path) -> np.ndarray | None:
