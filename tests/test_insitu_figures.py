@@ -49,3 +49,17 @@ def test_held_out_rows_become_spans():
     x = np.arange(20) * 0.5
     assert _runs(held, x) == [(1.5, 3.0), (6.0, 6.0), (9.5, 9.5)]
     assert _runs(np.zeros(5, bool), x[:5]) == []
+
+
+def test_error_histograms_count_the_chosen_rows_as_numpy_does():
+    from calib.report.insitu import _error_histograms
+
+    rng = np.random.default_rng(8)
+    expected = rng.normal(size=(10_001, 6))
+    predicted = expected + rng.normal(scale=[0.1, 0.2, 0.3, 0.01, 0.02, 0.03], size=(10_001, 6))
+    for rows in (np.ones(10_001, bool), rng.random(10_001) < 0.3):
+        for k, (counts, edges) in enumerate(_error_histograms(predicted, expected, rows)):
+            reference_counts, reference_edges = np.histogram(predicted[rows, k] - expected[rows, k], bins=50)
+            np.testing.assert_array_equal(counts, reference_counts)
+            np.testing.assert_array_equal(edges, reference_edges)
+            assert counts.sum() == rows.sum()

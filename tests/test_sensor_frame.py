@@ -94,7 +94,11 @@ def test_prismatic_fingers_beyond_the_panda_wrist_agree_with_pinocchio_rnea():
     for k in range(len(q)):
         reference = _rnea_joint_wrench(urdf, "panda_joint7", dict(zip(sensor.joints, q[k])))
         assert np.abs(expected[k] - reference).max() < 1e-9
-    assert sensor.to_si([[90.0] * (len(sensor.joints) - 2) + [0.01, 0.02]])[0, -2:].tolist() == [0.01, 0.02]
+    given = np.asfortranarray(rng.uniform(-200, 200, size=(5, len(sensor.joints))))
+    si = sensor.to_si(given)
+    # angles as np.deg2rad makes them, to the bit; the fingers' metres as given; the input untouched
+    assert np.array_equal(si[:, :-2], np.deg2rad(given[:, :-2])) and np.array_equal(si[:, -2:], given[:, -2:])
+    assert sensor.to_si(given[0]).tolist() == si[0].tolist() and not np.shares_memory(si, given)
 
 
 def _ur5_wrench_log(tmp_path, with_payload: bool):
