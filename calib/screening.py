@@ -250,6 +250,20 @@ def median(values: np.ndarray):
     return (upper if n % 2 else (columns[..., :half].max(axis=-1) + upper) / 2)[()]  # [()]: a float for 1-D values
 
 
+def _finite_rows(values: np.ndarray) -> np.ndarray:
+    """Whether each row of `values` is finite (the row test only when some value is not)."""
+    finite = np.isfinite(values)
+    return np.ones(len(values), dtype=bool) if finite.all() else finite.all(axis=1)
+
+
+def _usable_values(residual: np.ndarray, usable: np.ndarray) -> np.ndarray:
+    """The residual with its unusable rows zeroed: the residual itself when every row is
+    usable (and it is a C-ordered float array, as the zeroed copy would be)."""
+    if usable.all() and isinstance(residual, np.ndarray) and residual.dtype == float and residual.flags.c_contiguous:
+        return residual
+    return np.where(usable[:, None], residual, 0.0)
+
+
 def _robust_spread(values: np.ndarray, limit: int = 100_000) -> tuple[np.ndarray, np.ndarray]:
     """Median and 1.4826 MAD per column, over the rows without NaN (a regular subsample
     of at most `limit` of them)."""
@@ -291,7 +305,7 @@ def detect_shifts(residual: np.ndarray, time_s: np.ndarray | None, segment: np.n
 def _detect_shifts(residual, time_s, segment, usable, detector: ShiftDetector, reference=None) -> Shifts:
     residual = np.asarray(residual, dtype=float)
     n = len(residual)
-    usable = np.asarray(usable, dtype=bool) & np.all(np.isfinite(residual), axis=1)
+    usable = np.asarray(usable, dtype=bool) & _finite_rows(residual)
     notes = []
     has_time = time_s is not None
     if not has_time:
@@ -305,7 +319,7 @@ def _detect_shifts(residual, time_s, segment, usable, detector: ShiftDetector, r
     empty = Shifts(np.zeros(n, bool), (), np.zeros(6), 2 * half + 1, tuple(notes))
     if usable.sum() < 4 * half:
         return empty
-    values = np.where(usable[:, None], residual, 0.0)
+    values = _usable_values(residual, usable)
     cumulative = np.vstack([np.zeros(6), np.cumsum(values, axis=0)])
     counts = np.concatenate([[0], np.cumsum(usable)])
     seg_start, seg_end = _segment_bounds(np.asarray(segment))
@@ -424,7 +438,7 @@ def _step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np
     """
     residual = np.asarray(residual, dtype=float)
     n = len(residual)
-    usable = np.asarray(usable, dtype=bool) & np.all(np.isfinite(residual), axis=1)
+    usable = np.asarray(usable, dtype=bool) & _finite_rows(residual)
     time_s = np.arange(n) * detector.assumed_dt_s if time_s is None else time_s
     segment = np.asarray(segment)
     steps = np.diff(time_s)
@@ -458,7 +472,7 @@ def _step_signal(residual: np.ndarray, usable: np.ndarray, segment: np.ndarray, 
     `half` before it, within its recording (NaN where a side has fewer), and the robust
     spread of that difference per axis (at least 1e-12)."""
     n = len(residual)
-    values = np.where(usable[:, None], residual, 0.0)
+    values = _usable_values(residual, usable)
     cumulative = np.vstack([np.zeros(6), np.cumsum(values, axis=0)])
     counts = np.concatenate([[0], np.cumsum(usable)])
     seg_start, seg_end = _segment_bounds(segment)
@@ -528,8 +542,7 @@ class Bins:
         """Bin means of the usable rows' residual (NaN for a bin without one), the bins'
         mean times, their recordings and whether they hold a usable row."""
         usable = np.asarray(usable, dtype=bool)
-        every = usable.all() and isinstance(residual, np.ndarray) and residual.dtype == float and residual.flags.c_contiguous
-        values = residual if every else np.where(usable[:, None], residual, 0.0)  # the same array when every row is usable
+        values = _usable_values(residual, usable)
         counts = np.add.reduceat(usable.astype(np.int64), self.starts)
         with np.errstate(invalid="ignore", divide="ignore"):
             means = np.add.reduceat(values, self.starts, axis=0) / counts[:, None]
