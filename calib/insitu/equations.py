@@ -125,13 +125,6 @@ def accumulate(counts, temperature_c, t0_c, wrench, rows: np.ndarray, scale: np.
     return CentredRows.of(samples, np.flatnonzero(rows), scale, keep=False).equations()
 
 
-def accumulate_ranges(samples: Samples, index: np.ndarray, bounds: np.ndarray, scale: np.ndarray
-                      ) -> list[NormalEquations]:
-    """Normal equations of consecutive pieces of the rows `index` of `samples`: piece k
-    holds index[bounds[k]:bounds[k + 1]]. One pass over the data."""
-    return CentredRows.of(samples, index, scale, keep=False).pieces(bounds)
-
-
 KEEP_CENTRED_ROWS = 2_000_000  # up to this many rows (112 bytes each with a temperature), centred rows are kept
 
 

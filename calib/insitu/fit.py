@@ -11,12 +11,12 @@ from .. import AXES, progress
 from ..errors import DataError
 from .equations import (
     CentredRows,
-    in_background,
     NormalEquations,
     Samples,
     check_rows,
     condition_number,
     deviation_scale,
+    in_background,
     noise_counts,
     prior_coefficients,
     solve,
