@@ -172,7 +172,7 @@ def fit_insitu(samples: Samples, rows: np.ndarray, prior: Prior, settings: FitSe
     p = len(scale)
     betas = {"prior": prior_coefficients(prior.matrix, prior.offset_term, p, prior.temperature),
              "prior_offset": solve(equations, prior.matrix, 0.0, offset_only=True)}
-    space = load_space(samples.expected[rows])
+    space = load_space(np.ascontiguousarray(samples.expected) if rows.all() else samples.expected[rows])
     step_s = median_step(samples.time_s, centred.index)
     fold_sets = _fold_sets(centred, space[0], step_s, settings.folds)
     noise = noise_job.result()
