@@ -140,7 +140,9 @@ def load_check(samples: Samples, screen_: Screen, prior_matrix: np.ndarray) -> C
             return 0.0
         return float(np.linalg.norm(np.percentile(values, 99, axis=0) - np.percentile(values, 1, axis=0)))
 
-    expected = force_range(np.asarray(samples.expected, dtype=float)[screen_.fit_rows, :3])
+    fitted = np.flatnonzero(screen_.fit_rows)
+    fitted = fitted[:: max(1, len(fitted) // LOAD_RANGE_ROWS)]  # the subsample first: no copy of every fit row
+    expected = force_range(np.asarray(samples.expected, dtype=float)[fitted, :3])
     readings = np.asarray(samples.readings, dtype=float)
     read = force_range(readings[:: max(1, len(readings) // LOAD_RANGE_ROWS)] @ np.asarray(prior_matrix, dtype=float)[:3].T)
     share = expected / read if read > 0 else 1.0
