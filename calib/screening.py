@@ -234,19 +234,52 @@ def _window_sums(cumulative: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.n
     return cumulative[hi] - cumulative[lo]
 
 
+def median(values: np.ndarray):
+    """np.median(values, axis=0), the same numbers (a float for 1-D values), by one
+    partition of each column at its upper middle rank and, for an even count, the largest
+    value below it: np.median partitions at both middle ranks (and at the last, for NaN),
+    several times slower on the long columns the screening takes medians of. A column
+    with NaN, or no values: np.median's own answer."""
+    columns = np.array(np.asarray(values, dtype=float).T, order="C")  # a copy: partitioned in place
+    n = columns.shape[-1]
+    if n == 0 or np.isnan(columns).any():
+        return np.median(values, axis=0)
+    half = n // 2
+    columns.partition(half, axis=-1)
+    upper = columns[..., half]
+    return (upper if n % 2 else (columns[..., :half].max(axis=-1) + upper) / 2)[()]  # [()]: a float for 1-D values
+
+
+def _finite_rows(values: np.ndarray) -> np.ndarray:
+    """Whether each row of `values` is finite (the row test only when some value is not)."""
+    finite = np.isfinite(values)
+    return np.ones(len(values), dtype=bool) if finite.all() else finite.all(axis=1)
+
+
+def _usable_values(residual: np.ndarray, usable: np.ndarray) -> np.ndarray:
+    """The residual with its unusable rows zeroed: the residual itself when every row is
+    usable (and it is a C-ordered float array, as the zeroed copy would be)."""
+    if usable.all() and isinstance(residual, np.ndarray) and residual.dtype == float and residual.flags.c_contiguous:
+        return residual
+    return np.where(usable[:, None], residual, 0.0)
+
+
 def _robust_spread(values: np.ndarray, limit: int = 100_000) -> tuple[np.ndarray, np.ndarray]:
     """Median and 1.4826 MAD per column, over the rows without NaN (a regular subsample
     of at most `limit` of them)."""
     sample = values[:: max(1, len(values) // limit)]
-    sample = sample[np.all(np.isfinite(sample), axis=1)]
+    finite = np.isfinite(sample)
+    if not finite.all():
+        sample = sample[finite.all(axis=1)]
     if not len(sample):
         return np.zeros(values.shape[1]), np.zeros(values.shape[1])
-    centre = np.median(sample, axis=0)
-    return centre, 1.4826 * np.median(np.abs(sample - centre), axis=0)
+    centre = median(sample)
+    return centre, 1.4826 * median(np.abs(sample - centre))
 
 
 def detect_shifts(residual: np.ndarray, time_s: np.ndarray | None, segment: np.ndarray, usable: np.ndarray,
-                  detector: ShiftDetector = ShiftDetector(), reference: np.ndarray | None = None) -> Shifts:
+                  detector: ShiftDetector = ShiftDetector(), reference: np.ndarray | None = None,
+                  binned: "Binned | None" = None) -> Shifts:
     """Suspect stretches: the residual (N, N m) shifts on some axis and stays shifted.
 
     `segment` numbers the contiguous recordings (no window straddles two); `usable`
@@ -255,14 +288,15 @@ def detect_shifts(residual: np.ndarray, time_s: np.ndarray | None, segment: np.n
     from (default: the usable rows; ft-insitu: those outside the pieces the steps set
     apart, which may be most of a standing log).
     A log longer than COMPRESS_ABOVE rows is judged on the means of bins of a few rows
-    (see :class:`Bins`): the windows hold several bins, and the ends are found to a bin.
+    (see :class:`Bins`; `binned`: this residual's, when already at hand): the windows hold
+    several bins, and the ends are found to a bin.
     """
     usable = np.asarray(usable, dtype=bool)
     reference = usable if reference is None else usable & np.asarray(reference, dtype=bool)
-    if len(residual) > COMPRESS_ABOVE and time_s is not None:
-        bins = Bins.of(segment, len(residual))
-        compressed = bins.compress(residual, time_s, usable)
-        found = _detect_shifts(*compressed, detector, bins.compress(residual, time_s, reference)[3])
+    binned = Binned.of(residual, time_s, segment, usable) if binned is None else binned.judging(usable)
+    if binned is not None:
+        bins = binned.bins
+        found = _detect_shifts(*binned.compressed, detector, bins.held(reference))
         return Shifts(bins.expand(found.mask) & usable, tuple(bins.interval(i, time_s) for i in found.stretches),
                       found.scale, found.window_samples * bins.size, found.notes)
     return _detect_shifts(residual, time_s, segment, usable, detector, reference)
@@ -271,7 +305,7 @@ def detect_shifts(residual: np.ndarray, time_s: np.ndarray | None, segment: np.n
 def _detect_shifts(residual, time_s, segment, usable, detector: ShiftDetector, reference=None) -> Shifts:
     residual = np.asarray(residual, dtype=float)
     n = len(residual)
-    usable = np.asarray(usable, dtype=bool) & np.all(np.isfinite(residual), axis=1)
+    usable = np.asarray(usable, dtype=bool) & _finite_rows(residual)
     notes = []
     has_time = time_s is not None
     if not has_time:
@@ -280,12 +314,12 @@ def _detect_shifts(residual, time_s, segment, usable, detector: ShiftDetector, r
     steps = np.diff(time_s)
     same = np.diff(segment) == 0
     typical = steps[same & (steps > 0)]
-    dt = float(np.median(typical)) if typical.size else detector.assumed_dt_s
+    dt = float(median(typical)) if typical.size else detector.assumed_dt_s
     half = max(1, int(round(detector.window_s / 2 / dt)))
     empty = Shifts(np.zeros(n, bool), (), np.zeros(6), 2 * half + 1, tuple(notes))
     if usable.sum() < 4 * half:
         return empty
-    values = np.where(usable[:, None], residual, 0.0)
+    values = _usable_values(residual, usable)
     cumulative = np.vstack([np.zeros(6), np.cumsum(values, axis=0)])
     counts = np.concatenate([[0], np.cumsum(usable)])
     seg_start, seg_end = _segment_bounds(np.asarray(segment))
@@ -323,7 +357,7 @@ def _detect_shifts(residual, time_s, segment, usable, detector: ShiftDetector, r
         if b <= a or time_s[b - 1] - time_s[a] < detector.min_duration_s:
             continue
         inside = usable[a:b]
-        shift = np.median(residual[a:b][inside], axis=0) - raw_centre
+        shift = median(residual[a:b][inside]) - raw_centre
         stretches.append(_interval(a, b, time_s if has_time else None, "residual shifted (contact, cable?)",
                                    {axis: (float(shift[k]) if axes_hit[k] else None) for k, axis in enumerate(AXES)}))
         mask[a:b] = True
@@ -362,14 +396,17 @@ def _refine_edge(cumulative, counts, edge, half, axes_hit, scale, seg_start, seg
 
 
 def step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np.ndarray, usable: np.ndarray,
-                   detector: ShiftDetector = ShiftDetector(), counted: np.ndarray | None = None) -> np.ndarray:
-    """See :func:`_step_stretches`; a long log is judged on bin means, as in :func:`detect_shifts`.
+                   detector: ShiftDetector = ShiftDetector(), counted: np.ndarray | None = None,
+                   binned: "Binned | None" = None) -> np.ndarray:
+    """See :func:`_step_stretches`; a long log is judged on bin means, as in :func:`detect_shifts`
+    (`binned`: this residual's, when already at hand).
     `counted` marks the rows that count towards a piece's size (default: every usable row;
     ft-insitu: one row per posture)."""
     counted = np.asarray(usable if counted is None else counted, dtype=float)
-    if len(residual) > COMPRESS_ABOVE and time_s is not None:
-        bins = Bins.of(segment, len(residual))
-        return bins.expand(_step_stretches(*bins.compress(residual, time_s, usable), detector,
+    binned = Binned.of(residual, time_s, segment, usable) if binned is None else binned.judging(usable)
+    if binned is not None:
+        bins = binned.bins
+        return bins.expand(_step_stretches(*binned.compressed, detector,
                                            np.add.reduceat(counted, bins.starts))) & usable
     return _step_stretches(residual, time_s, segment, usable, detector, counted)
 
@@ -401,13 +438,13 @@ def _step_stretches(residual: np.ndarray, time_s: np.ndarray | None, segment: np
     """
     residual = np.asarray(residual, dtype=float)
     n = len(residual)
-    usable = np.asarray(usable, dtype=bool) & np.all(np.isfinite(residual), axis=1)
+    usable = np.asarray(usable, dtype=bool) & _finite_rows(residual)
     time_s = np.arange(n) * detector.assumed_dt_s if time_s is None else time_s
     segment = np.asarray(segment)
     steps = np.diff(time_s)
     same = np.diff(segment) == 0
     typical = steps[same & (steps > 0)]
-    dt = float(np.median(typical)) if typical.size else detector.assumed_dt_s
+    dt = float(median(typical)) if typical.size else detector.assumed_dt_s
     half = max(2, int(round(detector.window_s / 2 / dt)))
     mask = np.zeros(n, dtype=bool)
     if usable.sum() < 8 * half:
@@ -435,16 +472,16 @@ def _step_signal(residual: np.ndarray, usable: np.ndarray, segment: np.ndarray, 
     `half` before it, within its recording (NaN where a side has fewer), and the robust
     spread of that difference per axis (at least 1e-12)."""
     n = len(residual)
-    values = np.where(usable[:, None], residual, 0.0)
+    values = _usable_values(residual, usable)
     cumulative = np.vstack([np.zeros(6), np.cumsum(values, axis=0)])
     counts = np.concatenate([[0], np.cumsum(usable)])
     seg_start, seg_end = _segment_bounds(segment)
     index = np.arange(n)
     lo, hi = np.maximum(index - half, seg_start), np.minimum(index + half, seg_end)
-    n_before, n_after = counts[index] - counts[lo], counts[hi] - counts[index]
+    at = cumulative[:n]  # cumulative[index], as a view
+    n_before, n_after = counts[:n] - counts[lo], counts[hi] - counts[:n]
     with np.errstate(invalid="ignore", divide="ignore"):
-        edge = ((cumulative[hi] - cumulative[index]) / n_after[:, None]
-                - (cumulative[index] - cumulative[lo]) / n_before[:, None])
+        edge = (cumulative[hi] - at) / n_after[:, None] - (at - cumulative[lo]) / n_before[:, None]
     edge[(n_before < half) | (n_after < half)] = np.nan
     _, spread = _robust_spread(edge[usable])
     return edge, np.maximum(np.nan_to_num(spread), 1e-12)
@@ -457,7 +494,7 @@ def _model_pieces(residual: np.ndarray, usable: np.ndarray, piece: np.ndarray, c
     step a detector would see) or `threshold` robust spreads of the residual about its
     piece's level, whichever is larger (:func:`_step_stretches`)."""
     levels, sizes = _piece_levels(residual, usable, piece, counted)
-    within = 1.4826 * np.median(np.abs(residual - levels[piece])[usable], axis=0)  # the pieces' own spread
+    within = 1.4826 * median(np.abs(residual - levels[piece])[usable])  # the pieces' own spread
     tolerance = np.maximum(step_tolerance, threshold * np.nan_to_num(within))
     apart = np.abs(levels[:, None, :] - levels[None, :, :]) / tolerance  # pieces x pieces x axes
     agree = np.all(np.nan_to_num(apart, nan=np.inf) < 1.0, axis=2)
@@ -475,7 +512,7 @@ def _piece_levels(residual: np.ndarray, usable: np.ndarray, piece: np.ndarray, c
     for k, (lo, hi) in enumerate(zip(np.concatenate([[0], bounds]), np.concatenate([bounds, [len(piece)]]))):
         rows = residual[lo:hi][usable[lo:hi]]
         if len(rows):
-            levels[int(piece[lo])] = np.median(rows, axis=0)
+            levels[int(piece[lo])] = median(rows)
     return levels, sizes
 
 
@@ -497,20 +534,24 @@ class Bins:
     def of(cls, segment: np.ndarray, n: int) -> "Bins":
         size = int(np.ceil(n / COMPRESS_ABOVE))
         segment = np.asarray(segment)
-        seg_start, _ = _segment_bounds(segment)
-        starts = np.flatnonzero(((np.arange(n) - seg_start) % size) == 0)
+        change = np.flatnonzero(np.diff(segment) != 0) + 1
+        starts = np.concatenate([np.arange(a, b, size) for a, b in zip(np.append(0, change), np.append(change, n))])
         return cls(starts, np.append(starts[1:], n), segment[starts], size)
 
     def compress(self, residual, time_s, usable):
         """Bin means of the usable rows' residual (NaN for a bin without one), the bins'
         mean times, their recordings and whether they hold a usable row."""
         usable = np.asarray(usable, dtype=bool)
-        values = np.where(usable[:, None], residual, 0.0)
+        values = _usable_values(residual, usable)
         counts = np.add.reduceat(usable.astype(np.int64), self.starts)
         with np.errstate(invalid="ignore", divide="ignore"):
             means = np.add.reduceat(values, self.starts, axis=0) / counts[:, None]
         times = np.add.reduceat(np.asarray(time_s, dtype=float), self.starts) / (self.ends - self.starts)
         return means, times, self.segments, counts > 0
+
+    def held(self, mask: np.ndarray) -> np.ndarray:
+        """Whether each bin holds a row of `mask` (as :meth:`compress` tells of its usable rows)."""
+        return np.add.reduceat(np.asarray(mask, dtype=np.int64), self.starts) > 0
 
     def expand(self, mask: np.ndarray) -> np.ndarray:
         """A mask over the bins as a mask over the rows."""
@@ -521,3 +562,32 @@ class Bins:
         start, end = int(self.starts[found.start_row]), int(self.ends[found.end_row])
         return replace(found, start_row=start, end_row=end - 1, start_s=float(time_s[start]),
                        end_s=float(time_s[end - 1]), samples=end - start)
+
+
+@dataclass(frozen=True)
+class Binned:
+    """A long residual as the detectors judge it: its bins (:class:`Bins`) and their means
+    over the usable rows (:meth:`Bins.compress`). Made once, it serves
+    :func:`step_stretches` and :func:`detect_shifts` of the same residual and usable rows
+    (ft-insitu judges one residual with both)."""
+
+    bins: Bins
+    compressed: tuple
+    usable: np.ndarray
+
+    @classmethod
+    def of(cls, residual: np.ndarray, time_s: np.ndarray | None, segment: np.ndarray, usable: np.ndarray,
+           bins: Bins | None = None) -> "Binned | None":
+        """None for a log judged row by row (at most COMPRESS_ABOVE rows, or no time);
+        `bins`: the log's, when already at hand (they depend on its recordings only)."""
+        if len(residual) <= COMPRESS_ABOVE or time_s is None:
+            return None
+        bins = Bins.of(segment, len(residual)) if bins is None else bins
+        usable = np.asarray(usable, dtype=bool)
+        return cls(bins, bins.compress(residual, time_s, usable), usable)
+
+    def judging(self, usable: np.ndarray) -> "Binned":
+        """Itself, after checking that it was made for these usable rows."""
+        if not np.array_equal(self.usable, usable):
+            raise ValueError("bin means made for other usable rows")
+        return self

@@ -4,12 +4,12 @@ fit has not seen)."""
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
-from .equations import NormalEquations, Samples, accumulate_ranges
+from .equations import CentredRows, NormalEquations
 
 
 @dataclass(frozen=True)
@@ -30,7 +30,15 @@ class BlockedFolds:
     blocks_per_fold: int
 
     def train_test(self, k: int) -> tuple[NormalEquations, NormalEquations]:
-        """Training and test normal equations of fold k."""
+        """Training and test normal equations of fold k (summed once: every candidate of
+        the lambda choice is judged on the same folds)."""
+        return self._splits[k]
+
+    @cached_property
+    def _splits(self) -> tuple:
+        return tuple(self._sum_fold(k) for k in range(self.n_folds))
+
+    def _sum_fold(self, k: int) -> tuple[NormalEquations, NormalEquations]:
         n_blocks = len(self.pieces) // 3
         fold = [b % self.n_folds for b in range(n_blocks)]
         test = train = None
@@ -49,12 +57,12 @@ class BlockedFolds:
         return train, test
 
 
-def blocked_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_folds: int,
-                  blocks_per_fold: int = 2, buffer_rows: int = 50, min_block_rows: int = 20) -> BlockedFolds:
-    """Cut the fit rows of `samples` into blocks and accumulate their normal equations (see
-    :class:`BlockedFolds`). Fewer blocks when the log is short (at least `min_block_rows`
-    rows each)."""
-    index = np.flatnonzero(fit_rows)
+def blocked_folds(rows: CentredRows, n_folds: int, blocks_per_fold: int = 2, buffer_rows: int = 50,
+                  min_block_rows: int = 20) -> BlockedFolds:
+    """Cut the fit rows (`rows`, :meth:`.equations.Samples.centred`) into blocks and
+    accumulate their normal equations (see :class:`BlockedFolds`). Fewer blocks when the
+    log is short (at least `min_block_rows` rows each)."""
+    index = rows.index
     n_blocks = max(n_folds, min(n_folds * blocks_per_fold, len(index) // max(min_block_rows, 1)))
     n_blocks -= n_blocks % n_folds
     block_bounds = np.linspace(0, len(index), n_blocks + 1).astype(int)
@@ -63,8 +71,8 @@ def blocked_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_f
         edge = min(buffer_rows, (b - a) // 10)
         bounds += [a, a + edge, b - edge]
     bounds.append(len(index))
-    pieces = accumulate_ranges(samples, index, np.array(bounds), scale)
-    fold_of_row = np.full(len(fit_rows), -1, dtype=np.int64)
+    pieces = rows.pieces(np.array(bounds))
+    fold_of_row = np.full(len(rows.samples), -1, dtype=np.int64)
     for b, (a, e) in enumerate(zip(block_bounds[:-1], block_bounds[1:])):
         fold_of_row[index[a:e]] = b % n_folds
     return BlockedFolds(n_folds, fold_of_row, tuple(pieces), n_blocks // n_folds)
@@ -83,50 +91,77 @@ class PostureFolds:
     pieces: tuple  # NormalEquations of each region's fit rows
 
     def train_test(self, k: int) -> tuple[NormalEquations, NormalEquations]:
+        """Training and test normal equations of fold k."""
+        return self._total - self.pieces[k], self.pieces[k]
+
+    @cached_property
+    def _total(self) -> NormalEquations:
         total = self.pieces[0]
         for piece in self.pieces[1:]:
             total = total + piece
-        return total - self.pieces[k], self.pieces[k]
+        return total
 
 
 POSTURE_SAMPLE_ROWS = 5000  # the clusters' centres from at most this many regularly spaced rows
 
 
-def posture_folds(samples: Samples, fit_rows: np.ndarray, scale: np.ndarray, n_folds: int) -> PostureFolds | None:
-    """Group the fit rows into `n_folds` regions of load space (see :class:`PostureFolds`):
-    k-means (k-means++ start, fixed seed: the same log gives the same folds) on at most
-    POSTURE_SAMPLE_ROWS regularly spaced rows, every fit row then in the region of its
-    nearest centre. None when fewer than two regions hold rows."""
-    from scipy.cluster.vq import kmeans2
+def posture_folds(rows: CentredRows, n_folds: int, points: np.ndarray | None = None) -> PostureFolds | None:
+    """Group the fit rows (`rows`, :meth:`.equations.Samples.centred`) into `n_folds`
+    regions of load space (see :class:`PostureFolds`; `points`: their expected wrenches in
+    load space, :func:`.validity.load_space`, when already at hand): k-means (k-means++
+    start, fixed seed: the same log gives the same folds) on at most POSTURE_SAMPLE_ROWS
+    regularly spaced rows, every fit row then in the region of its nearest centre. None
+    when fewer than two regions hold rows."""
+    from .validity import load_space
 
-    index = np.flatnonzero(fit_rows)
-    points = _load_space(samples.expected[index])
-    sample = points[:: max(1, len(points) // POSTURE_SAMPLE_ROWS)]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # an empty cluster is dropped below
-        centres, _ = kmeans2(sample, n_folds, minit="++", seed=np.random.default_rng(0))
+    if points is None:
+        points = load_space(rows.samples.expected[rows.index])[0]
+    centres = kmeans(points[:: max(1, len(points) // POSTURE_SAMPLE_ROWS)], n_folds, np.random.default_rng(0))
     # nearest centre: |x - c|^2 = |x|^2 - 2 x.c + |c|^2, and |x|^2 is the same for every c
     region = np.argmin(np.einsum("ij,kj->ik", points, -2.0 * centres) + np.sum(centres**2, axis=1), axis=1)
-    used = np.unique(region)
-    if len(used) < 2:
+    sizes = np.bincount(region, minlength=len(centres))
+    if np.count_nonzero(sizes) < 2:
         return None
-    region = np.searchsorted(used, region)
-    order = np.argsort(region, kind="stable")
-    bounds = np.searchsorted(region[order], np.arange(len(used) + 1))
-    pieces = tuple(accumulate_ranges(samples, index[order], bounds, scale))
-    fold_of_row = np.full(len(fit_rows), -1, dtype=np.int64)
-    fold_of_row[index] = region
-    return PostureFolds(len(used), fold_of_row, pieces)
+    region = (np.cumsum(sizes > 0) - 1)[region]  # the regions that hold rows, numbered from 0
+    members = [np.flatnonzero(region == k) for k in range(int(region.max()) + 1)]
+    order = np.concatenate(members)  # by region, each in time order
+    bounds = np.concatenate([[0], np.cumsum([len(m) for m in members])])
+    fold_of_row = np.full(len(rows.samples), -1, dtype=np.int64)
+    fold_of_row[rows.index] = region
+    return PostureFolds(len(members), fold_of_row, tuple(rows.pieces(bounds, order)))
 
 
-def _load_space(wrench: np.ndarray) -> np.ndarray:
-    """Expected wrenches with torques divided by their lever arm RMS|tau| / RMS|f| (all
-    six in N, as :func:`.validity.excitation` measures the log's excitation)."""
-    wrench = np.asarray(wrench, dtype=float)
-    force = float(np.sqrt(np.mean(np.sum(wrench[:, :3] ** 2, axis=1))))
-    torque = float(np.sqrt(np.mean(np.sum(wrench[:, 3:] ** 2, axis=1))))
-    lever = torque / force if force > 0 and torque > 0 else 1.0
-    return wrench * np.array([1, 1, 1, 1 / lever, 1 / lever, 1 / lever])
+def kmeans(points: np.ndarray, k: int, rng: np.random.Generator, iterations: int = 10) -> np.ndarray:
+    """k centres of `points` (m x d): k-means++ seeding (Arthur and Vassilvitskii, 2007:
+    each next centre drawn with probability proportional to the squared distance to the
+    nearest one so far), then `iterations` Lloyd steps (each point to its nearest centre,
+    each centre to the mean of its points; a centre without points stays). The same draws
+    from `rng` and the same steps as scipy.cluster.vq.kmeans2(points, k, iterations,
+    minit="++", seed=rng), whose module imports scipy.spatial and scipy.special: a tenth of
+    a second, for a few thousand points clustered in milliseconds."""
+    points = np.ascontiguousarray(points, dtype=float)
+    centres = np.empty((k, points.shape[1]))
+    for i in range(k):
+        if i == 0:
+            pick = rng.integers(len(points))
+        else:
+            nearest = _squared_distances(points, centres[:i]).min(axis=1)
+            pick = int(np.searchsorted((nearest / nearest.sum()).cumsum(), rng.uniform()))
+        centres[i] = points[pick]
+    for _ in range(iterations):
+        label = np.argmin(_squared_distances(points, centres), axis=1)
+        members = np.bincount(label, minlength=k)
+        sums = np.column_stack([np.bincount(label, weights=column, minlength=k) for column in points.T])
+        centres = np.where(members[:, None] > 0, sums / np.maximum(members, 1)[:, None], centres)
+    return centres
+
+
+def _squared_distances(points: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """(m x k) squared distances, summed coordinate by coordinate in order."""
+    total = np.zeros((len(points), len(centres)))
+    for j in range(points.shape[1]):
+        total += (points[:, j, None] - centres[None, :, j]) ** 2
+    return total
 
 
 def fold_sse(folds, fit) -> np.ndarray:

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..screening import Shifts, detect_shifts, step_stretches
-from .equations import Samples, regressor, solve
+from ..screening import Binned, Shifts, detect_shifts, median, step_stretches
+from .equations import Samples, in_background, regressor, solve
 
 TUKEY_C = 4.685  # Tukey's biweight constant; rows beyond c robust scales get no weight at all
 ROBUST_MAX_ROWS = 50_000
@@ -24,18 +24,22 @@ def distinct_postures(expected: np.ndarray, rows: np.ndarray, limit: int | None 
     double support at two still postures outweigh a minute of motion, and the matrix
     that fits them exactly (one that maps the extra foot's push to nothing) wins the
     reweighting; counted once per posture, they are two rows among thousands."""
+    import pandas as pd
+
     index = np.flatnonzero(rows)
     if not len(index):
         return index
-    values = np.asarray(expected, dtype=float).T[:, index]  # axis by axis: reductions along rows are slow
-    low = values.min(axis=1)
-    span = values.max(axis=1) - low
-    width = np.where(span > 0, span / POSTURE_CELLS, 1.0)
+    expected = np.asarray(expected, dtype=float)
     key = np.zeros(len(index), dtype=np.int64)  # one integer per cell
-    for k, axis_values in enumerate(values):
-        key += np.floor((axis_values - low[k]) / width[k]).astype(np.int64) * (POSTURE_CELLS + 1) ** k
-    _, first = np.unique(key, return_index=True)
-    index = index[np.sort(first)]
+    cell = np.empty(len(index))
+    for k in range(expected.shape[1]):  # axis by axis, in place: no (rows x 6) temporaries
+        values = expected[:, k] if len(index) == len(expected) else expected[index, k]
+        low = values.min()
+        span = values.max() - low
+        np.subtract(values, low, out=cell)
+        np.floor(np.divide(cell, span / POSTURE_CELLS if span > 0 else 1.0, out=cell), out=cell)
+        key += cell.astype(np.int64) * (POSTURE_CELLS + 1) ** k
+    index = index[~pd.Series(key).duplicated().to_numpy()]  # by hashing: no sort of the keys
     return index if limit is None else index[:: max(1, len(index) // limit)]
 
 
@@ -66,9 +70,9 @@ def robust_fit(samples: Samples, rows: np.ndarray, scale: np.ndarray, prior_matr
     beta_scaled = np.asarray(start) * scale[:, None]
     for iteration in range(iterations):
         residual = y - np.einsum("ij,jk->ik", xs, beta_scaled)  # OpenBLAS's gemm is slow for (n x 8) @ (8 x 6)
-        centre = np.median(residual, axis=0)
-        spread = 1.4826 * np.median(np.abs(residual - centre), axis=0)
-        z = np.max(np.abs(residual - centre) / np.maximum(spread, 1e-12), axis=1)
+        by_axis = np.ascontiguousarray(residual.T)  # (6 x rows): long inner loops, the same numbers
+        deviation = np.abs(by_axis - median(residual)[:, None])
+        z = np.max(deviation / np.maximum(1.4826 * median(deviation.T), 1e-12)[:, None], axis=0)
         c = TUKEY_C * max(1.0, 4.0 / 2**iteration)
         weight = np.where(z < c, (1 - (z / c) ** 2) ** 2, 0.0)
         weighted = xs * weight[:, None]
@@ -117,6 +121,7 @@ def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray
     if trusted.sum() < TRUSTED_SHARE * fit_rows.sum():
         trusted = fit_rows  # nearly every row is watched: they are all the evidence there is
     fit_rows = trusted
+    postures = in_background(distinct_postures, samples.expected, candidates, None)  # alongside the equations
     scale = samples.column_scale()
     equations = samples.equations(fit_rows, scale)
     tiny = 1e-6 * equations.n * float(np.mean(scale[:6] ** 2))
@@ -124,17 +129,21 @@ def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray
     if samples.temperature_c is not None and start.shape[0] > 7:
         start[7] = 0.0
     counted = np.zeros(n, dtype=bool)  # one row per posture
-    counted[distinct_postures(samples.expected, candidates, limit=None)] = True
+    counted[postures.result()] = True
     beta = robust_fit(samples, fit_rows & counted if (fit_rows & counted).sum() >= 8 else fit_rows, scale,
                       prior_matrix, start, tiny)
-    residual = samples.expected - samples.predict(beta)
-    stepped = step_stretches(residual, samples.time_s, samples.recording, candidates, counted=counted)
+    residual, binned = _residual(samples, beta, candidates)
+    stepped = step_stretches(residual, samples.time_s, samples.recording, candidates, counted=counted, binned=binned)
+    fresh = not stepped.any()  # the residual is still that of beta
     if stepped.any():
         beta = solve(samples.equations(fit_rows & ~stepped, scale), prior_matrix, tiny)
     suspect = None
     for _ in range(SUSPECT_ITERATIONS):
-        residual = samples.expected - samples.predict(beta)
-        shifts = detect_shifts(residual, samples.time_s, samples.recording, candidates, reference=~stepped)
+        if not fresh:
+            residual, binned = _residual(samples, beta, candidates, binned)
+        fresh = False
+        shifts = detect_shifts(residual, samples.time_s, samples.recording, candidates, reference=~stepped,
+                               binned=binned)
         if (suspect is not None and np.array_equal(shifts.mask, suspect)) or (
                 suspect is None and not stepped.any() and not shifts.mask.any()):
             break  # stable, or a clean log whose robust fit is already the least-squares one
@@ -149,12 +158,23 @@ def find_suspects(samples: Samples, candidates: np.ndarray, fit_rows: np.ndarray
     return Suspects(shifts, _outliers(residual, candidates & watch, trusted & ~shifts.mask))
 
 
+def _residual(samples: Samples, beta: np.ndarray, usable: np.ndarray, previous: Binned | None = None
+              ) -> tuple[np.ndarray, Binned | None]:
+    """expected - predicted (N, N m) of every row, in one array, and its bin means over the
+    rows `usable` for both detectors (None for a log judged row by row; the bins of
+    `previous` reused)."""
+    predicted = samples.predict(beta)
+    residual = np.subtract(samples.expected, predicted, out=predicted)
+    return residual, Binned.of(residual, samples.time_s, samples.recording, usable,
+                               None if previous is None else previous.bins)
+
+
 def _outliers(residual: np.ndarray, watched: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Rows of `watched` whose residual lies more than OUTLIER_SPREADS robust spreads
     (1.4826 MAD over the `reference` rows) from the reference median on some axis."""
     if not watched.any() or reference.sum() < 8:
         return np.zeros(len(watched), bool)
-    centre = np.median(residual[reference], axis=0)
-    spread = np.maximum(1.4826 * np.median(np.abs(residual[reference] - centre), axis=0), 1e-12)
+    centre = median(residual[reference])
+    spread = np.maximum(1.4826 * median(np.abs(residual[reference] - centre)), 1e-12)
     far = np.max(np.abs(residual - centre) / spread, axis=1) > OUTLIER_SPREADS
     return far & watched

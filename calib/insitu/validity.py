@@ -39,14 +39,38 @@ class Excitation:
                 "weak_directions": list(self.weak_wrench_directions), "identifiable": self.identifiable}
 
 
+def load_space(wrench: np.ndarray) -> tuple[np.ndarray, float]:
+    """Wrenches (N, N m) with torques divided by the log's lever arm L = RMS|tau| / RMS|f|
+    (all six in N, 1 m without force or torque), and L (m): the space in which the
+    excitation is measured and the posture folds are cut."""
+    wrench = np.asarray(wrench, dtype=float)
+    force_rms, torque_rms = _rms_norm(wrench[:, :3]), _rms_norm(wrench[:, 3:])
+    lever = torque_rms / force_rms if force_rms > 0 and torque_rms > 0 else 1.0
+    scaled = wrench.copy(order="K")
+    for k in range(3, scaled.shape[1]):  # column by column: a row of six is too short an inner loop
+        scaled[:, k] *= 1 / lever
+    return scaled, lever
+
+
+def _rms_norm(vectors: np.ndarray) -> float:
+    """RMS of the rows' norms, the squares summed column by column in order (the numbers
+    of np.sum(vectors**2, axis=1), without an (n x 3) temporary)."""
+    total = vectors[:, 0] ** 2
+    for k in range(1, vectors.shape[1]):
+        total += vectors[:, k] ** 2
+    return float(np.sqrt(np.mean(total)))
+
+
 def excitation(wrench: np.ndarray) -> Excitation:
+    """The excitation of the expected wrenches `wrench` (N, N m)."""
+    return load_excitation(*load_space(wrench))
+
+
+def load_excitation(scaled: np.ndarray, lever: float) -> Excitation:
+    """The excitation of wrenches already in load space (:func:`load_space`: `scaled`, at
+    the lever arm `lever`, m)."""
     from ..ft import describe_directions
 
-    wrench = np.asarray(wrench, dtype=float)
-    force_rms = float(np.sqrt(np.mean(np.sum(wrench[:, :3] ** 2, axis=1))))
-    torque_rms = float(np.sqrt(np.mean(np.sum(wrench[:, 3:] ** 2, axis=1))))
-    lever = torque_rms / force_rms if force_rms > 0 and torque_rms > 0 else 1.0
-    scaled = wrench * np.array([1, 1, 1, 1 / lever, 1 / lever, 1 / lever])
     centred = scaled - scaled.mean(axis=0)
     gram = np.zeros((6, 6))
     for start in range(0, len(centred), CHUNK_ROWS):
