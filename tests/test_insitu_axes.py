@@ -266,32 +266,6 @@ def test_posture_folds_hold_out_regions_of_load_space():
     np.testing.assert_array_equal(again.fold_of_row, folds.fold_of_row)
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_posture_kmeans_gives_scipys_kmeans2_centres(seed):
-    """The posture folds' k-means (k-means++ start, Lloyd steps) is scipy's kmeans2 with
-    minit="++" and the same generator, without importing scipy.cluster: the same centres
-    on spread, clustered and trajectory-like points (rounding aside: the distances are
-    summed in another library's order), hence the same regions."""
-    import warnings
-
-    from scipy.cluster.vq import kmeans2, vq
-
-    from calib import insitu
-
-    rng = np.random.default_rng(seed)
-    m, k = int(rng.integers(50, 5000)), int(rng.integers(2, 8))
-    points = [rng.normal(size=(m, 6)) * rng.uniform(0.1, 100, 6),
-              np.concatenate([rng.normal(c, 1.0, (m // 4 + 1, 6)) for c in rng.uniform(-20, 20, 4)]),
-              np.sin(np.linspace(0, 50, m)[:, None] * rng.uniform(0.1, 2, 6)) * rng.uniform(1, 50, 6)][seed % 3]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # kmeans2 warns of an empty cluster
-        expected, _ = kmeans2(points, k, minit="++", seed=np.random.default_rng(0))
-    centres = insitu.kmeans(points, k, np.random.default_rng(0))
-    np.testing.assert_allclose(centres, expected, rtol=1e-12, atol=1e-12 * np.abs(points).max())
-    nearest = np.argmin(((points[:, None, :] - centres[None]) ** 2).sum(axis=2), axis=1)
-    np.testing.assert_array_equal(nearest, vq(points, expected)[0])
-
-
 @pytest.mark.parametrize("seed, true_tz", [(1, 1.4), (2, 1.4), (3, 1.0), (4, 1.15), (5, 2.0)])
 def test_determined_and_not_determined_never_meet_on_the_same_quantity(seed, true_tz):
     """tz barely excited (readings 0.02 against 20 on the others), the true tz gain from 1

@@ -65,7 +65,6 @@ from .folds import (
     blocked_folds,
     cross_validated_sse,
     fold_sse,
-    kmeans,
     posture_folds,
     recordings,
 )
@@ -144,7 +143,6 @@ __all__ = [
     "blocked_folds",
     "cross_validated_sse",
     "fold_sse",
-    "kmeans",
     "posture_folds",
     "recordings",
     "find_suspects",

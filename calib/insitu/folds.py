@@ -4,6 +4,7 @@ fit has not seen)."""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -112,11 +113,16 @@ def posture_folds(rows: CentredRows, n_folds: int, points: np.ndarray | None = N
     start, fixed seed: the same log gives the same folds) on at most POSTURE_SAMPLE_ROWS
     regularly spaced rows, every fit row then in the region of its nearest centre. None
     when fewer than two regions hold rows."""
+    from scipy.cluster.vq import kmeans2
+
     from .validity import load_space
 
     if points is None:
         points = load_space(rows.samples.expected[rows.index])[0]
-    centres = kmeans(points[:: max(1, len(points) // POSTURE_SAMPLE_ROWS)], n_folds, np.random.default_rng(0))
+    sample = points[:: max(1, len(points) // POSTURE_SAMPLE_ROWS)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # an empty cluster is dropped below
+        centres, _ = kmeans2(sample, n_folds, minit="++", seed=np.random.default_rng(0))
     # nearest centre: |x - c|^2 = |x|^2 - 2 x.c + |c|^2, and |x|^2 is the same for every c
     region = np.argmin(np.einsum("ij,kj->ik", points, -2.0 * centres) + np.sum(centres**2, axis=1), axis=1)
     sizes = np.bincount(region, minlength=len(centres))
@@ -129,39 +135,6 @@ def posture_folds(rows: CentredRows, n_folds: int, points: np.ndarray | None = N
     fold_of_row = np.full(len(rows.samples), -1, dtype=np.int64)
     fold_of_row[rows.index] = region
     return PostureFolds(len(members), fold_of_row, tuple(rows.pieces(bounds, order)))
-
-
-def kmeans(points: np.ndarray, k: int, rng: np.random.Generator, iterations: int = 10) -> np.ndarray:
-    """k centres of `points` (m x d): k-means++ seeding (Arthur and Vassilvitskii, 2007:
-    each next centre drawn with probability proportional to the squared distance to the
-    nearest one so far), then `iterations` Lloyd steps (each point to its nearest centre,
-    each centre to the mean of its points; a centre without points stays). The same draws
-    from `rng` and the same steps as scipy.cluster.vq.kmeans2(points, k, iterations,
-    minit="++", seed=rng), whose module imports scipy.spatial and scipy.special: a tenth of
-    a second, for a few thousand points clustered in milliseconds."""
-    points = np.ascontiguousarray(points, dtype=float)
-    centres = np.empty((k, points.shape[1]))
-    for i in range(k):
-        if i == 0:
-            pick = rng.integers(len(points))
-        else:
-            nearest = _squared_distances(points, centres[:i]).min(axis=1)
-            pick = int(np.searchsorted((nearest / nearest.sum()).cumsum(), rng.uniform()))
-        centres[i] = points[pick]
-    for _ in range(iterations):
-        label = np.argmin(_squared_distances(points, centres), axis=1)
-        members = np.bincount(label, minlength=k)
-        sums = np.column_stack([np.bincount(label, weights=column, minlength=k) for column in points.T])
-        centres = np.where(members[:, None] > 0, sums / np.maximum(members, 1)[:, None], centres)
-    return centres
-
-
-def _squared_distances(points: np.ndarray, centres: np.ndarray) -> np.ndarray:
-    """(m x k) squared distances, summed coordinate by coordinate in order."""
-    total = np.zeros((len(points), len(centres)))
-    for j in range(points.shape[1]):
-        total += (points[:, j, None] - centres[None, :, j]) ** 2
-    return total
 
 
 def fold_sse(folds, fit) -> np.ndarray:
