@@ -293,6 +293,34 @@ def test_recordings_split_at_payload_changes_and_time_gaps():
     assert insitu.recordings(np.array(["a"] * 20), time).max() == 3
 
 
+def test_centred_rows_kept_or_centred_per_pass_give_the_same_sums():
+    """The fit's rows centred once and kept, or centred chunk by chunk on every pass (a log
+    longer than KEEP_CENTRED_ROWS): the same normal equations to the last bit, for pieces
+    in time order and reordered (the posture folds), and those of an accumulation of the
+    same rows' regressor from scratch (closed form, to rounding)."""
+    rng = np.random.default_rng(4)
+    n = 3 * insitu.CHUNK_ROWS // 2
+    counts = rng.normal(size=(n, 6)) * 300 + 2000
+    wrench, temperature = rng.normal(size=(n, 6)) + 50, rng.normal(30, 2, n)
+    rows = rng.random(n) < 0.8
+    rows[: n // 2] = True  # consecutive rows (read as a view) and scattered ones (gathered)
+    samples = insitu.Samples(counts, wrench, temperature, 20.0, None, np.zeros(n, int))
+    scale = insitu.deviation_scale(counts, temperature, 20.0)
+    kept, passed = samples.centred(rows, scale), samples.centred(rows, scale, keep=False)
+    assert kept.xs is not None and passed.xs is None
+    m = int(rows.sum())
+    bounds, order = np.array([0, 1000, m // 2, m]), rng.permutation(m)
+    for a, b in [(kept.pieces(bounds), passed.pieces(bounds)), (kept.pieces(bounds, order), passed.pieces(bounds, order))]:
+        for x, y in zip(a, b):
+            for name in ("xtx", "xty", "yty"):
+                np.testing.assert_array_equal(getattr(x, name), getattr(y, name))
+            assert x.n == y.n
+    whole = kept.equations()
+    x = (np.column_stack([counts[rows], np.ones(m), temperature[rows] - 20.0]) - whole.x_ref) / scale
+    np.testing.assert_allclose(whole.xtx, x.T @ x, rtol=1e-10, atol=1e-6 * m)
+    np.testing.assert_allclose(whole.xty, x.T @ (wrench[rows] - whole.y_ref), rtol=1e-10, atol=1e-6 * m)
+
+
 def test_blocked_folds_spread_through_the_log_and_buffer_the_judged_blocks():
     """Each fold's blocks span the log; the training equations of a fold are those of
     every other row less `buffer_rows` on each side of its blocks (checked against an
