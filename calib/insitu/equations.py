@@ -209,19 +209,6 @@ class CentredRows:
         return xs, y
 
 
-def in_background(function, *args):
-    """`function(*args)` in a thread of its own, as a Future: for numpy work that releases
-    the GIL (elementwise loops, partitions, products), alongside the caller's own on a
-    second core. The same numbers as called in line."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    pool = ThreadPoolExecutor(1, thread_name_prefix="calib-insitu")
-    try:
-        return pool.submit(function, *args)
-    finally:
-        pool.shutdown(wait=False)
-
-
 def column_scale(counts: np.ndarray, temperature_c: np.ndarray | None, t0_c: float) -> np.ndarray:
     """RMS of each regressor column (1 where a column is all zeros), over at most about
     100,000 regularly spaced rows: the scale only conditions the normal equations."""

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import AXES, progress
+from ..background import in_background
 from ..errors import DataError
 from .equations import (
     CentredRows,
@@ -16,7 +17,6 @@ from .equations import (
     check_rows,
     condition_number,
     deviation_scale,
-    in_background,
     noise_counts,
     prior_coefficients,
     solve,

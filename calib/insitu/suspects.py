@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..screening import Binned, Shifts, detect_shifts, median, step_stretches
-from .equations import Samples, in_background, regressor, solve
+from ..background import in_background
+from .equations import Samples, regressor, solve
 
 TUKEY_C = 4.685  # Tukey's biweight constant; rows beyond c robust scales get no weight at all
 ROBUST_MAX_ROWS = 50_000

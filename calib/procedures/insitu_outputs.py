@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import AXES, AXIS_UNITS, CHANNELS, __version__
+from ..background import in_background
 from ..checks import exit_code, verdict_line
 from ..sources.limits import MEASURED_LIMIT_MARGIN_DEG
 from ..files import file_name, output_path
@@ -141,14 +142,9 @@ def result_document(run) -> dict:
 
 
 def hash_in_background(paths, roots):
-    """The inputs' names and SHA-256, computed by a thread while the command works (a
-    dumper log is a gigabyte: hashlib releases the GIL, so the second core hashes it)."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="calib-hash")
-    future = pool.submit(lambda: [describe_input(path, input_label(path, roots)) for path in dict.fromkeys(paths)])
-    pool.shutdown(wait=False)
-    return future
+    """The inputs' names and SHA-256, computed by a second thread while the command works
+    (a dumper log is a gigabyte: hashlib releases the GIL); a Future of the list."""
+    return in_background(lambda: [describe_input(path, input_label(path, roots)) for path in dict.fromkeys(paths)])
 
 
 def input_label(path: Path, roots) -> str | None:
@@ -165,17 +161,16 @@ def write_outputs(run, report: bool = True) -> Path | None:
     encodes and compresses without the GIL, so on a million-row log its half second hides
     behind the figures. Its error, if any, is raised once the rest is written; on any
     error the thread is waited for, so nothing writes into the folder after the run ends."""
-    from concurrent.futures import ThreadPoolExecutor
+    from concurrent.futures import wait
 
-    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="calib-samples")
+    samples = in_background(write_samples, run.out_dir / "samples.parquet", run)
     try:
-        samples = pool.submit(write_samples, run.out_dir / "samples.parquet", run)
         for name, (text, newline) in run.files.items():
             write_text(run.out_dir / name, text, newline=newline)
         write_json(run.out_dir / "result.json", result_document(run))
         path = write_report(run) if report else None
     finally:
-        pool.shutdown(wait=True)
+        wait([samples])
     samples.result()
     return path
 
