@@ -15,9 +15,8 @@ from __future__ import annotations
 
 import io
 from dataclasses import dataclass, field, replace
-from itertools import repeat
 from pathlib import Path
-from typing import Sequence
+from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -26,8 +25,10 @@ from ..errors import DataError, InputFileError, OptionError
 from ..io import line_of_row, read_yaml, shown
 from ..robot.icub import ICUB_PARTS, ICUB_SENSORS
 from .align import AlignOptions, Samples, align
+from .lines import NEWLINE, TextLines, parse_rows, pieces, text_lines
 from .log import KIND_WRENCH, RobotLog, implausible_wrench
 
+OPEN, CLOSE = ord("("), ord(")")
 STATE_GROUPS = ("q", "dq", "ddq", "motor_q", "motor_dq", "motor_ddq", "torque")
 MAX_LOG_BYTES = 8 * 1024**3
 
@@ -134,15 +135,21 @@ def read_analog(path: Path, columns: int = 6) -> Samples:
     width = columns + 2
     table = _analog_table(path, path, columns) if path.stat().st_size > 0 else None
     if table is not None:
-        return Samples(path=path, time_s=table[:, 1], values=table[:, table.shape[1] - columns:])
+        return _analog_samples(path, table, columns)
     with open(path, "rb") as handle:
         data = handle.read()
     head, tail = _last_line(data)
     table = _analog_table(path, io.BytesIO(head), columns) if head.strip() else None
     if table is not None and _is_partial(tail, table.shape[1]):
-        return Samples(path=path, time_s=table[:, 1], values=table[:, table.shape[1] - columns:],
-                       notes=(_partial_note(head.count(b"\n") + 1),))
+        return replace(_analog_samples(path, table, columns), notes=(_partial_note(head.count(b"\n") + 1),))
     raise _analog_error(path, width, columns)
+
+
+def _analog_samples(path: Path, table: np.ndarray, columns: int) -> Samples:
+    """Times and readings copied out of the parsed table (contiguous, for the steps that
+    follow; the table is let go)."""
+    return Samples(path=path, time_s=np.ascontiguousarray(table[:, 1]),
+                   values=np.ascontiguousarray(table[:, table.shape[1] - columns:]))
 
 
 def _analog_table(path: Path, source, columns: int) -> np.ndarray | None:
@@ -221,7 +228,7 @@ def _analog_error(path: Path, width: int, columns: int) -> InputFileError:
 
 def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> Samples:
     """A `stateExt:o` data.log: `<seq> <time> (q) [ok] (dq) [ok] ...`; returns the time,
-    the positions (degrees, first group) and the requested groups.
+    the positions (degrees, first group, always read) and the requested groups.
 
     A last line that does not fit and is shorter than the one before (the dumper was
     stopped while writing it) is left out with a note; a bad line anywhere else
@@ -231,113 +238,141 @@ def read_state(path: Path, n_joints: int, groups: tuple[str, ...] = ("q",)) -> S
     try:
         return _state_samples(path, lines, n_joints, groups)
     except InputFileError:
-        if len(lines) < 2 or len(lines[-1].split()) >= len(lines[-2].split()):
+        if len(lines) < 2 or len(lines.text(-1).split()) >= len(lines.text(-2).split()):
             raise
-        lines.pop()
+        lines = lines.rows(slice(0, len(lines) - 1))
     state = _state_samples(path, lines, n_joints, groups)  # a bad line before the last is still refused
     return replace(state, notes=(_partial_note(line_of_row(path, len(lines))),))
 
 
-def _state_samples(path: Path, lines: list[str], n_joints: int, groups: tuple[str, ...]) -> Samples:
-    """The whole file is split with string methods (list comprehensions, one numpy
-    conversion per group); a line that does not fit is then found and named."""
+def _state_samples(path: Path, lines: TextLines, n_joints: int, groups: tuple[str, ...]) -> Samples:
+    """The whole file at once: the groups of each line located in C, cut out and parsed
+    by pandas (:mod:`calib.sources.lines`); a line that does not fit is then found and
+    named (:func:`_positions_error`, and each group's checks in turn)."""
     wanted = [STATE_GROUPS.index(g) for g in groups]
-    # positions of each group's parentheses, found in C (map over str.find); only the
-    # needed pieces of each line are copied
-    starts = list(map(str.find, lines, repeat("(")))
-    if min(starts) < 0:
-        index = starts.index(-1)
-        raise _parse_error(path, line_of_row(path, index), "expected '<sequence> <time> (positions) [ok] ...'")
-    heads = [line[:start] for line, start in zip(lines, starts)]
-    head_values = _numbers(" ".join(heads))
-    head_width = len(heads[0].split())  # 2, or 3 with the sender's time (yarpdatadumper --txTime)
-    if head_values is None or head_width not in (2, 3) or head_values.size != head_width * len(heads):
-        for index, head in enumerate(heads):
-            fields = head.split()
-            if len(fields) != head_width or head_width not in (2, 3):
-                raise _parse_error(path, line_of_row(path, index), "expected '<sequence> <time> (positions) ...'")
-            try:
-                float(fields[1])
-                float(fields[0])
-            except ValueError:
-                raise _parse_error(path, line_of_row(path, index), f"'{shown(head.strip())}' is not a sequence "
-                                   "number and a time") from None
-    times = head_values.reshape(-1, head_width)[:, 1]
-    del heads
-    out: dict[str, np.ndarray] = {}
-    for k in range(max(wanted) + 1):
-        ends = list(map(str.find, lines, repeat(")"), starts))
-        if min(ends) < 0:
-            index = ends.index(-1)
-            raise _parse_error(path, line_of_row(path, index),
-                               f"group {k + 1} ({STATE_GROUPS[k]}) is missing or not closed by ')'")
+    times, positions, end = _positions(path, lines, n_joints)
+    out = {"q": positions}
+    for k in range(1, max(wanted, default=0) + 1):
+        start = lines.first(OPEN, end)
+        _refuse_at(path, start < 0, f"no group {k + 1} ({STATE_GROUPS[k]})")
+        end = lines.first(CLOSE, start)
+        _refuse_at(path, end < 0, f"group {k + 1} ({STATE_GROUPS[k]}) is missing or not closed by ')'")
         if k in wanted:
-            rows = [line[a + 1: b] for line, a, b in zip(lines, starts, ends)]
-            out[STATE_GROUPS[k]] = _group_table(path, rows, k, n_joints)
-        if k < max(wanted):
-            starts = list(map(str.find, lines, repeat("("), ends))
-            if min(starts) < 0:
-                index = starts.index(-1)
-                raise _parse_error(path, line_of_row(path, index), f"no group {k + 2} ({STATE_GROUPS[k + 1]})")
-    if not np.isfinite(times).all():
-        raise _parse_error(path, line_of_row(path, int(np.flatnonzero(~np.isfinite(times))[0])), "time is not finite")
-    return Samples(path=path, time_s=times, values=out["q"] if "q" in out else next(iter(out.values())), groups=out)
+            out[STATE_GROUPS[k]] = _group_table(path, lines, (start + 1, end), k, n_joints)
+    _refuse_at(path, ~np.isfinite(times), "time is not finite")
+    return Samples(path=path, time_s=times, values=positions, groups={g: out[g] for g in groups})
 
 
-def _text_lines(path: Path) -> list[str]:
-    """The non-empty lines of an ASCII data.log; refuses an empty or a binary file."""
+def _refused_at(path: Path, bad: np.ndarray, why: str) -> InputFileError:
+    """The refusal naming the first line marked `bad` (indices of the lines read)."""
+    return _parse_error(path, line_of_row(path, int(np.flatnonzero(bad)[0])), why)
+
+
+def _refuse_at(path: Path, bad: np.ndarray, why: str) -> None:
+    if bad.any():
+        raise _refused_at(path, bad, why)
+
+
+def _positions(path: Path, lines: TextLines, n_joints: int):
+    """Time (s), the first `n_joints` positions and the offset of the first ')' of each
+    line. Each line is cut at its first ')' and its one '(' made a line break, so that
+    `<seq> <time> [<sender time>]` and the positions parse as two lines of one table;
+    every head must hold 2 or 3 numbers and every group the count of the first line's
+    (at least `n_joints`)."""
+    end = lines.first(CLOSE, lines.start)
+    parts = None
+    if (end >= 0).all():
+        buffer = pieces(lines, lines.start, end)
+        opens = np.flatnonzero(np.frombuffer(buffer, np.uint8) == OPEN)
+        bounds = np.concatenate([[0], np.cumsum(end - lines.start + 1)])
+        if len(opens) == len(lines) and (opens >= bounds[:-1]).all() and (opens < bounds[1:]).all():
+            np.frombuffer(buffer, np.uint8)[opens] = NEWLINE
+            head, _, group = lines.text(0).partition(")")[0].partition("(")
+            widths = (len(head.split()), len(group.split()))
+            if widths[0] in (2, 3) and widths[1] >= n_joints:
+                parts = parse_rows(buffer, widths, lines.clean)
+        del buffer
+    if parts is None:
+        raise _positions_error(path, lines, n_joints)
+    positions = np.ascontiguousarray(parts[1][:, :n_joints])  # a copy: the table's other columns are let go
+    _refuse_at(path, ~np.isfinite(positions).all(axis=1), "a value is not finite")
+    return np.ascontiguousarray(parts[0][:, 1]), positions, end
+
+
+def _positions_error(path: Path, lines: TextLines, n_joints: int) -> InputFileError:
+    """Why the heads and positions could not be read, from the first line that does not
+    fit: no '(', a head that is not `<seq> <time> [<sender time>]`, no ')', then the
+    positions themselves."""
+    start = lines.first(OPEN, lines.start)
+    _refuse_at(path, start < 0, "expected '<sequence> <time> (positions) [ok] ...'")
+    error = _head_error(path, lines, start)
+    if error is not None:
+        return error
+    end = lines.first(CLOSE, start)
+    _refuse_at(path, end < 0, "group 1 (q) is missing or not closed by ')'")
+    return _group_error(path, lines.texts(start + 1, end), 0, n_joints)
+
+
+def _head_error(path: Path, lines: TextLines, start: np.ndarray) -> InputFileError | None:
+    """The first line whose `<seq> <time> [<sender time>]` is not 2 or 3 numbers like the
+    first line's; None if every head is fine."""
+    width = None
+    for index, head in enumerate(lines.texts(lines.start, start)):
+        fields = head.split()
+        width = len(fields) if width is None else width
+        if len(fields) != width or width not in (2, 3):
+            return _parse_error(path, line_of_row(path, index), "expected '<sequence> <time> (positions) ...'")
+        if not all(map(_is_number, fields)):
+            return _parse_error(path, line_of_row(path, index), f"'{shown(head.strip())}' is not a sequence "
+                                "number and a time")
+    return None
+
+
+def _is_number(token: str) -> bool:
+    """A number as the parsers read it (float() also takes '1_000': they do not)."""
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return "_" not in token
+
+
+def _text_lines(path: Path) -> TextLines:
+    """The lines of an ASCII data.log (blank lines left out when the last one is blank,
+    as a closing blank line is harmless); refuses an empty or a binary file."""
     _check_size(path)
     with open(path, "rb") as handle:
         data = handle.read()
-    try:
-        text = data.decode("ascii")
-    except UnicodeDecodeError as exc:
-        raise _parse_error(path, data[: exc.start].count(b"\n") + 1, "not a text line") from None
+    if not data.isascii():
+        first = int(np.flatnonzero(np.frombuffer(data, np.uint8) > 127)[0])
+        raise _parse_error(path, data[:first].count(b"\n") + 1, "not a text line")
+    lines = text_lines(data)
     del data
-    lines = text.splitlines()
-    del text
-    if lines and not lines[-1].strip():
-        lines = [line for line in lines if line.strip()]
-    if not lines:
+    if len(lines) and not lines.text(-1).strip():
+        candidates = np.flatnonzero(lines.first(OPEN, lines.start) < 0)  # a line with a '(' is not blank
+        blank = np.zeros(len(lines), dtype=bool)
+        blank[candidates] = [not text.strip() for text in lines.texts(lines.start[candidates], lines.end[candidates])]
+        lines = lines.rows(~blank)
+    if not len(lines):
         raise InputFileError(f"dumper log {path} has no samples")
     return lines
 
 
-def _numbers(text: str) -> np.ndarray | None:
-    """Whitespace-separated numbers parsed in C; None if a token is not a number."""
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # numpy warns (and stops) at a token it cannot parse
-        try:
-            return np.fromstring(text, sep=" ")
-        except (ValueError, DeprecationWarning):
-            return None
-
-
-def _group_table(path: Path, rows: list[str], k: int, n_joints: int) -> np.ndarray:
-    """(samples x n_joints) values of one group; every line must hold the same count."""
-    spaces = set(map(str.count, rows, repeat(" ")))  # one count per line, in C
-    width = len(rows[0].split())
-    table = None
-    if width >= n_joints and len(spaces) == 1:
-        values = _numbers(" ".join(rows))
-        if values is not None and values.size == len(rows) * width:
-            table = values.reshape(len(rows), width)[:, :n_joints]
-    if table is None:  # irregular spacing, or a real fault: count the values of each line exactly
-        lengths = {len(row.split()) for row in rows}
-        values = _numbers(" ".join(rows)) if len(lengths) == 1 else None
-        width = lengths.pop() if len(lengths) == 1 else 0
-        if values is None or width < n_joints or values.size != len(rows) * width:
-            raise _group_error(path, rows, k, n_joints)
-        table = values.reshape(len(rows), width)[:, :n_joints]
-    if not np.isfinite(table).all():
-        row = int(np.flatnonzero(~np.isfinite(table).all(axis=1))[0])
-        raise _parse_error(path, line_of_row(path, row), "a value is not finite")
+def _group_table(path: Path, lines: TextLines, span: tuple[np.ndarray, np.ndarray], k: int,
+                 n_joints: int) -> np.ndarray:
+    """(samples x n_joints) values of group k, the bytes [start, end) of each line; every
+    line must hold the count of the first line's."""
+    start, end = span
+    width = len(lines.data[start[0]:end[0]].split())
+    parts = parse_rows(pieces(lines, start, end), (width,), lines.clean) if width >= n_joints else None
+    if parts is None:
+        raise _group_error(path, lines.texts(start, end), k, n_joints)
+    table = np.ascontiguousarray(parts[0][:, :n_joints])
+    _refuse_at(path, ~np.isfinite(table).all(axis=1), "a value is not finite")
     return table
 
 
-def _group_error(path: Path, rows: list[str], k: int, n_joints: int) -> InputFileError:
+def _group_error(path: Path, rows: Iterable[str], k: int, n_joints: int) -> InputFileError:
     """The first line whose group k is short, non-numeric or of another length."""
     expected = None
     for index, inside in enumerate(rows):
@@ -356,8 +391,6 @@ def _group_error(path: Path, rows: list[str], k: int, n_joints: int) -> InputFil
             return _parse_error(path, line_of_row(path, index), f"group {k + 1} ({STATE_GROUPS[k]}) has "
                                 f"{len(values)} values where the first line has {expected}")
     return _parse_error(path, 1, f"group {k + 1} ({STATE_GROUPS[k]}) could not be read")
-
-
 
 
 def _state_path(root: Path, port_map: PortMap, part: str, joints: Sequence[str]) -> Path:
@@ -424,7 +457,8 @@ def read_dumper_log(root: Path, joints: Sequence[str], revolute, port_map: PortM
             for k, joint in enumerate(joints):
                 if columns[joint][0] == owner:
                     mask[columns[joint][1]] = revolute[k]
-            state.values[:, mask] = np.deg2rad(state.values[:, mask])  # in place: no second copy of the stream
+            for column in np.flatnonzero(mask):  # in place, a column at a time: no second copy of the stream
+                np.deg2rad(state.values[:, column], out=state.values[:, column])
             states[owner] = state
             progress.advance()
     with progress.step("Aligning the streams"):
