@@ -378,9 +378,7 @@ def _group_error(path: Path, rows: Iterable[str], k: int, n_joints: int) -> Inpu
     for index, inside in enumerate(rows):
         values = inside.split()
         for token in values:
-            try:
-                float(token)
-            except ValueError:
+            if not _is_number(token):
                 return _parse_error(path, line_of_row(path, index), f"'{shown(token)}' is not a number")
         if len(values) < n_joints:
             return _parse_error(path, line_of_row(path, index), f"group {k + 1} ({STATE_GROUPS[k]}) has "
