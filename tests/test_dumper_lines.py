@@ -39,6 +39,28 @@ def test_tokens_are_counted_as_str_split_counts_them():
         assert token_counts(buffer, bounds, clean).tolist() == [len(p.split()) for p in chosen]
 
 
+TOKENS = ["0", "-0", "+1.5", ".5", "5.", "1e5", "1E-5", "1e+05", "1e400", "1e-400", "0." + "1" * 30, "9" * 40, "inf",
+          "-Infinity", "INF", "nan", "-NaN", "+nAn", "nan(1)", "in", "infinit", "NA", "null", "None", "True", "false",
+          "1_0", "0x10", "1d5", "1,5", "1.5.", "+-1", "--1", ".", "-", "e5", "1e", '"1"', "#1", "1#", "1.#IND", "NaT"]
+
+
+def test_a_token_is_read_as_a_number_exactly_when_float_reads_it():
+    """parse_rows (pandas' C parser) against float(), the old reader's conversion (which
+    also took '1_0', a form no dumper writes)."""
+    from calib.sources.lines import parse_rows
+
+    for token in TOKENS:
+        parsed = parse_rows(bytearray(f"1 {token}\n2 3\n".encode("ascii")), (2,))
+        try:
+            expected = float(token) if "_" not in token else None
+        except ValueError:
+            expected = None
+        if expected is None:
+            assert parsed is None, token
+        else:
+            np.testing.assert_array_equal(parsed[0], [[1.0, expected], [2.0, 3.0]], err_msg=token)
+
+
 def _reference(lines: list[str], n_joints: int, groups: tuple[str, ...]):
     """The line-by-line parse: split at the parentheses, float() each value."""
     times, out = [], {g: [] for g in groups}

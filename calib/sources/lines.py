@@ -113,6 +113,8 @@ def parse_rows(buffer: bytearray, widths: tuple[int, ...], clean: bool = True) -
     a number or a line holds another count."""
     import pandas as pd
 
+    if any(buffer.find(letter) >= 0 for letter in (b"r", b"R", b"l", b"L")):
+        return None  # in no number, and pandas takes True and False for 1 and 0
     array = np.frombuffer(buffer, np.uint8)
     if not clean and np.count_nonzero(array < SPACE) != np.count_nonzero((array == NEWLINE) | (array == TAB)):
         return None  # a control byte inside a token: not a number, whatever the C parser makes of it
