@@ -61,6 +61,25 @@ def test_a_token_is_read_as_a_number_exactly_when_float_reads_it():
             np.testing.assert_array_equal(parsed[0], [[1.0, expected], [2.0, 3.0]], err_msg=token)
 
 
+@pytest.mark.parametrize("text, fits", [("1 2\n3 4 5\n6 7\n8 9 10\n", True), ("1 2\n3 4 5\n6 7 1\n8 9 10\n", False),
+                                         ("1 2\n3 4 5\n6\n8 9 10\n", False), ("1 2\n3 4\n6 7\n8 9 10\n", False),
+                                         ("1 2\n3 4 5\n6 7\n8 9 10 11\n", False), ("1 2\n3 4 5\n6 7\n", False)])
+@pytest.mark.parametrize("spelled_nan", [False, True])
+def test_lines_taken_in_turns_must_each_hold_their_count(text, fits, spelled_nan):
+    """Heads of 2 and groups of 3 in turns; with a NaN spelled out the tokens are counted,
+    without one pandas' filled places tell a short line."""
+    from calib.sources.lines import parse_rows
+
+    text = text.replace("1 2\n", "nan 2\n", 1) if spelled_nan else text
+    parsed = parse_rows(bytearray(text.encode("ascii")), (2, 3))
+    if not fits:
+        assert parsed is None
+        return
+    heads, groups = parsed
+    np.testing.assert_array_equal(heads, [[np.nan if spelled_nan else 1, 2], [6, 7]])
+    np.testing.assert_array_equal(groups, [[3, 4, 5], [8, 9, 10]])
+
+
 def _reference(lines: list[str], n_joints: int, groups: tuple[str, ...]):
     """The line-by-line parse: split at the parentheses, float() each value."""
     times, out = [], {g: [] for g in groups}

@@ -273,7 +273,7 @@ def _refuse_at(path: Path, bad: np.ndarray, why: str) -> None:
         raise _refused_at(path, bad, why)
 
 
-def _positions(path: Path, lines: TextLines, n_joints: int):
+def _positions(path: Path, lines: TextLines, n_joints: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Time (s), the first `n_joints` positions and the offset of the first ')' of each
     line. Each line is cut at its first ')' and its one '(' made a line break, so that
     `<seq> <time> [<sender time>]` and the positions parse as two lines of one table;

@@ -126,16 +126,20 @@ def parse_rows(buffer: bytearray, widths: tuple[int, ...], clean: bool = True) -
         if len(counts) % len(widths) or not (counts.reshape(-1, len(widths)) == widths).all():
             return None
     try:
-        table = pd.read_csv(io.BytesIO(buffer), sep=r"\s+", header=None, names=range(max(widths)), dtype=np.float64,
+        frame = pd.read_csv(io.BytesIO(buffer), sep=r"\s+", header=None, names=range(max(widths)), dtype=np.float64,
                             engine="c", quoting=csv.QUOTE_NONE, keep_default_na=False, na_values=NAN_SPELLINGS + [""],
-                            skip_blank_lines=False, encoding="ascii").to_numpy()
+                            skip_blank_lines=False, encoding="ascii")
     except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError):
         return None
-    if len(table) % len(widths):
+    columns = [frame[name].to_numpy() for name in frame.columns]  # one array per column: no interleaved copy
+    del frame
+    turns = len(widths)
+    if len(columns[0]) % turns:
         return None
-    table = table.reshape(-1, len(widths), table.shape[1])
-    parts = [table[:, k, :width] for k, width in enumerate(widths)]
-    if not spelled_nan and any(np.isnan(part).any() or not np.isnan(table[:, k, width:]).all()
-                               for k, (part, width) in enumerate(zip(parts, widths))):
-        return None
-    return parts
+    if not spelled_nan:  # every NaN is a filled place: none within a line's count, all past it
+        for k, width in enumerate(widths):
+            for j, column in enumerate(columns):
+                missing = np.isnan(column[k::turns])
+                if missing.any() if j < width else not missing.all():
+                    return None
+    return [np.column_stack([column[k::turns] for column in columns[:width]]) for k, width in enumerate(widths)]
