@@ -191,3 +191,17 @@ def test_a_non_ascii_byte_is_refused_by_its_line(tmp_path):
     path.write_bytes(("\n".join(SAMPLE[:2]) + "\n").encode("ascii") + "(é)\n".encode("utf-8"))
     with pytest.raises(InputFileError, match="line 3: not a text line"):
         read_state(path, 6)
+
+
+@pytest.mark.parametrize("token, why", [('"7"', "'\"7\"' is not a number"), ("1_0", "'1_0' is not a number"),
+                                        ("NA", "'NA' is not a number"), ("inf", "'inf' is not a finite number")])
+def test_an_analog_reading_float_would_not_give_is_refused_by_its_line(tmp_path, token, why):
+    """A quoted token is a Bottle's string (the C parser took "7" for 7), and '1_0' was
+    refused as 'no samples'."""
+    from calib.sources.dumper import read_analog
+
+    line = "29010 1457614036.921366 23.101776 -23.477356 -200.092743 4.283997 -1.444946 0.083496"
+    path = tmp_path / "data.log"
+    path.write_text("\n".join([line, line.replace(" 4.283997 ", f" {token} "), line]) + "\n")
+    with pytest.raises(InputFileError, match=f"line 2: {why}"):
+        read_analog(path)

@@ -13,6 +13,7 @@ in N m. Ports run on their own clocks: streams are aligned by their time stamps
 
 from __future__ import annotations
 
+import csv
 import io
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -159,8 +160,8 @@ def _analog_table(path: Path, source, columns: int) -> np.ndarray | None:
 
     width = columns + 2
     try:
-        table = pd.read_csv(source, sep=r"\s+", header=None, dtype=np.float64, engine="c",
-                            encoding="ascii").to_numpy()
+        table = pd.read_csv(source, sep=r"\s+", header=None, dtype=np.float64, engine="c", quoting=csv.QUOTE_NONE,
+                            encoding="ascii").to_numpy()  # a quoted token is a Bottle's string, not a number
     except (ValueError, pd.errors.ParserError, UnicodeDecodeError, pd.errors.EmptyDataError):
         return None
     if table.shape[1] not in (width, width + 1) or not np.isfinite(table).all():
@@ -217,11 +218,9 @@ def _analog_error(path: Path, width: int, columns: int) -> InputFileError:
             if len(parts) != first:
                 return _parse_error(path, number, f"{len(parts)} values where the first line has {first}")
             for token in parts:
-                try:
-                    value = float(token)
-                except ValueError:
+                if not _is_number(token):
                     return _parse_error(path, number, f"'{shown(token)}' is not a number")
-                if not np.isfinite(value):
+                if not np.isfinite(float(token)):
                     return _parse_error(path, number, f"'{shown(token)}' is not a finite number")
     return InputFileError(f"dumper log {path} has no samples")
 
