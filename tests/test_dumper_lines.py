@@ -152,7 +152,7 @@ REFUSED = [  # (file text, groups, the message's fragments)
     (_broken(2, "(0.83 ", "(0.8_3 "), ("q", "torque"), ["line 2", "'0.8_3' is not a number"]),
     ("\n".join(SAMPLE[:2] + [")".join(SAMPLE[2].split(")")[:2])] + SAMPLE[:1]) + "\n", ("q", "dq"),
      ["line 3", "group 2 (dq) is missing or not closed"]),
-    ("\n".join(SAMPLE[:1] + [""] + SAMPLE[1:]) + "\n", ("q",), ["(positions) [ok] ...'"]),  # blank, not last
+    ("\n".join(SAMPLE[:1] + [""] + SAMPLE[1:]) + "\n", ("q",), ["line 2", "(positions) [ok] ...'"]),  # blank, not last
     ("\n \n", ("q",), ["has no samples"]),
 ]
 

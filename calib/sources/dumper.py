@@ -303,7 +303,11 @@ def _positions_error(path: Path, lines: TextLines, n_joints: int) -> InputFileEr
     fit: no '(', a head that is not `<seq> <time> [<sender time>]`, no ')', then the
     positions themselves."""
     start = lines.first(OPEN, lines.start)
-    _refuse_at(path, start < 0, "expected '<sequence> <time> (positions) [ok] ...'")
+    if (start < 0).any():
+        row = int(np.flatnonzero(start < 0)[0])
+        # a blank line kept (the last is not blank) is line row + 1: line_of_row skips blank lines
+        line = row + 1 if not lines.text(row).strip() else line_of_row(path, row)
+        raise _parse_error(path, line, "expected '<sequence> <time> (positions) [ok] ...'")
     error = _head_error(path, lines, start)
     if error is not None:
         return error
