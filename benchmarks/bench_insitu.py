@@ -6,10 +6,13 @@ Not a test. Prints, measured in the same run:
   this process;
 - the whole command (a fresh process, report included) against reading the file alone
   with pandas (a fresh process), in time and peak resident memory.
+Each time is the best of `--repeat` (the read and the command taken in turns, so that a
+change of the machine's load weighs on both; on a shared machine one run of each moved
+the ratio by 0.8).
 Goals (issue 5): the solve under 1 s; the whole command under 3x the bare read plus the
 expected-wrench time; peak memory under 3x the bare read's.
 
-    python benchmarks/bench_insitu.py [--rows 1000000]
+    python benchmarks/bench_insitu.py [--rows 1000000] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _measure import measure
+from _measure import run
 
 
 def main() -> None:
@@ -36,6 +39,7 @@ def main() -> None:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rows", type=int, default=1_000_000)
+    parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
     workdir = Path(tempfile.mkdtemp(prefix="bench_insitu_"))
     try:
@@ -49,9 +53,11 @@ def main() -> None:
         load = load_ft_sensor(sensor="r_arm_ft", fixed_frame="root_link")
         columns = [f"q_{j[2:]}" if j[2:] in ARM_JOINTS else f"q_{j}" for j in load.joints]
         q = np.deg2rad(log[columns].to_numpy())
-        start = time.perf_counter()
-        wrench = load.expected_wrench(q)
-        wrench_s = time.perf_counter() - start
+        wrench_s = np.inf
+        for _ in range(args.repeat):
+            start = time.perf_counter()
+            wrench = load.expected_wrench(q)
+            wrench_s = min(wrench_s, time.perf_counter() - start)
         counts = log[[f"ch{k}" for k in range(6)]].to_numpy(dtype=float)
         temperature = log["temperature_c"].to_numpy()
         start = time.perf_counter()
@@ -69,11 +75,17 @@ def main() -> None:
         solve_s = time.perf_counter() - start
         del log, q, wrench, counts
 
-        read_t, read_m = measure([sys.executable, "-c", f"import pandas as pd; pd.read_csv({str(path)!r})"])
         calib_exe = str(Path(sys.executable).with_name("calib"))
-        run_t, run_m = measure([calib_exe, "ft-insitu", str(path), "--prior", str(workdir / "matrix_PRIOR.txt"),
-                                "--payloads", str(workdir / "payloads.yaml"), "--temperature",
-                                "--out", str(workdir / "out")])
+        read = [sys.executable, "-c", f"import pandas as pd; pd.read_csv({str(path)!r})"]
+        command = [calib_exe, "ft-insitu", str(path), "--prior", str(workdir / "matrix_PRIOR.txt"),
+                   "--payloads", str(workdir / "payloads.yaml"), "--temperature", "--out", str(workdir / "out")]
+        reads, runs = [], []
+        for _ in range(args.repeat):
+            reads.append(run(read))
+            shutil.rmtree(workdir / "out", ignore_errors=True)
+            runs.append(run(command))
+        read_t, read_m = min(r.wall_s for r in reads), max(r.mib for r in reads)
+        run_t, run_m = min(r.wall_s for r in runs), max(r.mib for r in runs)
         print(f"expected wrench (in process): {wrench_s:6.2f} s")
         print(f"solve with the cross-validated lambda sweep (in process): {solve_s:6.2f} s (goal < 1 s)")
         print(f"bare pandas read: {read_t:6.2f} s  {read_m:6.0f} MiB")

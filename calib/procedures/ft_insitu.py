@@ -189,6 +189,11 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
                   ) -> Outcome:
     """Calibrate (or, with options.evaluate_only, validate) a mounted FT sensor from a log."""
     run = _open(request, Path(out_dir))
+    if write_report:
+        from ..background import in_background
+        from ..report.figures import import_matplotlib
+
+        in_background(import_matplotlib)  # alongside the screening and the fit
     options = request.options
     run.screen = screen(run.source, run.samples, run.prior.matrix, run.sensor_model, options)
     run.fit = fit_insitu(run.samples, run.screen.fit_rows, run.prior, options.fit_settings)
@@ -236,13 +241,14 @@ def _open(request: InsituRequest, out_dir: Path) -> InsituRun:
     require_carried_load(run.sensor_model, run.payloads)
     run.source = _read_source(run, LogInput(r.log_path, r.dumper, r.bag, (r.wrench_topic, r.joint_topic)))
     log = run.source.log
-    run.hashing = outputs.hash_in_background([*log.paths, *given], [(r.dumper, ""), (r.validate_dumper,
-                                                                                      "validation log ")])
     run.prior, run.firmware = _prior(log, r.prior_path, run.sensor)
     if log.kind == "counts":
         run.board = board_source(run.firmware, r.registers_path)
         run.file_serial, run.serial_from = choose_serial(r.serial, run.board, run.firmware)
     run.samples = _samples(log, run.sensor_model, run.payloads, options)
+    # hashed once the expected wrench (two threads) is done, alongside the single-threaded screening
+    run.hashing = outputs.hash_in_background([*log.paths, *given], [(r.dumper, ""), (r.validate_dumper,
+                                                                                      "validation log ")])
     return run
 
 
