@@ -12,7 +12,7 @@ autoescaping (case names and file names come from users' files), and show the in
 names and checksums, the parameters and the tool's version.
 """
 
-from .figures import DPI, PNG_METADATA, FigureRef, draw_figures, save_figure
+from .figures import DPI, PNG_COMPRESS_LEVEL, FigureRef, draw_figures, save_figure
 from .ft_matrix import (
     ft_figures,
     ft_loads_residuals_figure,
@@ -36,7 +36,7 @@ from .page import INDEX_LINK, ReportDoc, Table, render_report
 from .thermal import thermal_channel_figure, thermal_overview_figure, thermal_report
 
 __all__ = [
-    "DPI", "PNG_METADATA", "FigureRef", "draw_figures", "save_figure",
+    "DPI", "PNG_COMPRESS_LEVEL", "FigureRef", "draw_figures", "save_figure",
     "ft_figures", "ft_loads_residuals_figure", "ft_matrix_figure", "ft_noise_figure", "ft_prior_figure",
     "ft_residual_squared_figure",
     "IndexEntry", "render_index",

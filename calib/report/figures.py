@@ -26,7 +26,7 @@ def _literal(text: object) -> str:
     return str(text).replace("$", r"\$")
 
 DPI = 110
-PNG_METADATA = {"Software": None}  # no version string: same input, same bytes
+PNG_COMPRESS_LEVEL = 3
 LOAD_COLOR = "#9aa5b1"
 RESIDUAL_COLOR = "#d1495b"
 LOO_COLOR = "#1f6f8b"
@@ -42,11 +42,22 @@ class FigureRef:
 
 
 def save_figure(figure: MplFigure, out_dir: Path, filename: str, title: str, caption: str) -> FigureRef:
-    """Write the figure as PNG atomically and return its reference."""
+    """Write the figure as PNG atomically and return its reference. The pixels are what
+    ``savefig(dpi=DPI)`` draws; they are encoded as RGB when every pixel is opaque (the
+    figures' white background: a quarter less to compress than RGBA), at zlib level
+    PNG_COMPRESS_LEVEL (the default 6 costs about twice the time for a few per cent of
+    size). No text chunk (no version string): same input, same bytes."""
     import io as _io
 
+    from PIL import Image
+
+    figure.set_dpi(DPI)
+    figure.canvas.draw()
+    rgba = np.asarray(figure.canvas.buffer_rgba())
+    opaque = bool((rgba[..., 3] == 255).all())
+    image = Image.fromarray(np.ascontiguousarray(rgba[..., :3]) if opaque else np.ascontiguousarray(rgba))
     buffer = _io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=DPI, metadata=PNG_METADATA)
+    image.save(buffer, format="png", dpi=(DPI, DPI), compress_level=PNG_COMPRESS_LEVEL)
     write_bytes(Path(out_dir) / filename, buffer.getvalue())
     return FigureRef(filename=filename, title=title, caption=caption)
 
