@@ -114,12 +114,44 @@ def _bars(ax, x: np.ndarray, height: np.ndarray, *, bottom: np.ndarray | float =
     return bars
 
 
-def _few_ticks(ax) -> None:
-    """At most about five value ticks: each tick costs about a millisecond to draw, and a
-    6-panel figure has dozens."""
+def _filled_steps(ax, counts: np.ndarray, edges: np.ndarray, *, color: str, alpha: float, label: str | None = None):
+    """A histogram (counts per bin between `edges`) as one filled step outline from zero:
+    what ``ax.stairs(counts, edges, fill=True)`` draws (the same pixels, the y axis
+    starting at zero), as a PolyCollection, whose limits matplotlib takes from
+    the vertices (a patch's go through one Bezier segment per vertex: 0.02 s per panel)."""
+    from matplotlib.collections import PolyCollection
+
+    counts, edges = np.asarray(counts, dtype=float), np.asarray(edges, dtype=float)
+    x = np.concatenate([edges[:1], np.repeat(edges, 2)[1:-1], edges[-1:]])
+    y = np.concatenate([[0.0], np.repeat(counts, 2), [0.0]])
+    steps = PolyCollection([np.c_[x, y]], facecolors=color, edgecolors="none", linewidths=0, alpha=alpha,
+                           label=label)
+    steps.sticky_edges.y.append(0.0)
+    ax.add_collection(steps)
+    return steps
+
+
+def _few_ticks(ax, *, x: bool = False) -> None:
+    """At most about five value ticks on the y axis (and the x axis if `x`): each tick
+    costs about a millisecond to make and draw, and a 6-panel figure has dozens."""
+    ax.yaxis.set_major_locator(_in_view_locator(nbins=4))
+    if x:
+        ax.xaxis.set_major_locator(_in_view_locator(nbins="auto", steps=[1, 2, 2.5, 5, 10]))  # AutoLocator's
+
+
+def _in_view_locator(**kwargs):
+    """A MaxNLocator that returns only the ticks within the axis's view: matplotlib makes a
+    tick artist for every location a locator returns (MaxNLocator's include one past
+    each end), and draws only those in view: the same ticks drawn, fewer made."""
     from matplotlib.ticker import MaxNLocator
 
-    ax.yaxis.set_major_locator(MaxNLocator(nbins=4))
+    class InViewLocator(MaxNLocator):
+        def __call__(self):
+            low, high = sorted(self.axis.get_view_interval())
+            slack = (high - low) * 1e-10
+            return [t for t in super().__call__() if low - slack <= t <= high + slack]
+
+    return InViewLocator(**kwargs)
 
 
 def _case_ticks(axes: np.ndarray, cases: Sequence[str]) -> None:

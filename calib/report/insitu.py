@@ -11,7 +11,8 @@ from typing import Sequence
 import numpy as np
 
 from .. import AXES, AXIS_UNITS
-from .figures import (LOAD_COLOR, LOO_COLOR, RESIDUAL_COLOR, FigureRef, draw_figures, _few_ticks, _literal,
+from .figures import (LOAD_COLOR, LOO_COLOR, RESIDUAL_COLOR, FigureRef, draw_figures, _few_ticks, _filled_steps,
+                      _literal,
                       _new_figure, save_figure)
 from .page import ReportDoc, Table, render_report
 
@@ -108,7 +109,7 @@ def insitu_timeseries_figure(out_dir: Path, x_label: str, curves: dict[str, Sequ
                        else "suspect: residual shifted")
             labelled.add(kind)
         ax.set_ylabel(f"{AXES[k]} [{AXIS_UNITS[k]}]")
-        _few_ticks(ax)
+        _few_ticks(ax, x=True)
     for ax in axes[-1]:
         ax.set_xlabel(x_label)
     handles, labels = axes[0, 0].get_legend_handles_labels()
@@ -135,10 +136,10 @@ def insitu_errors_figure(out_dir: Path, histograms: dict[str, list[tuple[np.ndar
     for k, ax in enumerate(axes.ravel()):
         for name, per_axis in histograms.items():
             counts, edges = per_axis[k]
-            ax.stairs(counts, edges, fill=True, color=INSITU_COLORS[name], alpha=0.6, label=titles[name])
+            _filled_steps(ax, counts, edges, color=INSITU_COLORS[name], alpha=0.6, label=titles[name])
         ax.set_xlabel(f"{AXES[k]} error [{AXIS_UNITS[k]}]")
         ax.set_ylabel("rows [count]")
-        _few_ticks(ax)
+        _few_ticks(ax, x=True)
         ax.set_title("RMS " + ", ".join(f"{rms[name][k]:.3g}" for name in histograms) + f" {AXIS_UNITS[k]}",
                      fontsize=8, y=1.0, pad=4)
     handles, labels = axes[0, 0].get_legend_handles_labels()
