@@ -132,26 +132,43 @@ def _filled_steps(ax, counts: np.ndarray, edges: np.ndarray, *, color: str, alph
 
 
 def _few_ticks(ax, *, x: bool = False) -> None:
-    """At most about five value ticks on the y axis (and the x axis if `x`): each tick
-    costs about a millisecond to make and draw, and a 6-panel figure has dozens."""
-    ax.yaxis.set_major_locator(_in_view_locator(nbins=4))
-    if x:
-        ax.xaxis.set_major_locator(_in_view_locator(nbins="auto", steps=[1, 2, 2.5, 5, 10]))  # AutoLocator's
-
-
-def _in_view_locator(**kwargs):
-    """A MaxNLocator that returns only the ticks within the axis's view: matplotlib makes a
-    tick artist for every location a locator returns (MaxNLocator's include one past
-    each end), and draws only those in view: the same ticks drawn, fewer made."""
+    """At most about five value ticks on the y axis (and on the x axis if `x`, as many as
+    matplotlib's default): each tick costs about a millisecond to make and draw, and a
+    6-panel figure has dozens."""
     from matplotlib.ticker import MaxNLocator
 
-    class InViewLocator(MaxNLocator):
+    ax.yaxis.set_major_locator(_in_view(MaxNLocator(nbins=4)))
+    if x:
+        ax.xaxis.set_major_locator(_in_view(MaxNLocator(nbins="auto", steps=[1, 2, 2.5, 5, 10])))  # AutoLocator's
+
+
+def _in_view(locator):
+    """`locator` returning only the ticks within its axis's view. Matplotlib makes a tick
+    artist (two lines, a grid line, two texts: about a millisecond) for every location a
+    locator returns, and draws only those in view; MaxNLocator returns one past each end,
+    a log axis's minor locator a decade or two: the same ticks are drawn, fewer made."""
+    from matplotlib.ticker import Locator
+
+    class InView(Locator):
         def __call__(self):
             low, high = sorted(self.axis.get_view_interval())
             slack = (high - low) * 1e-10
-            return [t for t in super().__call__() if low - slack <= t <= high + slack]
+            return [t for t in locator() if low - slack <= t <= high + slack]
 
-    return InViewLocator(**kwargs)
+        def set_axis(self, axis):
+            super().set_axis(axis)
+            locator.set_axis(axis)
+
+        def tick_values(self, vmin, vmax):
+            return locator.tick_values(vmin, vmax)
+
+        def nonsingular(self, vmin, vmax):
+            return locator.nonsingular(vmin, vmax)
+
+        def view_limits(self, vmin, vmax):
+            return locator.view_limits(vmin, vmax)
+
+    return InView()
 
 
 def _case_ticks(axes: np.ndarray, cases: Sequence[str]) -> None:

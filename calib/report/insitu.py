@@ -12,8 +12,7 @@ import numpy as np
 
 from .. import AXES, AXIS_UNITS
 from .figures import (LOAD_COLOR, LOO_COLOR, RESIDUAL_COLOR, FigureRef, draw_figures, _few_ticks, _filled_steps,
-                      _literal,
-                      _new_figure, save_figure)
+                      _in_view, _literal, _new_figure, save_figure)
 from .page import ReportDoc, Table, render_report
 
 
@@ -156,6 +155,8 @@ def insitu_errors_figure(out_dir: Path, histograms: dict[str, list[tuple[np.ndar
 
 def insitu_force_space_figure(out_dir: Path, expected: np.ndarray, payload: np.ndarray) -> FigureRef:
     """Expected forces of the (decimated) log in three planes, by payload."""
+    from matplotlib.ticker import AutoLocator
+
     figure = _new_figure(11, 4.4, top=0.86, bottom=0.24, wspace=0.3)
     axes = figure.subplots(1, 3)
     labels = list(dict.fromkeys(payload.tolist()))
@@ -168,6 +169,8 @@ def insitu_force_space_figure(out_dir: Path, expected: np.ndarray, payload: np.n
         ax.set_xlabel(f"{AXES[a]} [N]")
         ax.set_ylabel(f"{AXES[b]} [N]")
         ax.set_aspect("equal", adjustable="datalim")
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_locator(_in_view(AutoLocator()))
     handles, names = axes[0].get_legend_handles_labels()
     figure.legend(handles, names, loc="lower center", ncol=min(len(names), 6), fontsize=8, markerscale=4,
                   frameon=False, title="payload", title_fontsize=8)  # outside the data
@@ -207,6 +210,8 @@ def insitu_lambda_figure(out_dir: Path, lambda_curve: Sequence[tuple[float, Sequ
             ax.plot([at], [scores[index, k]], "o", color=AXIS_COLORS[k], markersize=6)
     ax.set_yscale("log")  # ratios from 1 to the prior's tens: each axis's own minimum stays visible
     _plain_log_labels(ax.yaxis)
+    ax.yaxis.set_major_locator(_in_view(ax.yaxis.get_major_locator()))
+    ax.yaxis.set_minor_locator(_in_view(ax.yaxis.get_minor_locator()))  # of 46 minor ticks, 28 in view
     ticks = [zero_at] + [t for t in ax.get_xticks() if t > zero_at * 5 and t <= float(x.max()) * 1.01]
     ax.set_xticks(ticks, ["0"] + [f"{t:.0e}" for t in ticks[1:]])
     ax.xaxis.set_minor_locator(_no_ticks())  # the decades are ticked: minor ticks would add ten per decade
