@@ -81,6 +81,25 @@ def _plain_log_labels(axis) -> None:
 SHADE_COLORS = {"excluded": "#c8c8c8", "suspect": "#f4b6a6", "held out": "#f2e6b3"}
 
 
+SHADE_LABELS = {"held out": "held out (--validate-window)", "excluded": "excluded (not fitted)",
+                "suspect": "suspect: residual shifted"}
+SHADE_ALPHA = {"held out": 0.5, "excluded": 0.6, "suspect": 0.6}
+
+
+def _shade(ax, stretches: Sequence[tuple[float, float, str]]) -> None:
+    """Shade each (start, end, kind) stretch over the panel's full height: what one
+    ``axvspan`` per stretch draws, as one PolyCollection per kind (x in data, y in axes
+    units), in the order the kinds first come; up to 2 x MAX_SHADED Rectangle patches a
+    panel cost a few milliseconds each to make and draw."""
+    from matplotlib.collections import PolyCollection
+
+    for kind in dict.fromkeys(kind for _, _, kind in stretches):
+        boxes = [[(a, 0.0), (a, 1.0), (b, 1.0), (b, 0.0)] for a, b, k in stretches if k == kind]
+        ax.add_collection(PolyCollection(boxes, facecolors=SHADE_COLORS[kind], edgecolors="none", linewidths=0,
+                                         alpha=SHADE_ALPHA[kind], label=SHADE_LABELS[kind],
+                                         transform=ax.get_xaxis_transform()), autolim=False)
+
+
 def insitu_timeseries_figure(out_dir: Path, x_label: str, curves: dict[str, Sequence[tuple[np.ndarray, np.ndarray]]],
                              held: Sequence[tuple[float, float]],
                              shaded: Sequence[tuple[float, float, str]] = ()) -> FigureRef:
@@ -98,15 +117,7 @@ def insitu_timeseries_figure(out_dir: Path, x_label: str, curves: dict[str, Sequ
             if name in curves:
                 ax.plot(*curves[name][k], "-", color=INSITU_COLORS[name], linewidth=0.6, alpha=0.8,
                         label=titles[name])
-        for index, (start, end) in enumerate(held[:MAX_SHADED]):
-            ax.axvspan(start, end, color=SHADE_COLORS["held out"], alpha=0.5, linewidth=0,
-                       label=None if index else "held out (--validate-window)")
-        labelled = set()
-        for start, end, kind in shaded[:MAX_SHADED]:
-            ax.axvspan(start, end, color=SHADE_COLORS[kind], alpha=0.6, linewidth=0,
-                       label=None if kind in labelled else f"{kind} (not fitted)" if kind == "excluded"
-                       else "suspect: residual shifted")
-            labelled.add(kind)
+        _shade(ax, [(start, end, "held out") for start, end in held[:MAX_SHADED]] + list(shaded[:MAX_SHADED]))
         ax.set_ylabel(f"{AXES[k]} [{AXIS_UNITS[k]}]")
         _few_ticks(ax, x=True)
     for ax in axes[-1]:
