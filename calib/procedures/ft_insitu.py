@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__, progress
+from ..background import in_background
 from ..errors import DataError, InputFileError, OptionError
 from ..firmware import board_source, choose_serial, format_matrix_txt, quantize, read_firmware_file
 from ..insitu import (
@@ -190,13 +191,13 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
     """Calibrate (or, with options.evaluate_only, validate) a mounted FT sensor from a log."""
     run = _open(request, Path(out_dir))
     if write_report:
-        from ..background import in_background
         from ..report.figures import import_matplotlib
 
         in_background(import_matplotlib)  # alongside the screening and the fit
     options = request.options
     run.screen = screen(run.source, run.samples, run.prior.matrix, run.sensor_model, options)
     run.fit = fit_insitu(run.samples, run.screen.fit_rows, run.prior, options.fit_settings)
+    predictions = in_background(_predictions, run)  # alongside the checks
     run.validations = _validations(run)
     run.checks = verdict(run.fit, run.validations, run.prior.matrix, (options.tolerance_n, options.tolerance_nm),
                          show_prior=not outputs.prior_as_given_hidden(run.source.log.kind, run.prior))
@@ -216,14 +217,20 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
     run.inputs = run.hashing.result() + [
         describe_input(path, outputs.input_label(path, [(request.validate_dumper, "validation log ")]))
         for path in dict.fromkeys(others)]
-    run.predictions = {name: run.samples.predict(run.fit.betas[name]) for name in ("prior_offset", "new")
-                       if name in run.fit.shown}
+    run.predictions = predictions.result()
     run.report = outputs.write_outputs(run, report=write_report)
     return outputs.outcome(run)
 
 
 # ---------------------------------------------------------------------------------------
 # the steps
+
+
+def _predictions(run: InsituRun) -> dict[str, np.ndarray]:
+    """The wrench (n x 6, N and N m) of the prior with its offset refitted and of the new
+    fit on every row read: samples.parquet's and the report's."""
+    return {name: run.samples.predict(run.fit.betas[name]) for name in ("prior_offset", "new")
+            if name in run.fit.shown}
 
 
 def _open(request: InsituRequest, out_dir: Path) -> InsituRun:
