@@ -26,7 +26,7 @@ def _literal(text: object) -> str:
     return str(text).replace("$", r"\$")
 
 DPI = 110
-PNG_METADATA = {"Software": None}  # no version string: same input, same bytes
+PNG_COMPRESS_LEVEL = 3
 LOAD_COLOR = "#9aa5b1"
 RESIDUAL_COLOR = "#d1495b"
 LOO_COLOR = "#1f6f8b"
@@ -42,11 +42,22 @@ class FigureRef:
 
 
 def save_figure(figure: MplFigure, out_dir: Path, filename: str, title: str, caption: str) -> FigureRef:
-    """Write the figure as PNG atomically and return its reference."""
+    """Write the figure as PNG atomically and return its reference. The pixels are what
+    ``savefig(dpi=DPI)`` draws; they are encoded as RGB when every pixel is opaque (the
+    figures' white background: a quarter less to compress than RGBA), at zlib level
+    PNG_COMPRESS_LEVEL (the default 6 costs about twice the time for a few per cent of
+    size). No text chunk (no version string): same input, same bytes."""
     import io as _io
 
+    from PIL import Image
+
+    figure.set_dpi(DPI)
+    figure.canvas.draw()
+    rgba = np.asarray(figure.canvas.buffer_rgba())
+    opaque = bool((rgba[..., 3] == 255).all())
+    image = Image.fromarray(np.ascontiguousarray(rgba[..., :3]) if opaque else np.ascontiguousarray(rgba))
     buffer = _io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=DPI, metadata=PNG_METADATA)
+    image.save(buffer, format="png", dpi=(DPI, DPI), compress_level=PNG_COMPRESS_LEVEL)
     write_bytes(Path(out_dir) / filename, buffer.getvalue())
     return FigureRef(filename=filename, title=title, caption=caption)
 
@@ -103,12 +114,61 @@ def _bars(ax, x: np.ndarray, height: np.ndarray, *, bottom: np.ndarray | float =
     return bars
 
 
-def _few_ticks(ax) -> None:
-    """At most about five value ticks: each tick costs about a millisecond to draw, and a
+def _filled_steps(ax, counts: np.ndarray, edges: np.ndarray, *, color: str, alpha: float, label: str | None = None):
+    """A histogram (counts per bin between `edges`) as one filled step outline from zero:
+    what ``ax.stairs(counts, edges, fill=True)`` draws (the same pixels, the y axis
+    starting at zero), as a PolyCollection, whose limits matplotlib takes from
+    the vertices (a patch's go through one Bezier segment per vertex: 0.02 s per panel)."""
+    from matplotlib.collections import PolyCollection
+
+    counts, edges = np.asarray(counts, dtype=float), np.asarray(edges, dtype=float)
+    x = np.concatenate([edges[:1], np.repeat(edges, 2)[1:-1], edges[-1:]])
+    y = np.concatenate([[0.0], np.repeat(counts, 2), [0.0]])
+    steps = PolyCollection([np.c_[x, y]], facecolors=color, edgecolors="none", linewidths=0, alpha=alpha,
+                           label=label)
+    steps.sticky_edges.y.append(0.0)
+    ax.add_collection(steps)
+    return steps
+
+
+def _few_ticks(ax, *, x: bool = False) -> None:
+    """At most about five value ticks on the y axis (and on the x axis if `x`, as many as
+    matplotlib's default): each tick costs about a millisecond to make and draw, and a
     6-panel figure has dozens."""
     from matplotlib.ticker import MaxNLocator
 
-    ax.yaxis.set_major_locator(MaxNLocator(nbins=4))
+    ax.yaxis.set_major_locator(_in_view(MaxNLocator(nbins=4)))
+    if x:
+        ax.xaxis.set_major_locator(_in_view(MaxNLocator(nbins="auto", steps=[1, 2, 2.5, 5, 10])))  # AutoLocator's
+
+
+def _in_view(locator):
+    """`locator` returning only the ticks within its axis's view. Matplotlib makes a tick
+    artist (two lines, a grid line, two texts: about a millisecond) for every location a
+    locator returns, and draws only those in view; MaxNLocator returns one past each end,
+    a log axis's minor locator a decade or two: the same ticks are drawn, fewer made."""
+    from matplotlib.ticker import Locator
+
+    class InView(Locator):
+        def __call__(self):
+            low, high = sorted(self.axis.get_view_interval())
+            slack = (high - low) * 1e-10
+            return [t for t in locator() if low - slack <= t <= high + slack]
+
+        def set_axis(self, axis):
+            super().set_axis(axis)
+            locator.set_axis(axis)
+
+        def tick_values(self, vmin, vmax):
+            return locator.tick_values(vmin, vmax)
+
+        def nonsingular(self, vmin, vmax):
+            return locator.nonsingular(vmin, vmax)
+
+        def view_limits(self, vmin, vmax):
+            return locator.view_limits(vmin, vmax)
+
+    return InView()
 
 
 def _case_ticks(axes: np.ndarray, cases: Sequence[str]) -> None:

@@ -11,8 +11,8 @@ from typing import Sequence
 import numpy as np
 
 from .. import AXES, AXIS_UNITS
-from .figures import (LOAD_COLOR, LOO_COLOR, RESIDUAL_COLOR, FigureRef, draw_figures, _few_ticks, _literal,
-                      _new_figure, save_figure)
+from .figures import (LOAD_COLOR, LOO_COLOR, RESIDUAL_COLOR, FigureRef, draw_figures, _few_ticks, _filled_steps,
+                      _in_view, _literal, _new_figure, save_figure)
 from .page import ReportDoc, Table, render_report
 
 
@@ -81,6 +81,25 @@ def _plain_log_labels(axis) -> None:
 SHADE_COLORS = {"excluded": "#c8c8c8", "suspect": "#f4b6a6", "held out": "#f2e6b3"}
 
 
+SHADE_LABELS = {"held out": "held out (--validate-window)", "excluded": "excluded (not fitted)",
+                "suspect": "suspect: residual shifted"}
+SHADE_ALPHA = {"held out": 0.5, "excluded": 0.6, "suspect": 0.6}
+
+
+def _shade(ax, stretches: Sequence[tuple[float, float, str]]) -> None:
+    """Shade each (start, end, kind) stretch over the panel's full height: what one
+    ``axvspan`` per stretch draws, as one PolyCollection per kind (x in data, y in axes
+    units), in the order the kinds first come; up to 2 x MAX_SHADED Rectangle patches a
+    panel cost a few milliseconds each to make and draw."""
+    from matplotlib.collections import PolyCollection
+
+    for kind in dict.fromkeys(kind for _, _, kind in stretches):
+        boxes = [[(a, 0.0), (a, 1.0), (b, 1.0), (b, 0.0)] for a, b, k in stretches if k == kind]
+        ax.add_collection(PolyCollection(boxes, facecolors=SHADE_COLORS[kind], edgecolors="none", linewidths=0,
+                                         alpha=SHADE_ALPHA[kind], label=SHADE_LABELS[kind],
+                                         transform=ax.get_xaxis_transform()), autolim=False)
+
+
 def insitu_timeseries_figure(out_dir: Path, x_label: str, curves: dict[str, Sequence[tuple[np.ndarray, np.ndarray]]],
                              held: Sequence[tuple[float, float]],
                              shaded: Sequence[tuple[float, float, str]] = ()) -> FigureRef:
@@ -98,17 +117,9 @@ def insitu_timeseries_figure(out_dir: Path, x_label: str, curves: dict[str, Sequ
             if name in curves:
                 ax.plot(*curves[name][k], "-", color=INSITU_COLORS[name], linewidth=0.6, alpha=0.8,
                         label=titles[name])
-        for index, (start, end) in enumerate(held[:MAX_SHADED]):
-            ax.axvspan(start, end, color=SHADE_COLORS["held out"], alpha=0.5, linewidth=0,
-                       label=None if index else "held out (--validate-window)")
-        labelled = set()
-        for start, end, kind in shaded[:MAX_SHADED]:
-            ax.axvspan(start, end, color=SHADE_COLORS[kind], alpha=0.6, linewidth=0,
-                       label=None if kind in labelled else f"{kind} (not fitted)" if kind == "excluded"
-                       else "suspect: residual shifted")
-            labelled.add(kind)
+        _shade(ax, [(start, end, "held out") for start, end in held[:MAX_SHADED]] + list(shaded[:MAX_SHADED]))
         ax.set_ylabel(f"{AXES[k]} [{AXIS_UNITS[k]}]")
-        _few_ticks(ax)
+        _few_ticks(ax, x=True)
     for ax in axes[-1]:
         ax.set_xlabel(x_label)
     handles, labels = axes[0, 0].get_legend_handles_labels()
@@ -135,10 +146,10 @@ def insitu_errors_figure(out_dir: Path, histograms: dict[str, list[tuple[np.ndar
     for k, ax in enumerate(axes.ravel()):
         for name, per_axis in histograms.items():
             counts, edges = per_axis[k]
-            ax.stairs(counts, edges, fill=True, color=INSITU_COLORS[name], alpha=0.6, label=titles[name])
+            _filled_steps(ax, counts, edges, color=INSITU_COLORS[name], alpha=0.6, label=titles[name])
         ax.set_xlabel(f"{AXES[k]} error [{AXIS_UNITS[k]}]")
         ax.set_ylabel("rows [count]")
-        _few_ticks(ax)
+        _few_ticks(ax, x=True)
         ax.set_title("RMS " + ", ".join(f"{rms[name][k]:.3g}" for name in histograms) + f" {AXIS_UNITS[k]}",
                      fontsize=8, y=1.0, pad=4)
     handles, labels = axes[0, 0].get_legend_handles_labels()
@@ -155,6 +166,8 @@ def insitu_errors_figure(out_dir: Path, histograms: dict[str, list[tuple[np.ndar
 
 def insitu_force_space_figure(out_dir: Path, expected: np.ndarray, payload: np.ndarray) -> FigureRef:
     """Expected forces of the (decimated) log in three planes, by payload."""
+    from matplotlib.ticker import AutoLocator
+
     figure = _new_figure(11, 4.4, top=0.86, bottom=0.24, wspace=0.3)
     axes = figure.subplots(1, 3)
     labels = list(dict.fromkeys(payload.tolist()))
@@ -167,6 +180,8 @@ def insitu_force_space_figure(out_dir: Path, expected: np.ndarray, payload: np.n
         ax.set_xlabel(f"{AXES[a]} [N]")
         ax.set_ylabel(f"{AXES[b]} [N]")
         ax.set_aspect("equal", adjustable="datalim")
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_locator(_in_view(AutoLocator()))
     handles, names = axes[0].get_legend_handles_labels()
     figure.legend(handles, names, loc="lower center", ncol=min(len(names), 6), fontsize=8, markerscale=4,
                   frameon=False, title="payload", title_fontsize=8)  # outside the data
@@ -206,6 +221,8 @@ def insitu_lambda_figure(out_dir: Path, lambda_curve: Sequence[tuple[float, Sequ
             ax.plot([at], [scores[index, k]], "o", color=AXIS_COLORS[k], markersize=6)
     ax.set_yscale("log")  # ratios from 1 to the prior's tens: each axis's own minimum stays visible
     _plain_log_labels(ax.yaxis)
+    ax.yaxis.set_major_locator(_in_view(ax.yaxis.get_major_locator()))
+    ax.yaxis.set_minor_locator(_in_view(ax.yaxis.get_minor_locator()))  # of 46 minor ticks, 28 in view
     ticks = [zero_at] + [t for t in ax.get_xticks() if t > zero_at * 5 and t <= float(x.max()) * 1.01]
     ax.set_xticks(ticks, ["0"] + [f"{t:.0e}" for t in ticks[1:]])
     ax.xaxis.set_minor_locator(_no_ticks())  # the decades are ticked: minor ticks would add ten per decade
