@@ -190,10 +190,6 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
                   ) -> Outcome:
     """Calibrate (or, with options.evaluate_only, validate) a mounted FT sensor from a log."""
     run = _open(request, Path(out_dir))
-    if write_report:
-        from ..report.figures import import_matplotlib
-
-        in_background(import_matplotlib)  # alongside the screening and the fit
     options = request.options
     run.screen = screen(run.source, run.samples, run.prior.matrix, run.sensor_model, options)
     run.fit = fit_insitu(run.samples, run.screen.fit_rows, run.prior, options.fit_settings)

@@ -73,15 +73,6 @@ def draw_figures(figures: Sequence[Callable[[], FigureRef]]) -> list[FigureRef]:
     return refs
 
 
-def import_matplotlib() -> None:
-    """Import what the figures draw with (matplotlib's Figure and Agg canvas: 0.4 s of
-    one core). A command that computes for seconds before its report hands this to a
-    second thread first (:func:`calib.background.in_background`): the figures then start
-    at once."""
-    import matplotlib.backends.backend_agg  # noqa: F401
-    import matplotlib.figure  # noqa: F401
-
-
 def _new_figure(width: float, height: float, **adjust: float) -> MplFigure:
     """A figure on its own Agg canvas (no pyplot, no global figure state), with fixed
     margins (automatic layout engines cost about 2x the drawing)."""
