@@ -31,6 +31,7 @@ class ProgressBars:
     bars; written past rich, the next redraw of the bars would erase it."""
 
     live: "ProgressBars | None" = None  # the display on screen, if any
+    REFRESH_PER_SECOND = 10  # redraws by rich's thread (the spinner, the elapsed time)
 
     def __init__(self, command: str) -> None:
         self.command = command
@@ -42,7 +43,8 @@ class ProgressBars:
         from calib import progress
 
         self.bars = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                             TimeElapsedColumn(), transient=True)
+                             TimeElapsedColumn(), transient=True,
+                             refresh_per_second=self.REFRESH_PER_SECOND)
         self.stack = contextlib.ExitStack()
         self.stack.enter_context(self.bars)
         self.stack.enter_context(progress.listening(self))
@@ -65,4 +67,8 @@ class ProgressBars:
         self.bars.advance(handle, amount)
 
     def finish(self, handle) -> None:
+        # Redrawn at once (rich's remove_task does not): otherwise the next line printed
+        # and rich's refresh thread can each position the cursor by a different height of
+        # the bars, leaving a bar on screen or erasing the line above (issue 22's CI run).
         self.bars.remove_task(handle)
+        self.bars.refresh()

@@ -75,13 +75,14 @@ def run_in_process(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.CompletedProcess(["calib", *map(str, args)], code, out, err)
 
 
-def run_on_terminal(args: list[str], cwd: Path, columns: int = 100, rows: int = 40) -> tuple[int, str]:
-    """Run the installed calib with stdout and stderr on a pseudo-terminal of `columns` x
-    `rows`: (exit code, everything the terminal received)."""
-    executable = str(Path(sys.executable).with_name("calib"))
+def run_on_terminal(args: list[str], cwd: Path, columns: int = 100, rows: int = 40,
+                    command: list[str] | None = None) -> tuple[int, str]:
+    """Run the installed calib (or `command`) followed by `args` with stdout and stderr on
+    a pseudo-terminal of `columns` x `rows`: (exit code, everything the terminal received)."""
+    command = command or [str(Path(sys.executable).with_name("calib"))]
     master, slave = pty.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, columns, 0, 0))
-    process = subprocess.Popen([executable, *map(str, args)], cwd=cwd, stdin=slave, stdout=slave, stderr=slave,
+    process = subprocess.Popen([*command, *map(str, args)], cwd=cwd, stdin=slave, stdout=slave, stderr=slave,
                                close_fds=True, env={**os.environ, "COLUMNS": str(columns), "LINES": str(rows),
                                                     "PYTHONWARNINGS": "ignore"})
     os.close(slave)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from calib import progress
 from calib.resources import datasets_dir
-from helpers import run_on_terminal
+from helpers import final_screen, run_on_terminal
 
 
 class Recorder:
@@ -92,6 +92,46 @@ def test_a_terminal_shows_bars_a_pipe_and_quiet_show_nothing(tmp_path):
 
     code, seen = run_on_terminal(["--quiet", *args], tmp_path)
     assert code == 0 and seen.strip() == "", seen
+
+
+_LINES_BETWEEN_STEPS = """
+import sys, time
+import rich.live
+from calib import progress
+from calib.terminal import ProgressBars
+
+cursor_reset = rich.live.Live.process_renderables
+
+
+def slow_reset(self, renderables):  # widens the race's window: the test's instrument
+    moved = cursor_reset(self, renderables)
+    time.sleep(0.005)
+    return moved
+
+
+rich.live.Live.process_renderables = slow_reset
+ProgressBars.REFRESH_PER_SECOND = 100
+with ProgressBars("race") as bars:
+    for k in range(int(sys.argv[1])):
+        with progress.step(f"step {k}", total=3):
+            for _ in range(1 + k % 3):
+                with progress.step("inner", total=None):
+                    pass
+        bars.say(f"line {k} " + "x" * (1 + k % 80))
+"""
+
+
+def test_a_line_printed_as_a_step_ends_stays_whole(tmp_path):
+    """The demo prints each verdict as a procedure's steps end. rich's remove_task does not
+    redraw; the line printed next and rich's refresh thread then moved the cursor up by
+    different heights of the bars: a CI run kept a bar among the verdicts, and the line
+    above can be erased too. The script widens the window between rich's cursor reset and
+    its write (a sleep) so that the race is met every time: without the redraw in
+    ProgressBars.finish, three runs of 20 lines left 7, 1 and 2 of them on screen. With
+    it, the screen holds the 20 lines, in order, and nothing else."""
+    code, received = run_on_terminal(["20"], tmp_path, command=[sys.executable, "-c", _LINES_BETWEEN_STEPS])
+    assert code == 0, received[-2000:]
+    assert final_screen(received, 100, 1000) == [f"line {k} " + "x" * (1 + k % 80) for k in range(20)]
 
 
 def test_the_demo_on_a_terminal_keeps_every_result_line(demo_terminal):
