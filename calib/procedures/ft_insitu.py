@@ -182,6 +182,7 @@ class InsituRun:
     withheld: list[str] = field(default_factory=list)
     inputs: list = field(default_factory=list)
     predictions: dict = field(default_factory=dict)
+    figure_data: object = None  # what the report's figures draw (calib.report.InsituFigureData)
     report: Path | None = None
 
 
@@ -193,7 +194,7 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
     options = request.options
     run.screen = screen(run.source, run.samples, run.prior.matrix, run.sensor_model, options)
     run.fit = fit_insitu(run.samples, run.screen.fit_rows, run.prior, options.fit_settings)
-    predictions = in_background(_predictions, run)  # alongside the checks
+    side = in_background(_side_results, run, write_report)  # alongside the checks
     run.validations = _validations(run)
     run.checks = verdict(run.fit, run.validations, run.prior.matrix, (options.tolerance_n, options.tolerance_nm),
                          show_prior=not outputs.prior_as_given_hidden(run.source.log.kind, run.prior))
@@ -213,7 +214,7 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
     run.inputs = run.hashing.result() + [
         describe_input(path, outputs.input_label(path, [(request.validate_dumper, "validation log ")]))
         for path in dict.fromkeys(others)]
-    run.predictions = predictions.result()
+    run.predictions, run.figure_data = side.result()
     run.report = outputs.write_outputs(run, report=write_report)
     return outputs.outcome(run)
 
@@ -222,11 +223,14 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
 # the steps
 
 
-def _predictions(run: InsituRun) -> dict[str, np.ndarray]:
+def _side_results(run: InsituRun, figures: bool) -> tuple[dict[str, np.ndarray], object]:
     """The wrench (n x 6, N and N m) of the prior with its offset refitted and of the new
-    fit on every row read: samples.parquet's and the report's."""
-    return {name: run.samples.predict(run.fit.betas[name]) for name in ("prior_offset", "new")
-            if name in run.fit.shown}
+    fit on every row read (samples.parquet's and the report's), then, with `figures`,
+    what the report's figures draw of the rows (:func:`.insitu_outputs.figure_data`):
+    numpy passes over every row that need only the screen and the fit."""
+    predictions = {name: run.samples.predict(run.fit.betas[name]) for name in ("prior_offset", "new")
+                   if name in run.fit.shown}
+    return predictions, outputs.figure_data(run, predictions) if figures else None
 
 
 def _open(request: InsituRequest, out_dir: Path) -> InsituRun:

@@ -313,8 +313,17 @@ def title(run) -> str:
             + (" (evaluation)" if run.request.options.evaluate_only else ""))
 
 
+def figure_data(run, predictions: dict):
+    """What the report's figures draw of the run's rows (:func:`calib.report.insitu_figure_data`
+    of the rows :func:`write_report` shows), from the models' `predictions`."""
+    from ..report import insitu_figure_data
+
+    return insitu_figure_data(run.samples.expected, predictions, run.screen.use, run.source.log.payload,
+                              run.source.log.time_s)
+
+
 def write_report(run) -> Path:
-    """report.html and its figures."""
+    """report.html and its figures (drawn from `run.figure_data` when the run has it)."""
     from ..report import InsituPage, Table, insitu_report
 
     log, prior, screen = run.source.log, run.prior, run.screen
@@ -340,7 +349,8 @@ def write_report(run) -> Path:
         payload=log.payload, time_s=log.time_s, fit=run.fit, identifiability=run.identifiability, shaded=shaded,
         tables=[Table(*t) for t in _report_tables(run) + _screen_tables(run)], notes=notes,
         outputs=["result.json", "samples.parquet", *run.files],
-        lambda_unit={"counts": "counts²", KIND_VOLTS: "V²"}.get(log.kind, "N²"), hide_prior=bool(hidden))
+        lambda_unit={"counts": "counts²", KIND_VOLTS: "V²"}.get(log.kind, "N²"), hide_prior=bool(hidden),
+        figure_data=run.figure_data)
     return insitu_report(page, run.out_dir)
 
 

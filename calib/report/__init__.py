@@ -23,9 +23,11 @@ from .ft_matrix import (
 )
 from .index import IndexEntry, render_index
 from .insitu import (
+    InsituFigureData,
     InsituPage,
     MAX_PLOTTED_POINTS,
     insitu_errors_figure,
+    insitu_figure_data,
     insitu_force_space_figure,
     insitu_lambda_figure,
     insitu_report,
@@ -41,7 +43,7 @@ __all__ = [
     "ft_residual_squared_figure",
     "IndexEntry", "render_index",
     "MAX_PLOTTED_POINTS", "insitu_errors_figure", "insitu_force_space_figure", "insitu_lambda_figure",
-    "InsituPage", "insitu_report", "insitu_timeseries_figure",
+    "InsituFigureData", "InsituPage", "insitu_figure_data", "insitu_report", "insitu_timeseries_figure",
     "joint_figure", "joints_report",
     "INDEX_LINK", "ReportDoc", "Table", "render_report",
     "thermal_channel_figure", "thermal_overview_figure", "thermal_report",

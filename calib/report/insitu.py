@@ -271,6 +271,7 @@ class InsituPage:
     outputs: Sequence[str] = ()
     lambda_unit: str = "counts²"
     hide_prior: bool = False  # the prior as given removes no offset: its RMS says little (see the notes)
+    figure_data: InsituFigureData | None = None  # insitu_figure_data of these rows; None: computed when drawn
 
 
 def _error_histograms(predicted: np.ndarray, expected: np.ndarray, rows: np.ndarray, bins: int = 50) -> list:
@@ -284,33 +285,65 @@ def _error_histograms(predicted: np.ndarray, expected: np.ndarray, rows: np.ndar
     return found
 
 
-def insitu_report(page: InsituPage, out_dir: Path) -> Path:
-    """The in-situ report. The figures get the time series as envelopes of PLOT_COLUMNS
-    runs (:func:`_envelope`), the force space decimated to MAX_PLOTTED_POINTS rows and the
-    error histograms as counts, so that a million-row log costs no more to draw than a
-    small one."""
-    from ..insitu import MODEL_TITLES as titles
-    expected, predictions, use, payload, time_s = page.expected, page.predictions, page.use, page.payload, page.time_s
-    fit, shaded, lambda_unit, rms_label = page.fit, page.shaded, page.lambda_unit, page.fit.judged_on
-    lambda_curve, lam, rms = fit.lambda_curve, fit.lam, {name: fit.rms[name] for name in fit.shown
-                                                          if not (page.hide_prior and name == "prior")}
+@dataclass(frozen=True)
+class InsituFigureData:
+    """What the in-situ figures draw of the log's rows, reduced so that a million-row log
+    costs no more to draw than a small one: the time series as envelopes of PLOT_COLUMNS
+    runs (:func:`_envelope`; `curves` maps "expected" and each model shown to six (x,
+    value) pairs, x in s or rows as `x_label` says), the --validate-window stretches
+    `held` (first and last x), the error histograms of each model shown (six (counts,
+    edges), N or N m) on the held-out rows when there are (`on_held_out`), else on the
+    fitted rows, and the expected forces (N) and payload labels of the force space,
+    decimated to MAX_PLOTTED_POINTS rows."""
+
+    x_label: str
+    curves: dict
+    held: list
+    histograms: dict
+    on_held_out: bool
+    force_space_n: np.ndarray
+    force_space_payload: np.ndarray
+
+
+def insitu_figure_data(expected: np.ndarray, predictions: dict, use: np.ndarray, payload: np.ndarray,
+                       time_s: np.ndarray | None) -> InsituFigureData:
+    """The figures' data (:class:`InsituFigureData`) of the rows of an :class:`InsituPage`:
+    the expected wrench and the models' predictions (n x 6, N and N m), each row's use
+    (0 fit, 1 held out, 2 excluded), payload and time (s, or None: the row number). A
+    pure function of numpy passes over every row (no matplotlib): ft-insitu computes it
+    on a second thread while the checks run (:func:`calib.background.in_background`)."""
     n = len(expected)
     keep = _decimation(n)
     x_all = time_s if time_s is not None else np.arange(n, dtype=float)
-    x_label = "time [s]" if time_s is not None else "row"
     shown_models = [name for name in ("prior_offset", "new") if name in predictions]
     use = np.asarray(use)
     held = use == 1
     rows = held if held.any() else use == 0
-    histograms = {name: _error_histograms(predictions[name], expected, rows) for name in shown_models}
-    payload_kept = np.asarray([str(label) for label in np.asarray(payload)[keep]], dtype=object)
-    curves = {"expected": _envelope(x_all, expected), **{name: _envelope(x_all, predictions[name])
-                                                          for name in shown_models}}
-    jobs = [partial(insitu_timeseries_figure, out_dir, x_label, curves, _runs(held, x_all),
-                [(float(a), float(b), kind) for a, b, kind in shaded]),
-            partial(insitu_errors_figure, out_dir, histograms, {name: list(map(float, rms[name])) for name in shown_models},
-                bool(held.any()), rms_label),
-            partial(insitu_force_space_figure, out_dir, expected[keep], payload_kept)]
+    return InsituFigureData(
+        x_label="time [s]" if time_s is not None else "row",
+        curves={"expected": _envelope(x_all, expected), **{name: _envelope(x_all, predictions[name])
+                                                            for name in shown_models}},
+        held=_runs(held, x_all),
+        histograms={name: _error_histograms(predictions[name], expected, rows) for name in shown_models},
+        on_held_out=bool(held.any()),
+        force_space_n=expected[keep],
+        force_space_payload=np.asarray([str(label) for label in np.asarray(payload)[keep]], dtype=object))
+
+
+def insitu_report(page: InsituPage, out_dir: Path) -> Path:
+    """The in-situ report. The figures draw the page's :class:`InsituFigureData` (computed
+    here when the page has none)."""
+    from ..insitu import MODEL_TITLES as titles
+    data = page.figure_data if page.figure_data is not None else insitu_figure_data(
+        page.expected, page.predictions, page.use, page.payload, page.time_s)
+    fit, shaded, lambda_unit, rms_label = page.fit, page.shaded, page.lambda_unit, page.fit.judged_on
+    lambda_curve, lam, rms = fit.lambda_curve, fit.lam, {name: fit.rms[name] for name in fit.shown
+                                                          if not (page.hide_prior and name == "prior")}
+    jobs = [partial(insitu_timeseries_figure, out_dir, data.x_label, data.curves, data.held,
+                    [(float(a), float(b), kind) for a, b, kind in shaded]),
+            partial(insitu_errors_figure, out_dir, data.histograms,
+                    {name: list(map(float, rms[name])) for name in data.histograms}, data.on_held_out, rms_label),
+            partial(insitu_force_space_figure, out_dir, data.force_space_n, data.force_space_payload)]
     if lambda_curve:
         jobs.append(partial(insitu_lambda_figure, out_dir, [(float(a), list(map(float, b))) for a, b in lambda_curve],
                             dict(lam), lambda_unit))
