@@ -8,6 +8,8 @@ checks, and the outputs (:mod:`.insitu_outputs`). The numerics are the library's
 
 from __future__ import annotations
 
+import threading
+from concurrent.futures import wait
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -195,6 +197,28 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
     run.screen = screen(run.source, run.samples, run.prior.matrix, run.sensor_model, options)
     run.fit = fit_insitu(run.samples, run.screen.fit_rows, run.prior, options.fit_settings)
     side = in_background(_side_results, run, write_report)  # alongside the checks
+    stop = threading.Event()
+    samples = outputs.samples_in_background(run, side, stop)  # then samples.parquet
+    try:
+        _checks(run)
+        run.predictions, run.figure_data = side.result()
+        run.report = outputs.write_outputs(run, samples, report=write_report)
+    except BaseException:
+        stop.set()  # samples.parquet not begun is not begun at all
+        raise
+    finally:
+        wait([samples])  # nothing writes into the folder once the run has ended
+    return outputs.outcome(run)
+
+
+# ---------------------------------------------------------------------------------------
+# the steps
+
+
+def _checks(run: InsituRun) -> None:
+    """The validations, the checks and what the result states beside the fit: validity,
+    identifiability, the firmware form, the calibration files and the inputs' checksums."""
+    request, options = run.request, run.request.options
     run.validations = _validations(run)
     run.checks = verdict(run.fit, run.validations, run.prior.matrix, (options.tolerance_n, options.tolerance_nm),
                          show_prior=not outputs.prior_as_given_hidden(run.source.log.kind, run.prior))
@@ -214,13 +238,6 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
     run.inputs = run.hashing.result() + [
         describe_input(path, outputs.input_label(path, [(request.validate_dumper, "validation log ")]))
         for path in dict.fromkeys(others)]
-    run.predictions, run.figure_data = side.result()
-    run.report = outputs.write_outputs(run, report=write_report)
-    return outputs.outcome(run)
-
-
-# ---------------------------------------------------------------------------------------
-# the steps
 
 
 def _side_results(run: InsituRun, figures: bool) -> tuple[dict[str, np.ndarray], object]:

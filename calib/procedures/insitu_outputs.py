@@ -3,6 +3,7 @@ the calibration files, result.json, samples.parquet, the report and the printed 
 
 from __future__ import annotations
 
+from concurrent.futures import Future, wait
 from pathlib import Path
 
 import numpy as np
@@ -155,15 +156,26 @@ def input_label(path: Path, roots) -> str | None:
     return None
 
 
-def write_outputs(run, report: bool = True) -> Path | None:
-    """The calibration files, samples.parquet, result.json and (with `report`) the report;
-    the report's path. samples.parquet is written by a second thread meanwhile: pyarrow
-    encodes and compresses without the GIL, so on a million-row log its half second hides
-    behind the figures. Its error, if any, is raised once the rest is written; on any
-    error the thread is waited for, so nothing writes into the folder after the run ends."""
-    from concurrent.futures import wait
+def samples_in_background(run, side, stop) -> Future:
+    """samples.parquet, written by a second thread as soon as `side` (the Future of the
+    models' predictions and the figure data) is done, unless the Event `stop` is set by
+    then (the run failed): pyarrow encodes and compresses without the GIL, so on a
+    million-row log its second hides behind the checks and the figures. The caller waits
+    for it before the run ends (:func:`write_outputs`, and on any error)."""
+    return in_background(_samples_when_ready, run, side, stop)
 
-    samples = in_background(write_samples, run.out_dir / "samples.parquet", run)
+
+def _samples_when_ready(run, side, stop) -> None:
+    predictions = side.result()[0]
+    if not stop.is_set():
+        write_samples(run.out_dir / "samples.parquet", run, predictions)
+
+
+def write_outputs(run, samples: Future, report: bool = True) -> Path | None:
+    """The calibration files, result.json and (with `report`) the report; the report's
+    path. `samples` is the Future of samples.parquet (:func:`samples_in_background`): its
+    error, if any, is raised once the rest is written; on any error it is waited for, so
+    nothing writes into the folder after the run ends."""
     try:
         for name, (text, newline) in run.files.items():
             write_text(run.out_dir / name, text, newline=newline)
@@ -175,7 +187,7 @@ def write_outputs(run, report: bool = True) -> Path | None:
     return path
 
 
-def write_samples(path: Path, run) -> None:
+def write_samples(path: Path, run, predictions: dict) -> None:
     """samples.parquet: one row per FT sample read (after --window), in time order.
 
     time_s (as the intervals count them; NaN without time), log_row (the row index the
@@ -185,11 +197,11 @@ def write_samples(path: Path, run) -> None:
     has it), the joint positions the model used (q_<joint>_rad, _m for a prismatic joint;
     float32; NaN for a sample dropped on reading), expected_* (the model; NaN without a
     posture), prior_* (the readings through the prior matrix with its offset refitted: the "prior + offset" of the
-    verdict), new_* (the new calibration; not with --evaluate-only). N and N m.
+    verdict), new_* (the new calibration; not with --evaluate-only): `predictions`. N and N m.
     """
     import pyarrow as pa
 
-    log, screen, fit, predictions = run.source.log, run.screen, run.fit, run.predictions
+    log, screen, fit = run.source.log, run.screen, run.fit
     n = len(log.readings)
     time_s = log.time_s if log.time_s is not None else np.full(n, np.nan)
     lost = log.lost if log.lost is not None and len(log.lost.dropped_time_s) else None
