@@ -297,9 +297,9 @@ class InsituFigureData:
     decimated to MAX_PLOTTED_POINTS rows."""
 
     x_label: str
-    curves: dict
-    held: list
-    histograms: dict
+    curves: dict[str, list[tuple[np.ndarray, np.ndarray]]]
+    held: list[tuple[float, float]]
+    histograms: dict[str, list[tuple[np.ndarray, np.ndarray]]]
     on_held_out: bool
     force_space_n: np.ndarray
     force_space_payload: np.ndarray
