@@ -204,7 +204,7 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
         run.predictions, run.figure_data = side.result()
         run.report = outputs.write_outputs(run, samples, report=write_report)
     except BaseException:
-        stop.set()  # samples.parquet not begun is not begun at all
+        stop.set()  # a samples.parquet not yet begun is skipped
         raise
     finally:
         wait([samples])  # nothing writes into the folder once the run has ended
