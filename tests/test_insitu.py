@@ -104,6 +104,32 @@ def test_payload_adds_its_weight(load):
     assert np.linalg.norm(difference[0, :3]) == pytest.approx(0.7 * 9.81, rel=1e-12)
 
 
+def test_payloads_grouped_by_row_give_each_rows_own_wrench(load):
+    """ft-insitu passes the payloads as groups of rows (RowPayloads: a label's point
+    masses and, per row, its label), a million rows costing no list per row. Each row's
+    wrench must be exactly that of its own payload computed alone, across the chunks of
+    the two-thread path (more rows than WRENCH_CHUNK_ROWS, not a multiple of it), the same
+    as with a list per row; an empty payload adds nothing."""
+    from calib.robot.ft_sensor import RowPayloads
+    from calib.robot.kinematics import WRENCH_CHUNK_ROWS
+
+    rng = np.random.default_rng(3)
+    n = WRENCH_CHUNK_ROWS + 1234
+    q = rng.uniform(-0.6, 0.6, (n, len(load.joints)))
+    masses = ([], [load.point_mass_in_frame("r_hand", 0.7, (0.01, 0.0, 0.02))],
+              [load.point_mass_in_frame("r_hand", 1.2, (0.0, 0.03, 0.0)),
+               load.point_mass_in_frame("r_forearm", 0.3, (0.0, 0.0, 0.05))])
+    index = rng.integers(0, len(masses), n)
+    grouped = load.expected_wrench(q, RowPayloads(masses, index))
+    assert np.array_equal(grouped, load.expected_wrench(q, [masses[k] for k in index]))
+    for k, points in enumerate(masses):
+        rows = np.flatnonzero(index == k)[:5000]
+        alone = load.expected_wrench(q[rows], [points] * len(rows)) if points else load.expected_wrench(q[rows])
+        assert np.array_equal(grouped[rows], alone)
+    with pytest.raises(ValueError, match="rows of payloads"):
+        load.expected_wrench(q[:10], RowPayloads(masses, index[:9]))
+
+
 def _fit(sim, tmp_path, **options):
     from calib.procedures.ft_insitu import InsituOptions, InsituRequest, run_ft_insitu
 

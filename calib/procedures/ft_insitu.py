@@ -258,11 +258,15 @@ def _open(request: InsituRequest, out_dir: Path) -> InsituRun:
 def _samples(log: InsituLog, sensor_model, payloads, options: InsituOptions) -> Samples:
     """The log as the fit sees it: readings, the expected wrench, temperature, time and
     recordings."""
-    row_masses = [payloads[label] for label in log.payload]
+    import pandas as pd
+
+    from ..robot.ft_sensor import RowPayloads
+
+    codes, labels = pd.factorize(log.payload, use_na_sentinel=False)  # rows by payload label, one hashing pass
     with progress.step("Computing the expected wrench from the model"):
-        expected = sensor_model.expected_wrench(log.q_rad, row_masses)
+        expected = sensor_model.expected_wrench(log.q_rad, RowPayloads(tuple(payloads[label] for label in labels), codes))
     return Samples(log.readings, expected, log.temperature_c, options.t0_c, log.time_s,
-                   recordings(log.payload, log.time_s, log.recording))
+                   recordings(codes, log.time_s, log.recording))
 
 
 def _model_errors(run: InsituRun) -> list:

@@ -106,9 +106,14 @@ class FTSensorModel(JointSpace):
         f = model.frames[model.getFrameId(frame)]
         return PointMass(int(f.parentJoint), float(mass), np.asarray(f.placement.act(np.asarray(offset, dtype=float))))
 
-    def expected_wrench(self, q_si: np.ndarray, payload_masses: Sequence[Sequence[PointMass]] | None = None) -> np.ndarray:
-        """Expected measurement (n x 6: fx fy fz [N], tx ty tz [N m]) for postures (n x joints, rad)."""
+    def expected_wrench(self, q_si: np.ndarray, payloads: "RowPayloads | Sequence[Sequence[PointMass]] | None" = None
+                        ) -> np.ndarray:
+        """Expected measurement (n x 6: fx fy fz [N], tx ty tz [N m]) for postures (n x
+        joints, rad), with the point masses each row carries beyond the model (`payloads`:
+        a :class:`RowPayloads`, or a list of point masses per row)."""
         q_si = np.atleast_2d(np.asarray(q_si, dtype=float))
+        if payloads is not None and not isinstance(payloads, RowPayloads):
+            payloads = RowPayloads.of_rows(payloads)
         if q_si.shape[0] > WRENCH_CHUNK_ROWS:
             # chunk by chunk, on two threads (numpy releases the GIL in its loops): the same
             # numbers, in about two thirds of the time on two cores
@@ -116,13 +121,13 @@ class FTSensorModel(JointSpace):
 
             def chunk(k: int) -> np.ndarray:
                 return self.expected_wrench(q_si[k: k + WRENCH_CHUNK_ROWS],
-                                            None if payload_masses is None else payload_masses[k: k + WRENCH_CHUNK_ROWS])
+                                            None if payloads is None else payloads[k: k + WRENCH_CHUNK_ROWS])
 
             starts = range(0, q_si.shape[0], WRENCH_CHUNK_ROWS)
             with ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:
                 return np.vstack(list(pool.map(chunk, starts)))
         rotations, translations = joint_placements_columns(self, q_si)  # (joints, 3, 3, n), (joints, 3, n)
-        mass, moment = _mass_moments(rotations, translations, self.masses, payload_masses)
+        mass, moment = _mass_moments(rotations, translations, self.masses, payloads)
         js, jf = self.sensor_joint_id, self.fixed_joint_id
         sensor_rotation = np.einsum("acn,cb->abn", rotations[js], self.sensor_rotation)
         sensor_position = np.einsum("acn,c->an", rotations[js], self.sensor_translation) + translations[js]
@@ -138,10 +143,32 @@ class FTSensorModel(JointSpace):
         return self.sign * np.vstack([force_s, torque_s]).T
 
 
-def _mass_moments(rotations, translations, masses, payload_masses) -> tuple[np.ndarray, np.ndarray]:
+@dataclass(frozen=True)
+class RowPayloads:
+    """The point masses each row's free side carries beyond the model: row i carries
+    `masses[index[i]]`. Rows are grouped by payload, so that a million rows of a few
+    payloads cost a comparison per row and payload rather than a list per row."""
+
+    masses: tuple  # of sequences of PointMass
+    index: np.ndarray  # (rows,) into masses
+
+    @classmethod
+    def of_rows(cls, per_row: Sequence[Sequence[PointMass]]) -> "RowPayloads":
+        """From a list of point masses per row; rows sharing one list object form one group."""
+        ids = np.fromiter(map(id, per_row), dtype=np.uint64, count=len(per_row))
+        _, first, index = np.unique(ids, return_index=True, return_inverse=True)
+        return cls(tuple(per_row[k] for k in first), index.reshape(-1))
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, rows: slice) -> "RowPayloads":
+        return RowPayloads(self.masses, self.index[rows])
+
+
+def _mass_moments(rotations, translations, masses, payloads: RowPayloads | None) -> tuple[np.ndarray, np.ndarray]:
     """Per posture the free side's mass M (kg) and first moment sum m_i p_i (kg m, root
-    frame): the model's `masses` on every row, and each row's payload point masses (rows
-    sharing one list object are summed together)."""
+    frame): the model's `masses` on every row, and each row's payload point masses."""
     n = rotations.shape[-1]
     mass = np.zeros(n)
     moment = np.zeros((3, n))
@@ -157,14 +184,13 @@ def _mass_moments(rotations, translations, masses, payload_masses) -> tuple[np.n
             moment[:, rows] += np.einsum("acn,c->an", rotations[j][:, :, rows], first) + m * translations[j][:, rows]
 
     accumulate(masses, slice(None))
-    if payload_masses is not None and n:
-        # rows grouped by list object in numpy (a Python loop over the rows cost twice
-        # the model's own masses)
-        ids = np.fromiter(map(id, payload_masses), dtype=np.uint64, count=n)
-        _, first, group = np.unique(ids, return_index=True, return_inverse=True)
-        for g, k in enumerate(first):
-            if payload_masses[k]:
-                accumulate(payload_masses[k], np.flatnonzero(group == g))
+    if payloads is not None and n:
+        if len(payloads) != n:
+            raise ValueError(f"{len(payloads)} rows of payloads for {n} postures")
+        for group, points in enumerate(payloads.masses):  # a row is in one group: their order is free
+            rows = np.flatnonzero(payloads.index == group) if points else ()
+            if len(rows):
+                accumulate(points, rows)
     return mass, moment
 
 
