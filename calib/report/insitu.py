@@ -251,7 +251,8 @@ class InsituPage:
     1 held out, 2 excluded), its payload and time (s, or None), the fit (an
     :class:`calib.insitu.InsituFit`: lambda, its curve, the RMS of the models shown), the
     identifiability sentence, the stretches to shade (start s, end s, kind), the tables
-    and notes of the procedure, the output files, and the unit of lambda."""
+    and notes of the procedure, the output files, the unit of lambda, and what the figures
+    draw of the rows when computed beforehand (:func:`insitu_figure_data` of these rows)."""
 
     title: str
     passed: bool
