@@ -149,4 +149,3 @@ def test_png_has_the_pixels_savefig_draws():
     figure().savefig(buffer, format="png", dpi=DPI)
     theirs = np.asarray(Image.open(buffer))
     assert ours.shape == theirs.shape[:2] + (3,) and np.array_equal(ours, theirs[..., :3])
-
