@@ -8,6 +8,8 @@ checks, and the outputs (:mod:`.insitu_outputs`). The numerics are the library's
 
 from __future__ import annotations
 
+import threading
+from concurrent.futures import wait
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -182,6 +184,7 @@ class InsituRun:
     withheld: list[str] = field(default_factory=list)
     inputs: list = field(default_factory=list)
     predictions: dict = field(default_factory=dict)
+    figure_data: object = None  # what the report's figures draw (calib.report.InsituFigureData)
     report: Path | None = None
 
 
@@ -193,7 +196,29 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
     options = request.options
     run.screen = screen(run.source, run.samples, run.prior.matrix, run.sensor_model, options)
     run.fit = fit_insitu(run.samples, run.screen.fit_rows, run.prior, options.fit_settings)
-    predictions = in_background(_predictions, run)  # alongside the checks
+    side = in_background(_side_results, run, write_report)  # alongside the checks
+    stop = threading.Event()
+    samples = outputs.samples_in_background(run, side, stop)  # then samples.parquet
+    try:
+        _checks(run)
+        run.predictions, run.figure_data = side.result()
+        run.report = outputs.write_outputs(run, samples, report=write_report)
+    except BaseException:
+        stop.set()  # a samples.parquet not yet begun is skipped
+        raise
+    finally:
+        wait([samples])  # nothing writes into the folder once the run has ended
+    return outputs.outcome(run)
+
+
+# ---------------------------------------------------------------------------------------
+# the steps
+
+
+def _checks(run: InsituRun) -> None:
+    """The validations, the checks and what the result states beside the fit: validity,
+    identifiability, the firmware form, the calibration files and the inputs' checksums."""
+    request, options = run.request, run.request.options
     run.validations = _validations(run)
     run.checks = verdict(run.fit, run.validations, run.prior.matrix, (options.tolerance_n, options.tolerance_nm),
                          show_prior=not outputs.prior_as_given_hidden(run.source.log.kind, run.prior))
@@ -213,20 +238,16 @@ def run_ft_insitu(request: InsituRequest, out_dir: Path = Path("reports/ft-insit
     run.inputs = run.hashing.result() + [
         describe_input(path, outputs.input_label(path, [(request.validate_dumper, "validation log ")]))
         for path in dict.fromkeys(others)]
-    run.predictions = predictions.result()
-    run.report = outputs.write_outputs(run, report=write_report)
-    return outputs.outcome(run)
 
 
-# ---------------------------------------------------------------------------------------
-# the steps
-
-
-def _predictions(run: InsituRun) -> dict[str, np.ndarray]:
+def _side_results(run: InsituRun, figures: bool) -> tuple[dict[str, np.ndarray], object]:
     """The wrench (n x 6, N and N m) of the prior with its offset refitted and of the new
-    fit on every row read: samples.parquet's and the report's."""
-    return {name: run.samples.predict(run.fit.betas[name]) for name in ("prior_offset", "new")
-            if name in run.fit.shown}
+    fit on every row read (samples.parquet's and the report's), then, with `figures`,
+    what the report's figures draw of the rows (:func:`.insitu_outputs.figure_data`):
+    numpy passes over every row that need only the screen and the fit."""
+    predictions = {name: run.samples.predict(run.fit.betas[name]) for name in ("prior_offset", "new")
+                   if name in run.fit.shown}
+    return predictions, outputs.figure_data(run, predictions) if figures else None
 
 
 def _open(request: InsituRequest, out_dir: Path) -> InsituRun:
