@@ -30,7 +30,6 @@ from _measure import run
 
 
 def main() -> None:
-    from calib import insitu
     from calib.robot import load_ft_sensor
     from calib.robot.icub import ARM_JOINTS
     from calib.firmware import format_matrix_txt
@@ -60,19 +59,7 @@ def main() -> None:
             wrench_s = min(wrench_s, time.perf_counter() - start)
         counts = log[[f"ch{k}" for k in range(6)]].to_numpy(dtype=float)
         temperature = log["temperature_c"].to_numpy()
-        start = time.perf_counter()
-        recording = insitu.recordings(log["payload"].to_numpy(), log["time_s"].to_numpy())
-        noise = insitu.noise_counts(counts, recording)
-        scale = insitu.column_scale(counts, temperature, 20.0)
-        rows = np.ones(len(counts), bool)
-        samples = insitu.Samples(counts, wrench, temperature, 20.0, None, recording)
-        centred = samples.centred(rows, scale)
-        fold_sets = [insitu.blocked_folds(centred, 5), insitu.posture_folds(centred, 5)]
-        for lam in [0.0, *np.logspace(3, 13, 21)]:
-            for folds in fold_sets:
-                insitu.cross_validated_sse(folds, lambda train: insitu.solve(train, prior.matrix, lam,
-                                                                             noise_var_counts=noise**2))
-        solve_s = time.perf_counter() - start
+        solve_s = min(_solve_s(log, counts, wrench, temperature, prior.matrix) for _ in range(args.repeat))
         del log, q, wrench, counts
 
         calib_exe = str(Path(sys.executable).with_name("calib"))
@@ -94,6 +81,28 @@ def main() -> None:
               f"memory ratio against the read: {run_m / read_m:.2f} (goal < 3)")
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
+
+
+def _solve_s(log, counts, wrench, temperature, prior_matrix) -> float:
+    """Seconds of the solve: the normal equations accumulated, the folds by time and by
+    posture, the lambda sweep over both and the noise estimate (the libraries the solve
+    imports on first use, scipy's, count in the whole command, not here: the best of
+    several runs)."""
+    from calib import insitu
+
+    start = time.perf_counter()
+    recording = insitu.recordings(log["payload"].to_numpy(), log["time_s"].to_numpy())
+    noise = insitu.noise_counts(counts, recording)
+    scale = insitu.column_scale(counts, temperature, 20.0)
+    rows = np.ones(len(counts), bool)
+    samples = insitu.Samples(counts, wrench, temperature, 20.0, None, recording)
+    centred = samples.centred(rows, scale)
+    fold_sets = [insitu.blocked_folds(centred, 5), insitu.posture_folds(centred, 5)]
+    for lam in [0.0, *np.logspace(3, 13, 21)]:
+        for folds in fold_sets:
+            insitu.cross_validated_sse(folds, lambda train: insitu.solve(train, prior_matrix, lam,
+                                                                         noise_var_counts=noise**2))
+    return time.perf_counter() - start
 
 
 if __name__ == "__main__":
