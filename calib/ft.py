@@ -319,7 +319,8 @@ class FTFit:
     `residual` = C v - F (prediction minus applied load); `loo_residual` the same with
     each case left out of the fit (closed form r / (1 - h), h the leverage); NaN for a
     case without which C is not determined. `matrix_std_error` is the standard error of
-    every entry of C (see :func:`fit_ft_matrix`).
+    every entry of C (HC3, see :func:`fit_ft_matrix`), `residual_sigma` the residual RMS
+    per component with `dof` degrees of freedom.
     """
 
     cases: tuple[str, ...]
@@ -410,16 +411,30 @@ def _offset(raw, counts, matrix, coefficients, offset_mode: str, tare_counts, ta
 
 
 def _residual_statistics(xw: np.ndarray, w: np.ndarray, residual: np.ndarray, dof: int):
-    """Leverage h_k of each case, residual sigma per component, standard errors of C and
-    leave-one-out residuals e_k / (1 - h_k) (NaN where a case alone fixes a direction)."""
+    """Leverage h_k of each case, residual sigma per component, standard errors of C
+    (:func:`_robust_std_error`) and leave-one-out residuals e_k / (1 - h_k) (NaN where a
+    case alone fixes a direction)."""
     xtx_inv = np.linalg.inv(xw.T @ xw)
     leverage = np.einsum("ij,jk,ik->i", xw, xtx_inv, xw)
     sigma = np.sqrt((w[:, None] * residual**2).sum(axis=0) / dof) if dof > 0 else np.full(6, np.nan)
-    std_error = sigma[:, None] * np.sqrt(np.diag(xtx_inv))[None, :6]
     with np.errstate(divide="ignore", invalid="ignore"):
         loo = residual / (1.0 - leverage)[:, None]
     loo[leverage > 1.0 - 1e-9] = np.nan
+    std_error = _robust_std_error(xw @ xtx_inv, np.sqrt(w)[:, None] * loo) if dof > 0 else np.full((6, 6), np.nan)
     return leverage, sigma, std_error, loo
+
+
+def _robust_std_error(influence: np.ndarray, loo_weighted: np.ndarray) -> np.ndarray:
+    """Standard errors of C (6 x 6) that hold when the cases' errors differ in size: the
+    HC3 sandwich estimator (MacKinnon and White 1985), Var(c_i) = A^T diag(u_i^2) A with
+    A = X_w (X_w^T X_w)^-1 (`influence`, cases x p) and u_ki = sqrt(w_k) e_ki / (1 - h_k)
+    the weighted leave-one-out residuals (`loo_weighted`): about the jackknife of the
+    cases. A truss's errors are mostly those of its loads (a weight's direction off by a
+    few mrad, its point by a fraction of a mm), so they grow with the load and differ from
+    case to case; the textbook sigma^2 (X^T X)^-1 assumes one error size for all and covers
+    the truth far less often than it says (docs/procedures.md, uncertainty of the matrix).
+    NaN for an entry that depends on a case no other case checks (h_k = 1)."""
+    return np.sqrt(loo_weighted.T**2 @ influence**2)[:, :6]
 
 
 def fit_ft_matrix(
@@ -439,12 +454,12 @@ def fit_ft_matrix(
     ``none`` uses the counts as they are. `weights` (N,) give a weighted least squares.
 
     Standard errors: each wrench component i is treated as its own linear regression
-    F[:, i] = X c_i + e_i with independent errors of variance sigma_i^2 / w_k, sigma_i^2
-    estimated from the weighted residuals with N - p degrees of freedom (p = 6 or 7).
-    Then Cov(c_i) = sigma_i^2 (X^T W X)^-1. This assumes the loads are exact, the errors
-    are uncorrelated between cases and the regressor (averaged counts) is noise-free: it
-    is the usual ordinary-least-squares error propagation, and it captures the averaged
-    ADC noise because that noise shows up in the residuals.
+    F[:, i] = X c_i + e_i with errors independent between cases but of any size per case
+    (the loads' own errors grow with the load): the HC3 sandwich of the weighted
+    leave-one-out residuals (:func:`_robust_std_error`). They capture the averaged ADC
+    noise and the loads' errors because both show up in the residuals; an error common to
+    every case (the tare's own) does not. `residual_sigma` is the residual RMS per
+    component with N - p degrees of freedom (p = 6 or 7).
     """
     loads = np.asarray(loads, dtype=float)
     raw = np.asarray(mean_counts, dtype=float)

@@ -81,6 +81,58 @@ def test_leave_one_out_closed_form_equals_refitting_without_each_case(truss):
             np.testing.assert_allclose(fit.loo_residual[k], refit_residual, rtol=1e-7, atol=1e-10)
 
 
+def test_standard_errors_are_the_leave_one_out_changes_of_the_matrix(truss):
+    """HC3: Var(C_ij) = sum_k (C_ij - C_ij without case k)^2, each refit by numpy's lstsq."""
+    synthetic = simulate_ft_samples(truss.cases, truss.wrench, samples_per_case=50, noise_lsb=6.0, seed=4)
+    for weights, mode in ((None, "tare"), (truss.weights, "tare"), (truss.weights, "fit")):
+        means, fit = _fit(synthetic, truss, weights=weights, offset_mode=mode)
+        w = np.ones(24) if weights is None else weights
+        x = fit.counts if mode == "tare" else np.hstack([means.mean_counts, np.ones((24, 1))])
+        change_sq = np.zeros((6, 6))
+        for k in range(24):
+            keep = np.arange(24) != k
+            sqrt_w = np.sqrt(w[keep])[:, None]
+            beta, *_ = np.linalg.lstsq(x[keep] * sqrt_w, truss.wrench[keep] * sqrt_w, rcond=None)
+            change_sq += (fit.matrix - beta[:6].T) ** 2
+        np.testing.assert_allclose(fit.matrix_std_error, np.sqrt(change_sq), rtol=1e-6)
+
+
+def _truss_geometry(truss_path):
+    """Mass (kg), unit direction, point (m) of each case of the truss file, and g."""
+    import yaml
+
+    doc = yaml.safe_load(truss_path.read_text())
+    direction = np.array([case["direction"] for case in doc["cases"]], dtype=float)
+    return (np.array([case["mass_kg"] for case in doc["cases"]], dtype=float),
+            direction / np.linalg.norm(direction, axis=1)[:, None],
+            np.array([case["point_m"] for case in doc["cases"]], dtype=float), float(doc.get("g", 9.81)))
+
+
+@pytest.mark.parametrize("tilt_mrad", [0.0, 5.0])
+def test_the_95_percent_intervals_of_the_matrix_cover_the_truth(truss, truss_path, tilt_mrad):
+    """Over 250 seeds, C +- t(0.975, dof) x std error holds the true matrix 95 +- 3 % of the
+    time: with the ADC noise alone, and with each case's weight hung a few mrad off its
+    nominal direction (the wrench the truss file states is then wrong by up to 1.2 N on
+    the 247 N cases, an error that grows with the load; the textbook sigma^2 (X^T X)^-1
+    covered 88 % there, one entry 59 %)."""
+    from scipy import stats
+
+    from calib.truss import hung_weight_wrench
+
+    mass, direction, point, g = _truss_geometry(truss_path)
+    np.testing.assert_allclose(hung_weight_wrench(mass, direction, point, g), truss.wrench, atol=1e-9)
+    inside = []
+    for seed in range(250):
+        tilt = tilt_mrad * 1e-3 * np.random.default_rng(50_000 + seed).standard_normal(direction.shape)
+        applied = hung_weight_wrench(mass, direction + np.cross(tilt, direction), point, g)
+        synthetic = simulate_ft_samples(truss.cases, applied, samples_per_case=1000, noise_lsb=4.0, seed=seed)
+        _, fit = _fit(synthetic, truss)  # with the nominal loads of the truss file
+        quantile = stats.t.ppf(0.975, fit.dof)
+        inside.append(np.abs(fit.matrix - synthetic.true_matrix) <= quantile * fit.matrix_std_error)
+    coverage = np.mean(inside)
+    assert 0.92 <= coverage <= 0.98, coverage
+
+
 def test_fitted_offset_recovers_the_true_offset_without_a_tare(truss):
     synthetic = simulate_ft_samples(truss.cases, truss.wrench, samples_per_case=1000, noise_lsb=4.0, seed=9)
     means, fit = _fit(synthetic, truss, offset_mode="fit")

@@ -116,8 +116,10 @@ def _summary_tables(calibration: Calibration) -> list:
               [[f"{axis} [{AXIS_UNITS[k]}]", *fit.matrix[k]] for k, axis in enumerate(AXES)]),
         Table("Standard error of C (per count)", ["component", *CHANNELS],
               [[f"{axis} [{AXIS_UNITS[k]}]", *fit.matrix_std_error[k]] for k, axis in enumerate(AXES)],
-              f"From the residual variance with {fit.dof} degrees of freedom, assuming exact loads, "
-              "independent errors between cases and noise-free averaged counts."),
+              "HC3: the root of the sum, over the cases, of each entry's squared change when the case is left out, so "
+              "that the cases whose loads err most (the heavy ones) weigh as much as they err; the errors of different "
+              f"cases are taken as independent. C +- t x std error is a 95 % interval, t the 97.5 % quantile of Student's "
+              f"t with {fit.dof} degrees of freedom (docs/procedures.md, uncertainty of the matrix)."),
         Table("Firmware matrix (Q1.15 integers) and full scales", ["component", *CHANNELS, "sum |q|", "FS", "overflow"],
               [[axis, *[int(v) for v in firmware.q[k]], int(firmware.row_abs_sum[k]), int(firmware.full_scale[k]),
                 verdicts[k]] for k, axis in enumerate(AXES)],
