@@ -126,6 +126,15 @@ def hysteresis_band(postures_deg: np.ndarray, measured_nm: np.ndarray, direction
     return float(np.mean(differences)) if differences else None
 
 
+def _design(expected_nm: np.ndarray, direction: np.ndarray | None) -> np.ndarray:
+    """Columns of the regression of the readings: the expected torque, one, and the
+    direction of motion when the sweep went both ways (a constant column otherwise)."""
+    columns = [expected_nm, np.ones(len(expected_nm))]
+    if direction is not None and np.any(direction > 0) and np.any(direction < 0):
+        columns.append(np.sign(np.asarray(direction, dtype=float)))
+    return np.column_stack(columns)
+
+
 @dataclass(frozen=True)
 class JointLimits:
     """The pass limits of a joint's check: the RMS error (N m) and |gain - 1| (%)."""
@@ -146,11 +155,16 @@ def check_joint(
 ) -> JointCheck:
     """Compare a joint's readings with the expected gravity torques.
 
-    Gain and offset by ordinary least squares of measured on expected; their standard
-    errors from the residual variance (n - 2 degrees of freedom), assuming independent
-    errors of equal variance and an exact model. R^2 is that regression's (the squared
-    correlation of measured and expected). The verdict needs the RMS error within
-    `limits.tolerance_nm` and the gain within `limits.max_gain_error_pct` % of 1.
+    Gain and offset by ordinary least squares of measured on expected, with, when the
+    sweep went both ways (`direction` +1/-1 per sample), a third term: half the
+    hysteresis band, h d, that stiction adds one way and subtracts the other
+    (:func:`_design`). Their standard errors from the residual variance (n - p degrees of
+    freedom), assuming independent errors of equal variance and an exact model: without
+    the band term, the band itself would count as scatter and make the gain look
+    uncertain when the sweep decides it. The offset is the middle of the band. R^2 is that
+    of measured on expected alone (the squared correlation of the two). The verdict needs
+    the RMS error within `limits.tolerance_nm` and the gain within
+    `limits.max_gain_error_pct` % of 1.
     """
     measured = np.asarray(measured_nm, dtype=float)
     expected = np.asarray(expected_nm, dtype=float)
@@ -161,14 +175,16 @@ def check_joint(
         raise DataError(f"joint {name}: the model's gravity torque does not change over these postures "
                         f"({expected.mean():.4g} N m); sweep the joint so that gravity loads it differently")
     error = measured - expected
-    design = np.column_stack([expected, np.ones(n)])
-    (gain, offset), *_ = np.linalg.lstsq(design, measured, rcond=None)
+    design = _design(expected, direction)
+    coefficients, *_ = np.linalg.lstsq(design, measured, rcond=None)
+    gain, offset = coefficients[:2]
     corrected = measured - (gain * expected + offset)
-    dof = n - 2
-    sigma2 = float(corrected @ corrected / dof) if dof > 0 else float("nan")
+    left = measured - design @ coefficients
+    dof = n - design.shape[1]
+    sigma2 = float(left @ left / dof) if dof > 0 else float("nan")
     covariance = sigma2 * np.linalg.inv(design.T @ design)
     total = float(((measured - measured.mean()) ** 2).sum())
-    r2 = 1.0 - float(corrected @ corrected) / total if total > 0 else float("nan")
+    r2 = float(np.corrcoef(measured, expected)[0, 1] ** 2) if total > 0 else float("nan")
     hysteresis = None
     if direction is not None:
         hysteresis = hysteresis_band(postures_deg, measured, direction)

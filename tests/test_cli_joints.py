@@ -56,6 +56,34 @@ def test_gain_and_offset_are_recovered_within_their_standard_errors():
             assert joint["hysteresis_nm"] == pytest.approx(band, abs=5 * noise * np.sqrt(2 / 15))
 
 
+@pytest.mark.parametrize("band_nm", [0.0, 0.6])
+def test_the_gains_95_percent_interval_covers_the_truth_with_a_hysteresis_band(band_nm):
+    """A sweep of -90..90 deg both ways, readings 1.03 x model + 0.1 N m + direction x
+    band / 2 + 0.02 N m of white noise, over 400 seeds: gain +- t(0.975, n - 3) x std
+    holds 1.03 95 +- 3 % of the time, with the elbow's 0.6 N m band as without one (the
+    band counted as scatter made the standard error 15 times too large), and the
+    hysteresis is the band."""
+    from scipy import stats
+
+    from calib.joints import JointLimits, check_joint
+
+    grid = np.arange(-90.0, 90.1, 5.0)
+    angle = np.concatenate([grid, grid[::-1][1:]])
+    direction = np.where(np.arange(len(angle)) < len(grid), 1.0, -1.0)
+    model = 2.0 * np.sin(np.deg2rad(angle))
+    quantile = stats.t.ppf(0.975, len(angle) - 3)
+    inside, bands = [], []
+    for seed in range(400):
+        noise = 0.02 * np.random.default_rng(seed).standard_normal(len(angle))
+        result = check_joint("elbow", angle, 1.03 * model + 0.1 + direction * band_nm / 2 + noise, model,
+                             postures_deg=angle[:, None], direction=direction, limits=JointLimits(1.0))
+        inside.append(abs(result.gain - 1.03) <= quantile * result.gain_std)
+        bands.append(result.hysteresis_nm)
+    assert 0.92 <= np.mean(inside) <= 0.98, np.mean(inside)
+    # the mean of 36 up-down differences: sigma = 0.02 sqrt(2 / 36) per seed
+    assert np.mean(bands) == pytest.approx(band_nm, abs=4 * 0.02 * np.sqrt(2 / 36) / np.sqrt(400))
+
+
 def test_demo_like_sweep_fails_at_the_elbow_only(run_cli, sim, tmp_path):
     result = run_cli("check-joints", sim / "sweeps.csv", "--out", tmp_path / "out")
     assert result.exit_code == 1, result.output
@@ -232,7 +260,7 @@ def test_a_gain_error_inside_the_rms_tolerance_fails_the_gain_check(run_cli, tmp
     assert checks["shoulder_yaw gain error"]["value"] == pytest.approx(9.3, abs=0.3)
     assert checks["shoulder_roll gain error"]["pass"]
     relaxed = run_cli("check-joints", datasets_dir() / "joints" / "sweeps.csv", "--out", tmp_path / "r",
-                      "--no-report", "--max-gain-error", "10", "--tolerance-nm", "0.4")
+                      "--no-report", "--max-gain-error", "15", "--tolerance-nm", "0.4")  # the elbow's 13 %
     assert relaxed.exit_code == 0, relaxed.output
 
 

@@ -123,7 +123,7 @@ def test_the_index_explains_every_failed_check(demo):
         for check in failed:
             assert f"<li>{check}: {EXPECTED_FAILURES[name][check]}</li>" in index, (name, check)
         assert set(failed) == set(EXPECTED_FAILURES.get(name, {})), name  # no reason for a check that passed
-    assert "elbow gain error: that band, against the elbow's 1.6 N m range of gravity torque" in index
+    assert "elbow gain error: the elbow's own gain is 1.04, and the same payload adds 9 % to its torque" in index
     assert index.count("On purpose:") == 2 and "NOT expected" not in index
 
 

@@ -26,8 +26,8 @@ EXPECTED_FAILURES = {
         "elbow RMS error": "the elbow has a 0.6 N m stiction band (RMS error above 0.3 N m)",
         "shoulder_yaw gain error": "an unmodelled 0.12 kg payload on the forearm shows as a 9 % gain error of the "
                                    "shoulder yaw",
-        "elbow gain error": "that band, against the elbow's 1.6 N m range of gravity torque, leaves the elbow's gain "
-                            "uncertain (7 % off, above the 5 % limit but within its standard error of 17 %)",
+        "elbow gain error": "the elbow's own gain is 1.04, and the same payload adds 9 % to its torque: a 13 % "
+                            "gain error against the 5 % limit",
     },
 }
 

@@ -69,8 +69,9 @@ def joints_report(results, checks, inputs, parameters, out_dir: Path, passed: bo
     tables = [Table("Joints", ["joint", "samples", "RMS error [N m]", "max |error| [N m]", "R²", "gain", "gain std",
                                "offset [N m]", "offset std [N m]", "RMS after gain/offset [N m]", "hysteresis [N m]",
                                "gain error beyond its limit [std errors]", "verdict"], rows,
-                    "Error = measured - model. Gain and offset: least squares of measured = gain x model + offset, "
-                    "standard errors from the residual scatter. Hysteresis: mean (moving +) - (moving -) reading at "
+                    "Error = measured - model. Gain and offset: least squares of measured = gain x model + offset "
+                    "(+ half the hysteresis band x direction, for a sweep both ways: the band is not scatter), standard "
+                    "errors from the scatter left. Hysteresis: mean (moving +) - (moving -) reading at "
                     "postures reached both ways, a stiction estimate. Gain error beyond its limit: (|gain - 1| - limit) / "
                     "std(gain); above 1 a failing gain is wrong by more than its own uncertainty, negative within the "
                     "limit. Shoulder yaw is read by the FT sensor's tau_z.")]
