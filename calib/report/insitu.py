@@ -141,7 +141,7 @@ def insitu_errors_figure(out_dir: Path, histograms: dict[str, list[tuple[np.ndar
     """Histograms (counts, bin edges per component) of calibrated minus expected wrench."""
     from ..insitu import MODEL_TITLES as titles
 
-    figure = _new_figure(11, 7, top=0.88, bottom=0.14, hspace=0.5, wspace=0.25)
+    figure = _new_figure(11, 7, top=0.88, bottom=0.14, hspace=0.5, wspace=0.32)
     axes = figure.subplots(2, 3)
     for k, ax in enumerate(axes.ravel()):
         for name, per_axis in histograms.items():
