@@ -433,8 +433,13 @@ def _robust_std_error(influence: np.ndarray, loo_weighted: np.ndarray) -> np.nda
     few mrad, its point by a fraction of a mm), so they grow with the load and differ from
     case to case; the textbook sigma^2 (X^T X)^-1 assumes one error size for all and covers
     the truth far less often than it says (docs/procedures.md, uncertainty of the matrix).
-    NaN for an entry that depends on a case no other case checks (h_k = 1)."""
-    return np.sqrt(loo_weighted.T**2 @ influence**2)[:, :6]
+    NaN for an entry that depends on a case no other case checks (h_k = 1, its
+    leave-one-out residual NaN); the other entries keep theirs."""
+    lone = ~np.isfinite(loo_weighted)  # (cases x 6)
+    variance = np.where(lone, 0.0, loo_weighted**2).T @ influence**2
+    touches = np.abs(influence) > 1e-12 * np.max(np.abs(influence), axis=0, initial=0.0)
+    variance[(lone.T.astype(float) @ touches) > 0] = np.nan
+    return np.sqrt(variance)[:, :6]
 
 
 def fit_ft_matrix(

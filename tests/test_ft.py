@@ -97,6 +97,18 @@ def test_standard_errors_are_the_leave_one_out_changes_of_the_matrix(truss):
         np.testing.assert_allclose(fit.matrix_std_error, np.sqrt(change_sq), rtol=1e-6)
 
 
+def test_an_entry_that_one_case_alone_fixes_has_no_standard_error():
+    """Seven cases: channels 2-5 each loaded by one case only (leverage 1: its residual is
+    zero whatever its error), channels 0 and 1 by three. The columns of C for channels 2-5
+    have no standard error (NaN, shown as a dash), those of channels 0 and 1 keep theirs."""
+    counts = np.vstack([np.eye(6) * 1000.0, np.eye(6)[0] * 500 + np.eye(6)[1] * 500])
+    loads = counts @ (0.02 * np.eye(6)).T + 0.01 * np.random.default_rng(0).standard_normal((7, 6))
+    fit = fit_ft_matrix([f"c{k}" for k in range(7)], loads, counts, offset_mode="none")
+    np.testing.assert_allclose(fit.leverage[2:6], 1.0)
+    assert np.isnan(fit.matrix_std_error[:, 2:]).all()
+    assert np.isfinite(fit.matrix_std_error[:, :2]).all() and (fit.matrix_std_error[:, :2] > 0).all()
+
+
 def _truss_geometry(truss_path):
     """Mass (kg), unit direction, point (m) of each case of the truss file, and g."""
     import yaml
