@@ -203,15 +203,76 @@ def _read_frame(path: Path, what: str, suffix: str, text_columns: Sequence[str])
         raise
     except pd.errors.EmptyDataError:
         raise InputFileError(f"{what} file {path} has no columns: is it a CSV file?") from None
-    except (ValueError, OSError, UnicodeDecodeError, pd.errors.ParserError) as exc:
-        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise InputFileError(f"{what} file {path} could not be read as {suffix[1:]}: {detail}") from None
+    except (ValueError, OSError, UnicodeDecodeError, pd.errors.ParserError) as exc:  # ArrowInvalid is a ValueError
+        raise _unreadable(path, what, suffix, exc) from None
     except Exception as exc:  # pyarrow raises its own hierarchy (ArrowInvalid, ...)
         if type(exc).__module__.startswith("pyarrow"):
-            detail = str(exc).strip().splitlines()[0]
-            raise InputFileError(f"{what} file {path} could not be read as {suffix[1:]}: {detail}") from None
+            raise _unreadable(path, what, suffix, exc) from None
         raise
     return frame
+
+
+def _unreadable(path: Path, what: str, suffix: str, exc: BaseException) -> InputFileError:
+    """The refusal of a table its reader failed on. A CSV parse error (pyarrow's "Expected 6
+    columns, got 5: <row>") names no line: the file is read again for the first bad row."""
+    detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    if suffix == ".csv" and (isinstance(exc, pd.errors.ParserError) or "parse error" in detail.lower()):
+        wrong = _wrong_width_row(path)
+        if wrong is not None:
+            return InputFileError(f"{what} file {path}, {wrong.message()}")
+    return InputFileError(f"{what} file {path} could not be read as {suffix[1:]}: {detail}")
+
+
+@dataclass(frozen=True)
+class WrongWidth:
+    """A CSV record with other than the header's number of fields: its 1-based data row,
+    its line (header = line 1, blank lines counted as an editor counts them), and whether
+    it is a short last line without a line end (a file cut while it was written)."""
+
+    row: int
+    line: int
+    fields: int
+    header_fields: int
+    cut: bool
+
+    def message(self) -> str:
+        where = (f"row {self.row} (line {self.line}): {self.fields} field{'' if self.fields == 1 else 's'} "
+                 f"where the header has {self.header_fields}")
+        if self.cut:
+            return f"{where}; the file looks truncated (cut mid-line): remove or complete line {self.line}"
+        return f"{where}; give line {self.line} one value per header column (a comma missing or too many?)"
+
+
+def _wrong_width_row(path: Path) -> WrongWidth | None:
+    """The first data record of a CSV file whose number of fields is not its header's, read
+    by Python's csv module (pyarrow's dialect: commas, double quotes, blank lines skipped;
+    `line_num` counts physical lines); None when there is none or the file cannot be split
+    into records. A second reading, only once a reader has failed."""
+    import csv
+
+    with open(path, encoding="utf-8-sig", errors="replace", newline="") as handle:
+        reader, header_fields, row = csv.reader(handle), 0, 0
+        try:
+            for fields in (record for record in reader if record):  # [] is a blank line
+                if not header_fields:
+                    header_fields = len(fields)
+                    continue
+                row += 1
+                if len(fields) != header_fields:
+                    line = reader.line_num
+                    cut = (len(fields) < header_fields and not _ends_with_line_end(path)
+                           and next((rest for rest in reader if rest), None) is None)
+                    return WrongWidth(row, line, len(fields), header_fields, cut)
+        except csv.Error:  # e.g. a field past the csv module's size limit: the reader's message stands
+            return None
+    return None
+
+
+def _ends_with_line_end(path: Path) -> bool:
+    """Whether a non-empty file's last byte ends a line (LF, or CR)."""
+    with open(path, "rb") as handle:
+        handle.seek(-1, os.SEEK_END)
+        return handle.read(1) in (b"\n", b"\r")
 
 
 # The texts pandas' CSV readers take for a missing value (its documented default
