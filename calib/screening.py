@@ -166,12 +166,13 @@ def joint_angles(joints, lower_rad, upper_rad, q_rad, time_s, margin_deg: float,
 # Stretches excluded by hand
 
 
-def manual_exclusions(time_s: np.ndarray | None, windows, where: str) -> tuple[np.ndarray, list[Interval]]:
-    """Rows inside any of the `windows` ((start_s, end_s) pairs, --exclude)."""
+def manual_exclusions(time_s: np.ndarray | None, n_rows: int, windows, where: str
+                      ) -> tuple[np.ndarray, list[Interval]]:
+    """Rows (of `n_rows`) inside any of the `windows` ((start_s, end_s) pairs, --exclude);
+    a log without times has none."""
     from .errors import OptionError
 
-    n = 0 if time_s is None else len(time_s)
-    mask = np.zeros(n, dtype=bool)
+    mask = np.zeros(n_rows, dtype=bool)
     if not windows:
         return mask, []
     if time_s is None:

@@ -317,6 +317,8 @@ def test_recordings_split_at_payload_changes_and_time_gaps():
     assert insitu.recordings(np.array(["a"] * 20), time).tolist() == [0] * 10 + [1] * 10
     time[15] = time[14] - 1  # time going backwards starts another recording
     assert insitu.recordings(np.array(["a"] * 20), time).max() == 3
+    time = np.repeat(np.arange(10) * 0.01, 2)  # two samples per stamp: one recording
+    assert insitu.recordings(np.array(["a"] * 20), time).max() == 0
 
 
 def test_centred_rows_kept_or_centred_per_pass_give_the_same_sums():
@@ -447,6 +449,24 @@ def test_unknown_payload_label(run_cli, sim, tmp_path, log):
     assert_refused(_insitu(run_cli, sim, tmp_path, frame), "row 21", "unknown payload 'anvil'")
 
 
+def test_a_log_without_times_is_calibrated_and_says_what_it_assumed(run_cli, sim, tmp_path, log):
+    result = _insitu(run_cli, sim, tmp_path, log.drop(columns=["time_s"]))
+    assert result.exit_code in (0, 1), result.output
+    assert "the log has no time_s: the detector assumed 100 samples per second" in result.stdout
+    assert json.loads((tmp_path / "out" / "result.json").read_text())["n_rows"] == len(log)
+
+
+def test_a_time_column_that_never_advances_or_runs_backwards_is_refused(run_cli, sim, tmp_path, log):
+    constant = log.assign(time_s=5.0)
+    assert_refused(_insitu(run_cli, sim, tmp_path, constant), "column time_s", "time never advances (5 s on every row)")
+    backwards = log.assign(time_s=log.time_s.to_numpy()[::-1])
+    assert_refused(_insitu(run_cli, sim, tmp_path, backwards), "row 2 (line 3), column time_s",
+                   f"time goes back at {len(log) - 1} of {len(log)} rows", "give the rows in time order")
+    joined = log.assign(time_s=np.concatenate([log.time_s[:6000], log.time_s[6000:] - log.time_s[6000]]))
+    result = _insitu(run_cli, sim, tmp_path, joined)  # two recordings, each with its own clock: accepted
+    assert result.exit_code in (0, 1), result.output
+
+
 def test_payload_frame_not_in_the_model(run_cli, sim, tmp_path, log):
     payloads = tmp_path / "p.yaml"
     payloads.write_text("bottle: {mass_kg: 0.5, frame: r_tentacle, com_m: [0, 0, 0]}\n")
@@ -531,7 +551,7 @@ def test_angles_in_the_wrong_unit_or_order_are_refused_with_the_evidence(run_cli
 
 
 def test_a_log_whose_rows_are_all_identical_is_refused(run_cli, sim, tmp_path, log):
-    frame = pd.concat([log.iloc[[100]]] * 500, ignore_index=True)
+    frame = pd.concat([log.iloc[[100]]] * 500, ignore_index=True).assign(time_s=np.arange(500) * 0.01)
     assert_refused(_insitu(run_cli, sim, tmp_path, frame), "the log's postures never change over its 500 rows",
                    "record the robot moving")
 

@@ -164,7 +164,7 @@ def recordings(labels: np.ndarray, time_s: np.ndarray | None, runs: np.ndarray |
     """Recording id per row: a recording is a contiguous run of rows with the same
     payload label (and the same `runs` id, when given: a dumper's FT stream gaps), split
     further where time goes backwards or jumps by more than 10x the median step (no
-    smoothing window of the screening straddles two)."""
+    smoothing window of the screening straddles two; rows of one stamp stay together)."""
     n = len(labels)
     labels = np.asarray(labels)
     boundary = np.zeros(n, dtype=bool)
@@ -178,7 +178,7 @@ def recordings(labels: np.ndarray, time_s: np.ndarray | None, runs: np.ndarray |
             step = np.diff(np.asarray(time_s, dtype=float))
             positive = step[step > 0]
             typical = np.median(positive) if positive.size else 0.0
-            boundary[1:] |= (step <= 0) | (step > 10 * typical if typical > 0 else False)
+            boundary[1:] |= (step < 0) | (step > 10 * typical if typical > 0 else False)
     return np.cumsum(boundary) - 1
 
 

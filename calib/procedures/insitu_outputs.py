@@ -470,12 +470,12 @@ def _axes_table(run) -> tuple:
 def outcome(run) -> Outcome:
     """What the command prints, and its exit code."""
     log, screen, fit, options = run.source.log, run.screen, run.fit, run.request.options
-    n = len(log.readings)
+    n, excluded, recordings = len(log.readings), int((screen.use == EXCLUDED).sum()), int(screen.recording.max() + 1)
     lines = [f"model {run.sensor_model.label}: {run.sensor} held at {run.request.robot.fixed_frame}, free mass "
              f"{run.sensor_model.total_mass_kg:.4g} kg",
              f"{n} rows: {int(screen.fit_rows.sum())} fitted, {int((screen.use == HOLDOUT).sum())} held out, "
-             f"{int((screen.use == EXCLUDED).sum())} excluded (the stretches below, with 0.1 s on each side of those "
-             f"not excluded by hand); {int(screen.recording.max() + 1)} recordings"]
+             f"{excluded} excluded" + (" (the stretches below, with 0.1 s on each side of those not excluded by hand)"
+                                       if excluded else "") + f"; {recordings} recording{'s' * (recordings != 1)}"]
     if not options.evaluate_only:
         lines.append(axes_line(fit))
     dropped = {k: v for k, v in log.dropped.items() if v}

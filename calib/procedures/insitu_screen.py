@@ -67,7 +67,7 @@ def screen(source, samples: Samples, prior_matrix: np.ndarray, sensor_model, opt
     _refuse_constant(log, samples.expected, source.where, sensor_model)
     use = np.full(n, TRAIN, dtype=np.int8)
     reason = np.zeros(n, dtype=np.int8)
-    manual, excluded = screening.manual_exclusions(log.time_s, options.exclude, source.where)
+    manual, excluded = screening.manual_exclusions(log.time_s, n, options.exclude, source.where)
     _exclude(use, reason, manual, BY_HAND)
     if options.validate_window is not None:
         start, end = options.validate_window

@@ -99,7 +99,7 @@ def read_table_log(path: Path, request: TableRequest) -> RobotLog:
 
     position = _joints(frame, path, request)
     temperature = numeric_columns(frame, path, "log", ["temperature_c"])[:, 0] if request.temperature else None
-    time_s = numeric_columns(frame, path, "log", ["time_s"])[:, 0] if "time_s" in frame.columns else None
+    time_s = _recordings_time(frame, path)
     return RobotLog(joints=tuple(request.space.joints), position=position, time_s=time_s, where=f"log file {path}",
                     source="log file", readings=readings, kind=kind, temperature_c=temperature,
                     payload=_payload_labels(frame, path, request.payloads), paths=(path,),
@@ -207,6 +207,34 @@ def _payload_labels(frame, path: Path, known) -> np.ndarray | None:
                              f"'{shown(categories[codes[row]])}'; define it in --payloads (known: "
                              f"{shown(', '.join(sorted(known)))})")
     return categories[codes]
+
+
+MAX_TIME_RESETS_SHARE = 0.01  # of the rows: more rows where time goes back is not a few joined recordings
+
+
+def _recordings_time(frame, path: Path) -> np.ndarray | None:
+    """time_s (s) of a log that may join a few recordings (each starting its clock again:
+    a new recording where time goes back); None without the column. Refused when time
+    never advances (one value throughout) or goes back at more than
+    MAX_TIME_RESETS_SHARE of the rows (at least 10): a reversed or shuffled column, or not
+    a time at all, would make every row a recording of its own, and the screening and the
+    folds by time would have nothing to work on."""
+    from ..io import numeric_columns, row_label
+
+    if "time_s" not in frame.columns:
+        return None
+    time_s = numeric_columns(frame, path, "log", ["time_s"])[:, 0]
+    if len(time_s) > 1 and float(np.ptp(time_s)) == 0:
+        raise InputFileError(f"log file {path}, column time_s: time never advances ({time_s[0]:g} s on every row); "
+                             "give the samples' times, or drop the column to treat the log as untimed")
+    back = np.flatnonzero(np.diff(time_s) < 0)
+    if back.size > max(10, MAX_TIME_RESETS_SHARE * len(time_s)):
+        row = int(back[0]) + 1
+        raise InputFileError(f"log file {path}, {row_label(path, row)}, column time_s: time goes back at {back.size} "
+                             f"of {len(time_s)} rows (first here: {time_s[row]:g} s after {time_s[row - 1]:g} s); a log "
+                             "may join a few recordings, each starting its clock again, not this many: give the rows "
+                             "in time order")
+    return time_s
 
 
 def _time_column(frame, path: Path) -> np.ndarray | None:
