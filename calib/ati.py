@@ -261,9 +261,9 @@ class _Reader:
 
     def numbers(self, element, where: str, count: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
         tokens = self.text(element, "values", where).split()
+        pairs = [self._number(t, f"{where} value {k + 1}") for k, t in enumerate(tokens)]  # a non-number first
         if len(tokens) != count:
             raise self.error(where, f"values holds {len(tokens)} numbers; a file of {count} gauges has {count}")
-        pairs = [self._number(t, f"{where} value {k + 1}") for k, t in enumerate(tokens)]
         return tuple(p[0] for p in pairs), tuple(p[1] for p in pairs)
 
 

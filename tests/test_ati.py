@@ -212,6 +212,7 @@ EXTERNAL = ('<?xml version="1.0"?>\n<!DOCTYPE FTSensor [<!ENTITY x SYSTEM "file:
     (TEXT.replace("7.91594", "1E+999999"), ["UserAxis Fy value 2: '1E+999999' is not a finite number"]),
     (TEXT.replace('Dz="6.096"', 'Dz="-inf"'), ["BasicTransform Dz: '-inf' is not a finite number"]),
     (TEXT.replace(' -0.16194', ''), ["UserAxis Fy: values holds 5 numbers"]),
+    (TEXT.replace(' -0.16194', ' abc -0.16194'), ["UserAxis Fy value 1: 'abc' is not a number"]),  # not "7 numbers"
     (TEXT.replace('scale="2.93250301081869"', 'scale="0"'), ["Axis Fz: scale 0 is not positive"]),
     (TEXT.replace('max="70" scale', 'scale'), ["Axis Fz: attribute max is missing"]),
     (TEXT.replace('NumGages="6"', 'NumGages="7"'), ["NumGages 7", "temperature compensation", "6-gauge files only"]),
