@@ -55,6 +55,6 @@ def verdict_line(checks: list[Check]) -> str:
         elif check.value is None:
             parts.append(f"{check.name}: not computable ({check.detail})")
         else:
-            parts.append(f"{check.name} = {check.value:.4g} {check.unit}, limit {check.comparison} {check.limit:g}".replace(
+            parts.append(f"{check.name} = {check.value:.4g} {check.unit}, limit {check.comparison} {check.limit:.4g}".replace(
                 "  ", " "))
     return f"FAIL: {len(failed)} of {len(checks)} checks failed: " + "; ".join(parts)
