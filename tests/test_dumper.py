@@ -4,6 +4,7 @@ the wholeBodyDynamics secondary calibration, and check-joints from static segmen
 
 from __future__ import annotations
 
+import html
 import json
 import shutil
 from pathlib import Path
@@ -133,6 +134,20 @@ def standing(tmp_path_factory):
 def _fit(run_cli, root, out, *extra):
     return run_cli("ft-insitu", "--dumper", root, "--model", "iCubGenova04", "--sensor", "r_leg_ft", "--fixed-frame",
                    "l_sole", "--out", out, *extra)
+
+
+def test_a_standing_robot_modelled_as_hung_from_its_pelvis_fails_and_says_which_frame_to_hold(
+        run_cli, standing, tmp_path):
+    """Without --fixed-frame (root_link: a robot on a pole) the standing robot's leg
+    sensor is not calibrated, and the terminal and the report name the soles."""
+    root, _ = standing
+    result = run_cli("ft-insitu", "--dumper", root, "--model", "iCubGenova04", "--sensor", "r_leg_ft",
+                     "--out", tmp_path / "out")
+    assert result.exit_code == 1, result.output
+    note = "hold it there: --fixed-frame l_sole or r_sole, the foot on the ground"
+    assert note in result.stdout
+    assert note in html.unescape((tmp_path / "out" / "report.html").read_text())
+    assert not list((tmp_path / "out").glob("wholebodydynamics_*.xml"))
 
 
 def test_a_standing_robot_recovers_the_free_legs_secondary_matrix(run_cli, standing, tmp_path):

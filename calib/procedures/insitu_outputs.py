@@ -353,6 +353,8 @@ def write_report(run) -> Path:
               f"{run.unmodelled.detail()}."]
     if run.plausibility is not None:
         notes += [f"Plausibility of the change from the prior: {run.plausibility.detail()}."]
+    frame_note = fixed_frame_note(run)
+    notes += [frame_note[0].upper() + frame_note[1:] + "."] if frame_note else []
     shaded = [(i.start_s, i.end_s, "excluded") for i in screen.excluded_intervals if i.start_s is not None]
     shaded += [(i.start_s, i.end_s, "suspect") for i in screen.suspect_intervals if i.start_s is not None]
     page = InsituPage(
@@ -499,12 +501,29 @@ def outcome(run) -> Outcome:
     lines.extend(f"note: {note}" for note in screen.notes)
     lines.extend(f"warning: {warning}; {VALIDITY_ADVICE}" for warning in run.validity.warnings)
     lines.append(verdict_line(run.checks))
-    lines.extend(f"note: {text}" for text in [*run.withheld, *([run.serial_from] if run.serial_from else [])])
+    lines.extend(f"note: {text}" for text in [*run.withheld, *([run.serial_from] if run.serial_from else []),
+                                              *filter(None, [fixed_frame_note(run)])])
     out_dir = run.out_dir
     return Outcome(exit_code=exit_code(run.checks), lines=tuple(lines), out_dir=out_dir, report=run.report,
                    title=title(run),
                    summary=f"{n} rows; {fit.judged_on} RMS force/torque, {MODEL_TITLES[fit.judged]}: "
                            f"{max(fit.rms[fit.judged][:3]):.3g} N / {max(fit.rms[fit.judged][3:]):.3g} N m")
+
+
+STANCE_FRAMES = ("l_sole", "r_sole")  # the frames a standing humanoid is held at
+
+
+def fixed_frame_note(run) -> str | None:
+    """On a failed run of a leg sensor with the model hung from its root (the default
+    --fixed-frame, a robot on a pole): a robot standing on a foot is held at that foot,
+    and a model held elsewhere turns every gravity the wrong way, which no matrix fixes."""
+    model, frame = run.sensor_model, run.request.robot.fixed_frame
+    loads = run.validity.loads if run.validity is not None else None
+    stance = [f for f in STANCE_FRAMES if f != frame and model.model.existFrame(f)]
+    if exit_code(run.checks) == 0 or loads is None or loads.kind != "leg" or not stance or frame in STANCE_FRAMES:
+        return None
+    return (f"the model holds the robot at {frame} (hung from it, as on a pole); if the robot stood on a foot in "
+            f"this log, hold it there: --fixed-frame {' or '.join(stance)}, the foot on the ground")
 
 
 def axes_line(fit) -> str:
