@@ -39,7 +39,7 @@ def calibration_files(run) -> tuple[dict, list[str]]:
     options = run.request.options
     if options.evaluate_only:
         return {}, []
-    withhold = ("a validation check failed (pass --write-firmware-on-fail to write them anyway)"
+    withhold = ("a validation check failed (pass --write-firmware-on-fail to write anyway)"
                 if failed and not run.request.write_firmware_on_fail else None)
     if run.source.log.kind == KIND_VOLTS:
         return insitu_cal_files(run, withhold, failed)
