@@ -106,9 +106,11 @@ def line_of_row(path: Path, row: int) -> int:
 
 
 def row_label(path: Path, index: int) -> str:
-    """Human label of the 0-based data row `index` of a table file."""
+    """Human label of the 0-based data row `index` of a table file; for a CSV file with the
+    line an editor shows, blank lines (which the reader skips) counted. Only for messages:
+    a CSV file is read again (about 0.2 s a million lines)."""
     if Path(path).suffix.lower() == ".csv":
-        return f"row {index + 1} (line {index + 2})"
+        return f"row {index + 1} (line {line_of_row(path, index + 1)})"  # row 0 of line_of_row: the header
     return f"row {index + 1}"
 
 

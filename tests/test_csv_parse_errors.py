@@ -152,3 +152,16 @@ def test_the_installed_command_refuses_a_truncated_raw_file_in_one_line(tmp_path
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     assert f"row {lines - 1} (line {lines}): " in done.stderr and "looks truncated (cut mid-line)" in done.stderr
     assert done.stdout == ""
+
+
+def test_a_bad_value_after_blank_lines_names_the_line_an_editor_shows(run_cli, tmp_path, sweep_bytes, sim_ft_dir):
+    """The readers skip blank lines; the line named counts them (here two, before the value)."""
+    lines = _lines(sweep_bytes)
+    lines[5:5] = [b"\n", b"\n"]
+    number = 21  # the 18th data row, two blank lines above it
+    lines[number - 1] = lines[number - 1].replace(b",20,", b",abc,", 1)
+    assert b",abc," in lines[number - 1]
+    path = tmp_path / "sweep.csv"
+    path.write_bytes(b"".join(lines))
+    assert_refused(run_cli(*_command("sweep", path, tmp_path, sim_ft_dir)),
+                   f"row {number - 3} (line {number}), column temperature_c: 'abc' is not a number")
