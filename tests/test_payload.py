@@ -207,6 +207,19 @@ def test_opposite_sign_driver_is_refused_then_read_with_flip_sign(run_cli, tmp_p
     assert json.loads((tmp_path / "b" / "result.json").read_text())["mass_kg"] == pytest.approx(1.7)
 
 
+def test_flip_sign_on_a_log_of_the_right_sign_is_refused_saying_to_remove_it(run_cli, tmp_path):
+    """Readings of the right sign read negated give a negative mass: the advice is to
+    remove --flip-sign, never to pass the option already given."""
+    g = _directions(6, np.random.default_rng(6))
+    frame = pd.DataFrame(g, columns=["gx", "gy", "gz"])
+    frame[["fx", "fy", "fz", "tx", "ty", "tz"]] = predicted_wrench(TRUE, g)
+    frame.to_csv(tmp_path / "g.csv", index=False)
+    result = run_cli("payload", tmp_path / "g.csv", "--flip-sign", "--out", tmp_path / "a")
+    assert_refused(result, "not positive", "remove --flip-sign")
+    assert "pass --flip-sign" not in result.stderr
+    assert not (tmp_path / "a").exists()
+
+
 def test_coplanar_log_refused_on_the_command_line(run_cli, tmp_path):
     angles = np.linspace(0.2, 2.5, 6)
     g = 9.81 * np.column_stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)])

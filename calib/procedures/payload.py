@@ -356,7 +356,9 @@ def _fit(poses: PoseTable, log: RobotLog, options: PayloadOptions) -> PayloadFit
             return (fit_payload_with_rotation if options.fit_rotation else fit_payload)(
                 poses.gravity_s, poses.wrench - poses.model_wrench, f"{log.source}", poses.session)
         except NonPositiveMass as exc:
-            raise DataError(f"{exc}; pass --flip-sign, or check --sensor-frame and --gravity") from None
+            advice = ("remove --flip-sign (with it every reading is negated)" if options.flip_sign
+                      else "pass --flip-sign")
+            raise DataError(f"{exc}; {advice}, or check --sensor-frame and --gravity") from None
 
 
 def _carried(fit: PayloadFit, poses: PoseTable) -> Carried:
