@@ -1,7 +1,8 @@
 """What the `calib` command line shows on a terminal besides its lines: text with its
 control characters escaped, and the progress display (a rich progress bar per step the
-library announces through :mod:`calib.progress`). Used by cli.py only; rich is imported
-only when the bars are shown, so that `calib --help` does not import it."""
+library announces through :mod:`calib.progress`). Used by cli.py (the reports use
+:func:`escaped` too); rich is imported only when the bars are shown, so that `calib --help`
+does not import it."""
 
 from __future__ import annotations
 
@@ -9,9 +10,12 @@ import contextlib
 import sys
 
 
-def escaped(text: str) -> str:
-    """Text safe for a terminal: control characters (ESC, NUL, ...) shown escaped."""
-    return "".join(c if c.isprintable() or c in "\t\n" else c.encode("unicode_escape").decode("ascii") for c in str(text))
+def escaped(text: str, keep: str = "\t\n") -> str:
+    """Text safe for a terminal, a report or a figure: every character that is not
+    printable (ESC, NUL, form feed, ...) but those in `keep` shown as its Python escape
+    (``\\x0c``), so that user text neither drives a terminal nor goes missing from a
+    page or a font."""
+    return "".join(c if c.isprintable() or c in keep else c.encode("unicode_escape").decode("ascii") for c in str(text))
 
 
 def working(quiet: bool):

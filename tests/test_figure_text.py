@@ -76,3 +76,23 @@ def test_an_infeasible_channel_title_says_infeasible_once():
                                           built="no parts: no feasible compensation of this channel"))
     assert title == ("ft / ch4: compensate sg2 (shunt-series); objective match infeasible, shown: no parts: no "
                      "feasible compensation of this channel")
+
+
+def test_a_joint_name_with_control_characters_is_drawn_escaped_without_a_font_warning(caught, tmp_path):
+    """A form feed, tab or newline in a joint name (from a user's file) has no glyph: the
+    figure writes its escape, and drawing it warns of no missing glyph."""
+    import warnings
+
+    from calib.joints import JointLimits, check_joint
+    from calib.report.joints import joint_figure
+
+    angle = np.linspace(-30, 60, 19)
+    model = 1.5 * np.sin(np.deg2rad(angle))
+    result = check_joint("knee\x0c$x$\t\n", angle, model, model, postures_deg=angle[:, None], direction=None,
+                         limits=JointLimits(tolerance_nm=0.3))
+    joint_figure(result, tmp_path)
+    figure = caught[0]
+    assert figure._suptitle.get_text().startswith("knee\\x0c\\$x\\$\\t\\n: sensor against the model")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        figure.canvas.draw()

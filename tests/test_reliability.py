@@ -199,6 +199,29 @@ def test_csv_cells_are_neutralised_and_the_terminal_and_report_are_safe(run_cli,
     assert "\\x1b" in result.stderr
 
 
+def test_control_characters_in_case_names_are_drawn_and_shown_escaped(sim_ft_dir, tmp_path):
+    """A form feed (or a tab, a newline) in a case name has no glyph in any font: the
+    figures draw it as its escape, with no matplotlib warning on stderr (the console
+    script run with Python's default warnings), and the report shows it escaped (a
+    browser would show the raw form feed as a space)."""
+    loads = pd.read_csv(sim_ft_dir / "loads.csv", dtype={"case": str})
+    raw = pd.read_csv(sim_ft_dir / "raw.csv", dtype={"case": str})
+    mapping = {"1": "c\x0c1", "2": "c\t2", "3": "c\n3"}
+    loads["case"] = loads["case"].replace(mapping)
+    raw["case"] = raw["case"].replace(mapping)
+    loads.to_csv(tmp_path / "loads.csv", index=False)
+    raw.to_csv(tmp_path / "raw.csv", index=False)
+    out = tmp_path / "out"
+    env = {key: value for key, value in os.environ.items() if key != "PYTHONWARNINGS"}
+    done = subprocess.run([str(Path(sys.executable).with_name("calib")), "ft-matrix", "--loads", "loads.csv",
+                           "--raw", "raw.csv", "--serial", "SN1", "--out", str(out)],
+                          cwd=tmp_path, capture_output=True, text=True, env=env)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""
+    page = (out / "report.html").read_text()
+    assert "\x0c" not in page and "c\\x0c1" in page
+
+
 def test_simulate_refuses_a_non_empty_folder_and_its_own_inputs(run_cli, truss_path, tmp_path):
     out = tmp_path / "sim"
     out.mkdir()

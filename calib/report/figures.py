@@ -17,13 +17,16 @@ if TYPE_CHECKING:
 
 from .. import progress
 from ..files import write_bytes
+from ..terminal import escaped
 
 
 def _literal(text: object) -> str:
-    """User text (case, sensor, gauge, payload names) as matplotlib draws it literally:
+    """User text (case, sensor, gauge, payload, joint names) as matplotlib draws it literally:
     every "$" escaped, so a case named "$\\frac{a}$" is shown, never parsed as mathtext
-    (which would crash the report)."""
-    return str(text).replace("$", r"\$")
+    (which would crash the report), and every character that is not printable (a form
+    feed, a tab, a newline) shown as its escape ``\\x0c``: no font has a glyph for it
+    (matplotlib would warn "Glyph 12 missing") and a newline would break the label."""
+    return escaped(text, keep="").replace("$", r"\$")
 
 DPI = 110
 PNG_COMPRESS_LEVEL = 3

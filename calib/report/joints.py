@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .figures import LOO_COLOR, RESIDUAL_COLOR, FigureRef, draw_figures, _new_figure, _safe_filename, save_figure
+from .figures import LOO_COLOR, RESIDUAL_COLOR, FigureRef, draw_figures, _literal, _new_figure, _safe_filename, save_figure
 from .page import ReportDoc, Table, render_report
 
 
@@ -45,9 +45,9 @@ def joint_figure(result, out_dir: Path) -> FigureRef:
     # The limit is on the RMS of these errors, not on each point: show the RMS itself.
     bottom.axhspan(-result.rms_error_nm, result.rms_error_nm, color=RESIDUAL_COLOR if not result.rms_passed else LOO_COLOR,
                    alpha=0.12, linewidth=0)
-    bottom.set_xlabel(f"{result.name} angle [deg]")
+    bottom.set_xlabel(f"{_literal(result.name)} angle [deg]")
     bottom.set_ylabel("measured - model [N m]")
-    figure.suptitle(f"{result.name}: sensor against the model, {result.verdict()}", fontsize=11)
+    figure.suptitle(f"{_literal(result.name)}: sensor against the model, {result.verdict()}", fontsize=11)
     return save_figure(
         figure, out_dir, f"joint_{_safe_filename(result.name)}.png", f"{result.name}",
         "Top: the sensor's reading and the gravity torque the model predicts at each static posture (as the "

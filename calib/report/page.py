@@ -1,6 +1,7 @@
 """The HTML page of a report: what it shows (:class:`ReportDoc`, :class:`Table`) and its
 rendering as one self-contained file. Figures are embedded (base64) and every string is
-escaped by Jinja2's autoescaping (case names and file names come from users' files).
+escaped by Jinja2's autoescaping, its control characters shown as escapes (case names and
+file names come from users' files).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ if TYPE_CHECKING:
 from .. import __version__, progress
 from ..checks import Check
 from ..files import write_text
+from ..terminal import escaped
 from .figures import FigureRef
 
 
@@ -65,6 +67,15 @@ def _format_cell(value: Any) -> str:
 INDEX_LINK: contextvars.ContextVar[str | None] = contextvars.ContextVar("calib_index_link", default=None)
 
 
+def _visible(value: Any) -> Any:
+    """Every value the page prints, with its control characters (a form feed in a case
+    name: invisible whitespace to a browser) shown escaped as ``\\x0c``; Jinja2 then
+    escapes the HTML."""
+    if isinstance(value, str) and not hasattr(value, "__html__"):
+        return escaped(value)
+    return value
+
+
 def render_report(doc: ReportDoc, out_dir: Path, filename: str = "report.html") -> Path:
     """Render `doc` as one self-contained HTML file in `out_dir`."""
     with progress.step(f"Writing {filename}"):
@@ -74,7 +85,7 @@ def render_report(doc: ReportDoc, out_dir: Path, filename: str = "report.html") 
 def _render_report(doc: ReportDoc, out_dir: Path, filename: str) -> Path:
     from jinja2 import Environment, PackageLoader
 
-    environment = Environment(loader=PackageLoader("calib", "templates"), autoescape=True)
+    environment = Environment(loader=PackageLoader("calib", "templates"), autoescape=True, finalize=_visible)
     environment.filters["cell"] = _format_cell
     images = {}
     for figure in doc.figures:
