@@ -329,7 +329,7 @@ def ft_insitu(
     sensor_frame: Optional[str] = typer.Option(None, "--sensor-frame", help="Any URDF: the link or joint where the sensor is (e.g. tool0, wrist_3_link); it measures what the side beyond weighs, in that frame."),
     fixed_frame: str = typer.Option("root_link", "--fixed-frame", help="Frame held by the world: root_link (on a pole) or l_sole / r_sole (standing); any URDF: its root link."),
     prior: Optional[Path] = typer.Option(None, "--prior", help="Counts: the sensor's firmware matrix (.txt or .dat). Wrenches: wholeBodyDynamics XML (default: identity)."),
-    model: _Model = None,
+    model: Optional[str] = typer.Option(None, "--model", help="icub-models robot name (default iCubGenova04 for a LOG file; a --dumper or --bag log needs --model or --urdf)."),
     urdf: _Urdf = None,
     side: str = typer.Option("right", "--side", help="right or left: the default arm sensor and the short q_ column names."),
     gravity: Optional[str] = typer.Option(None, "--gravity", help="gx,gy,gz in the fixed frame (m/s^2; default 0,0,-9.81)."),

@@ -257,6 +257,27 @@ def test_dumper_refusals_name_the_port_file_line_or_joint(run_cli, standing, tmp
     assert_refused(_fit(run_cli, copy, tmp_path / "o", "--prior", copy / "truth.json"), "wholeBodyDynamics XML")
 
 
+def test_a_missing_ft_port_is_refused_naming_the_ft_ports_the_dump_holds(run_cli, standing, tmp_path):
+    """Without --sensor the --side arm's port is read; a standing robot's dump holds only
+    the right leg's: the refusal names it and the --sensor that reads it."""
+    root, _ = standing
+    result = run_cli("ft-insitu", "--dumper", root, "--model", "iCubGenova04", "--out", tmp_path / "o")
+    assert_refused(result, "port folder icub/right_arm/analog:o", "missing",
+                   "the dump holds icub/right_leg/analog:o (--sensor r_leg_ft)")
+    assert "r_leg_ft_sensor" not in result.stderr  # the legacy name of the same port is not offered
+    empty = tmp_path / "empty"
+    (empty / "icub").mkdir(parents=True)
+    assert_refused(run_cli("ft-insitu", "--dumper", empty, "--model", "iCubGenova04", "--out", tmp_path / "o"),
+                   "icub/right_arm/analog:o", "the dump holds none of the port map's FT ports")
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_help_says_a_dumper_log_needs_its_model(run_cli):
+    """A dumper log has no default model (docs/decisions.md): --help says so."""
+    help_text = " ".join(run_cli("ft-insitu", "--help").stdout.split())
+    assert "default iCubGenova04 for a LOG file; a --dumper or --bag log needs --model or --urdf" in help_text
+
+
 def test_a_port_map_covers_another_layout(run_cli, standing, tmp_path):
     root, _ = standing
     other = tmp_path / "robot"

@@ -394,6 +394,21 @@ def _group_error(path: Path, rows: Iterable[str], k: int, n_joints: int) -> Inpu
     return _parse_error(path, 1, f"group {k + 1} ({STATE_GROUPS[k]}) could not be read")
 
 
+def _held_ft_ports(root: Path, port_map: PortMap) -> str:
+    """The FT ports of the port map that the dump holds, each with the --sensor that reads
+    it (its first name in the map: r_leg_ft, not its legacy r_leg_ft_sensor), for the
+    refusal of a sensor whose port is missing."""
+    held: dict[str, str] = {}
+    for sensor, (part, port) in port_map.sensors.items():
+        name = f"{port_map.prefix}/{part}/{port}"
+        if name not in held and any((Path(root) / port_map.prefix / part / folder / "data.log").is_file()
+                                    for folder in (port, port.replace(":", "_"))):
+            held[name] = sensor
+    if not held:
+        return "; the dump holds none of the port map's FT ports"
+    return "; the dump holds " + ", ".join(f"{shown(name)} (--sensor {shown(sensor)})" for name, sensor in held.items())
+
+
 def _state_path(root: Path, port_map: PortMap, part: str, joints: Sequence[str]) -> Path:
     folder = port_folder(root, port_map.prefix, part, port_map.state_port)
     if folder is None:
@@ -440,7 +455,7 @@ def read_dumper_log(root: Path, joints: Sequence[str], revolute, port_map: PortM
     if folder is None:
         raise InputFileError(f"dumper folder {root}: port folder {port_map.prefix}/{part}/{port} (with data.log) is "
                              f"missing; it holds the readings of {sensor} (part {part})"
-                             + layout_hint(root, port_map.prefix, part, port))
+                             + (layout_hint(root, port_map.prefix, part, port) or _held_ft_ports(root, port_map)))
     columns = _joint_ports(port_map, joints, f" for {sensor}")
     by_part: dict[str, list[str]] = {}
     for joint, (owner, _) in columns.items():
