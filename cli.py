@@ -36,12 +36,15 @@ class _Command(typer.core.TyperCommand):
 
 class _Group(typer.core.TyperGroup):
     """A group whose command list gives each command's whole first sentence, wrapped
-    (click cuts it at 45 characters with "..."), and which, called without a command,
-    prints its help on stdout and exits with 2 (click's code for a missing command),
-    rather than an error line holding the whole help."""
+    (click cuts it at 45 characters with "..."). Called without a command, `calib` alone
+    prints its help on stdout and exits with 2 (click's code for a missing command): a
+    newcomer's first question is what the tool does. A sub-group (`calib firmware`) is a
+    usage error of one line naming its commands (ctx.fail: main() adds the --help to see)."""
 
     def parse_args(self, ctx, args: list[str]) -> list[str]:
         if not args and self.no_args_is_help and not ctx.resilient_parsing:
+            if ctx.parent is not None:
+                ctx.fail(f"{ctx.command_path} needs a command: {', '.join(self.list_commands(ctx))}")
             typer.echo(ctx.get_help())
             ctx.exit(2)
         return super().parse_args(ctx, args)

@@ -57,15 +57,25 @@ def test_console_script_help_and_version(tmp_path):
     assert version.returncode == 0 and version.stdout.startswith("calib ")
 
 
-@pytest.mark.parametrize("command", [[], ["-q"], ["simulate"], ["firmware"]], ids=lambda c: " ".join(["calib", *c]))
-def test_a_group_without_a_command_prints_its_help_plainly_and_exits_2(tmp_path, command):
+@pytest.mark.parametrize("command", [[], ["-q"]], ids=lambda c: " ".join(["calib", *c]))
+def test_calib_without_a_command_prints_its_help_plainly_and_exits_2(tmp_path, command):
     """`calib` alone prints the help on stdout, not as a `calib: error: Usage: ...` line;
     exit 2 is click's code for a missing command."""
     done = run_console_script(*command, cwd=tmp_path)
     assert done.returncode == 2 and done.stderr == ""
-    shown = [c for c in command if c != "-q"]
-    assert done.stdout.startswith(f"Usage: {' '.join(['calib', *shown])} [OPTIONS] COMMAND [ARGS]...\n")
+    assert done.stdout.startswith("Usage: calib [OPTIONS] COMMAND [ARGS]...\n")
     assert "Commands:" in done.stdout and "--help" in done.stdout
+
+
+@pytest.mark.parametrize("group, commands", [("simulate", "ft, thermal, joints, insitu, payload"),
+                                             ("firmware", "show, compare")])
+def test_a_sub_group_without_a_command_is_a_one_line_usage_error(tmp_path, group, commands):
+    """`calib firmware` alone: the README's usage error, one line on stderr naming the
+    group's commands and its --help, nothing on stdout, exit 2."""
+    done = run_console_script(group, cwd=tmp_path)
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr == f"calib: error: calib {group} needs a command: {commands} (see 'calib {group} --help')\n"
+    assert run_console_script(group, "--help", cwd=tmp_path).returncode == 0
 
 
 def test_the_tool_is_not_described_as_an_icub_arm_tool(tmp_path):
