@@ -36,12 +36,15 @@ class _Command(typer.core.TyperCommand):
 
 class _Group(typer.core.TyperGroup):
     """A group whose command list gives each command's whole first sentence, wrapped
-    (click cuts it at 45 characters with "..."), and which, called without a command,
-    prints its help on stdout and exits with 2 (click's code for a missing command),
-    rather than an error line holding the whole help."""
+    (click cuts it at 45 characters with "..."). Called without a command, `calib` alone
+    prints its help on stdout and exits with 2 (click's code for a missing command): a
+    newcomer's first question is what the tool does. A sub-group (`calib firmware`) is a
+    usage error of one line naming its commands (ctx.fail: main() adds the --help to see)."""
 
     def parse_args(self, ctx, args: list[str]) -> list[str]:
         if not args and self.no_args_is_help and not ctx.resilient_parsing:
+            if ctx.parent is not None:
+                ctx.fail(f"{ctx.command_path} needs a command: {', '.join(self.list_commands(ctx))}")
             typer.echo(ctx.get_help())
             ctx.exit(2)
         return super().parse_args(ctx, args)
@@ -329,7 +332,7 @@ def ft_insitu(
     sensor_frame: Optional[str] = typer.Option(None, "--sensor-frame", help="Any URDF: the link or joint where the sensor is (e.g. tool0, wrist_3_link); it measures what the side beyond weighs, in that frame."),
     fixed_frame: str = typer.Option("root_link", "--fixed-frame", help="Frame held by the world: root_link (on a pole) or l_sole / r_sole (standing); any URDF: its root link."),
     prior: Optional[Path] = typer.Option(None, "--prior", help="Counts: the sensor's firmware matrix (.txt or .dat). Wrenches: wholeBodyDynamics XML (default: identity)."),
-    model: _Model = None,
+    model: Optional[str] = typer.Option(None, "--model", help="icub-models robot name (default iCubGenova04 for a LOG file; a --dumper or --bag log needs --model or --urdf)."),
     urdf: _Urdf = None,
     side: str = typer.Option("right", "--side", help="right or left: the default arm sensor and the short q_ column names."),
     gravity: Optional[str] = typer.Option(None, "--gravity", help="gx,gy,gz in the fixed frame (m/s^2; default 0,0,-9.81)."),
