@@ -35,6 +35,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -370,6 +371,31 @@ def choose_serial(serial: str | None, board: FirmwareMatrix | None,
     if prior is not None and prior.serial:
         return _serial_from(prior), f"serial {prior.serial} taken from --prior {prior.source} (pass --serial to change it)"
     return DEFAULT_SERIAL, None
+
+
+class SerialOf(NamedTuple):
+    """A serial and what it belongs to, for :func:`serial_mismatch`: `label` names the
+    file or matrix ("A", "the prior matrix_SN026.txt"), `origin` where the serial was read
+    ("in the file", "--serial")."""
+
+    label: str
+    serial: str | None
+    origin: str
+
+
+def serial_origin(firmware: FirmwareMatrix) -> str:
+    """Where a firmware file's serial is read: a .dat names it inside, a .txt in its name (matrix_<SERIAL>.txt)."""
+    return {"dat": "in the file", "txt": "from its file name"}[firmware.kind]
+
+
+def serial_mismatch(a: SerialOf, b: SerialOf, consequence: str) -> str | None:
+    """One warning line when both serials are known and differ (two sensors' files are
+    being compared: `consequence` says what follows), else None. Used by `firmware
+    compare` and by ft-matrix's prior."""
+    if not (a.serial and b.serial) or a.serial == b.serial:
+        return None
+    return (f"{a.label} is of serial {_shown(a.serial)} ({a.origin}), {b.label} of serial {_shown(b.serial)} "
+            f"({b.origin}): {consequence}")
 
 
 def _serial_from(firmware: FirmwareMatrix) -> str:

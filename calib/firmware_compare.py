@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import AXES, CHANNELS
-from .firmware import FirmwareMatrix, _shown, entry_name, hex16
+from .firmware import FirmwareMatrix, SerialOf, _shown, entry_name, hex16, serial_mismatch, serial_origin
 
 
 @dataclass(frozen=True)
@@ -73,11 +73,9 @@ def _field_text(value) -> str:
 
 
 def _serial_warning(a: FirmwareMatrix, b: FirmwareMatrix) -> tuple[str, ...]:
-    if not (a.serial and b.serial) or a.serial == b.serial:
-        return ()
-    where = {"dat": "in the file", "txt": "from its file name"}
-    return (f"A is of serial {_shown(a.serial)} ({where[a.kind]}), B of serial {_shown(b.serial)} "
-            f"({where[b.kind]}): compare the files of one sensor",)
+    warning = serial_mismatch(SerialOf("A", a.serial, serial_origin(a)), SerialOf("B", b.serial, serial_origin(b)),
+                              "compare the files of one sensor")
+    return () if warning is None else (warning,)
 
 
 def compare_firmware(a: FirmwareMatrix, b: FirmwareMatrix) -> FirmwareComparison:

@@ -94,6 +94,32 @@ class CaseMeans:
         return ADC_BITS - noise_bits(self.std_counts)
 
 
+NOT_ESTIMABLE = "not estimable: one sample per case"
+
+
+def noise_note(means: CaseMeans) -> str | None:
+    """What the reader must know about the noise estimate, or None.
+
+    The noise is pooled from the scatter of each case's (and tare's) samples about their
+    mean, n - 1 degrees of freedom each: with one sample everywhere there are none, and
+    the effective resolution cannot be measured. Cases of two or more samples all
+    identical on every channel (std 0) are named: a stuck or repeated reading, or a file
+    rounded before it was written, would pass as a noise below one count."""
+    if not np.isfinite(means.pooled_noise_counts).all():
+        return (f"the noise is {NOT_ESTIMABLE} (and tare): no sample scatters about its mean, so the effective "
+                "resolution (noise against quantisation) is not measured and its checks fail; record at least 2 "
+                "samples per case")
+    identical = [case for case, n, std in zip(means.cases, means.n_samples, means.std_counts)
+                 if n > 1 and not np.any(std > 0)]
+    if not identical:
+        return None
+    from .io import shown
+
+    shown_cases = ", ".join(shown(case) for case in identical[:5]) + (f" and {len(identical) - 5} more" if len(identical) > 5 else "")
+    return (f"case(s) {shown_cases}: every sample identical on every channel (std 0 counts, counted as noise "
+            "below one count); a stuck or repeated reading looks the same: check the acquisition")
+
+
 def noise_bits(sigma_counts: np.ndarray) -> np.ndarray:
     sigma = np.asarray(sigma_counts, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -552,12 +578,12 @@ def assess(fit: FTFit, means: CaseMeans, limits: FTLimits, quantization_rms: np.
             ))
     effective = ADC_BITS - means.noise_bits
     for k, channel in enumerate(CHANNELS):
-        if not np.isfinite(effective[k]):
-            continue  # one sample per case: the noise cannot be measured
+        # one sample per case: the noise cannot be measured, and an unmeasured check fails
+        finite = bool(np.isfinite(effective[k]))
         checks.append(Check(
             name=f"effective resolution {channel}",
-            value=float(effective[k]), limit=limits.min_effective_bits, unit="bits", comparison=">=",
-            passed=bool(effective[k] >= limits.min_effective_bits),
-            detail=f"noise {means.pooled_noise_counts[k]:.3g} counts RMS",
+            value=float(effective[k]) if finite else None, limit=limits.min_effective_bits, unit="bits",
+            comparison=">=", passed=finite and bool(effective[k] >= limits.min_effective_bits),
+            detail=f"noise {means.pooled_noise_counts[k]:.3g} counts RMS" if finite else "one sample per case",
         ))
     return checks

@@ -15,6 +15,7 @@ from ..errors import DataError, InputFileError, OptionError
 from ..firmware import (
     FirmwareFiles,
     FirmwareMatrix,
+    SerialOf,
     board_source,
     check_serial,
     choose_serial,
@@ -22,6 +23,8 @@ from ..firmware import (
     format_calibration_dat,
     quantize,
     read_firmware_file,
+    serial_mismatch,
+    serial_origin,
 )
 from ..ft import (
     ADC_MAX,
@@ -33,6 +36,7 @@ from ..ft import (
     assess,
     find_saturated,
     fit_ft_matrix,
+    noise_note,
     reduce_samples,
     rms,
 )
@@ -259,7 +263,7 @@ def run_ft_matrix(request: FtMatrixRequest, *, out_dir: Path = Path("reports/ft-
     inputs = [*source.paths] + [Path(p) for p in (request.prior_path, request.registers_path) if p]
 
     calibration = _calibrate(source, request, context)
-    run = FTRun(source, context, calibration, _prior_summary(context.prior, request.prior_path, calibration.fit),
+    run = FTRun(source, context, calibration, _prior_summary(context, request.prior_path, calibration.fit),
                 [describe_input(p) for p in inputs], _parameters(source, calibration, context, request))
     output_names = ["result.json", "calibration_matrix.csv", "residuals.csv", *calibration.firmware_files.names()]
     if write_report:
@@ -281,19 +285,28 @@ def run_ft_matrix(request: FtMatrixRequest, *, out_dir: Path = Path("reports/ft-
 @dataclass(frozen=True)
 class FirmwareContext:
     """The firmware files around a calibration: the prior, the board file whose registers
-    a new .dat keeps, the serial of the file names and where that serial came from."""
+    a new .dat keeps, the serial of the file names, where that serial came from, and the
+    warning when the prior is of another serial (the comparison is then between two sensors)."""
 
     prior: FirmwareMatrix | None
     board: FirmwareMatrix | None
     serial: str
     serial_note: str | None
+    prior_serial_warning: str | None = None
 
 
 def _firmware_context(serial: str | None, prior_path: Path | None, registers_path: Path | None) -> FirmwareContext:
     prior = read_firmware_file(Path(prior_path)) if prior_path else None
     board = board_source(prior, registers_path)
     file_serial, note = choose_serial(serial, board, prior)
-    return FirmwareContext(prior, board, file_serial, note)
+    warning = None
+    if prior is not None:
+        origin = ("--serial" if serial is not None else
+                  f"from {board.source}" if board is not None and board.serial else "the default")
+        warning = serial_mismatch(SerialOf(f"the prior {prior.source}", prior.serial, serial_origin(prior)),
+                                  SerialOf("this calibration", file_serial, origin),
+                                  "the comparison with the prior is between two sensors, not a recalibration of one")
+    return FirmwareContext(prior, board, file_serial, note, warning)
 
 
 @dataclass(frozen=True)
@@ -308,6 +321,7 @@ class Calibration:
     exit_code: int
     firmware_files: FirmwareFiles
     case_groups: list
+    noise_note: str | None  # why the noise is not measured, or what is odd about it (calib.ft.noise_note)
 
 
 def _calibrate(source: "FTSource", request: FtMatrixRequest, context: FirmwareContext) -> Calibration:
@@ -338,17 +352,20 @@ def _calibrate(source: "FTSource", request: FtMatrixRequest, context: FirmwareCo
         withhold = "a validation check failed (pass --write-firmware-on-fail to write them anyway)"
     return Calibration(fit, means, firmware, quantization_rms, checks, code,
                        firmware_files(firmware, context.serial, context.board, withhold),
-                       [means.case_groups[k] for k in order])
+                       [means.case_groups[k] for k in order], noise_note(means))
 
 
-def _prior_summary(prior: FirmwareMatrix | None, prior_path: Path | None, fit: FTFit) -> dict | None:
-    """How the prior matrix predicts the calibration's cases, against the new fit and the loads."""
+def _prior_summary(context: FirmwareContext, prior_path: Path | None, fit: FTFit) -> dict | None:
+    """How the prior matrix predicts the calibration's cases, against the new fit and the
+    loads, and whether it is of another sensor (`serial_warning`, null when not)."""
+    prior = context.prior
     if prior is None:
         return None
     prior_prediction = fit.counts @ prior.matrix.T
     return {
         "file": Path(prior_path).name,
         "serial": prior.serial,
+        "serial_warning": context.prior_serial_warning,
         "prediction_difference_rms": _per_axis(rms(prior_prediction - fit.predict(fit.counts))),
         "prior_residual_rms": _per_axis(rms(prior_prediction - fit.loads)),
         "matrix": prior.matrix.tolist(),
@@ -418,6 +435,7 @@ def _result_document(run: FTRun) -> dict:
         "axis_range": fit_summary["axis_range"],
         "noise_counts": means.pooled_noise_counts.tolist(),
         "noise_bits": means.noise_bits.tolist(),
+        "noise_note": calibration.noise_note,
         "samples_per_case": means.n_samples[order].tolist(),
         "case_std_counts": means.std_counts[order].tolist(),
         "case_effective_bits": means.effective_bits()[order].tolist(),

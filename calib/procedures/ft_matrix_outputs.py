@@ -59,6 +59,10 @@ def summary_lines(calibration: Calibration, context: FirmwareContext, prior_summ
         diff = prior_summary["prediction_difference_rms"]
         lines.append("prior vs new, RMS prediction difference: "
                      + ", ".join(f"{a} {diff[a]:.4g} {u}" for a, u in zip(AXES, AXIS_UNITS)))
+    if context.prior_serial_warning:
+        lines.append(f"warning: {context.prior_serial_warning}")
+    if calibration.noise_note:
+        lines.append(f"note: {calibration.noise_note}")
     lines.append(verdict_line(calibration.checks))
     if context.serial_note:
         lines.append(f"note: {context.serial_note}")
@@ -77,6 +81,10 @@ def write_report(run: FTRun, out_dir: Path, output_names: list[str]) -> Path:
     notes = [f"Model f = C (v - o) solved by the weighted Moore-Penrose pseudoinverse over {len(fit.cases)} load cases; "
              "wrench in the sensor frame, forces in N, torques in N m about the frame origin."]
     notes += [f"Firmware: {text}" for text in calibration.firmware_files.withheld]
+    if run.context.prior_serial_warning:
+        notes.append(f"Prior of another sensor: {run.context.prior_serial_warning}.")
+    if calibration.noise_note:
+        notes.append(f"Noise: {calibration.noise_note}.")
     doc = ReportDoc(
         title=f"FT sensor calibration matrix, serial {run.context.serial}",
         command="calib ft-matrix",
@@ -176,8 +184,9 @@ def _case_tables(calibration: Calibration, kind: str, prior_summary: dict | None
               "Standard deviation of the samples of each case and channel; effective resolution 16 - log2(std)."),
     ]
     if prior_summary:
+        other = f" (serial {prior_summary['serial']}: another sensor)" if prior_summary["serial_warning"] else ""
         tables.append(Table(
-            f"Comparison with the prior matrix {prior_summary['file']}",
+            f"Comparison with the prior matrix {prior_summary['file']}{other}",
             ["component", "RMS prediction difference", "prior residual RMS"],
             [[f"{a} [{u}]", prior_summary["prediction_difference_rms"][a], prior_summary["prior_residual_rms"][a]]
              for a, u in zip(AXES, AXIS_UNITS)],

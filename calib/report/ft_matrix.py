@@ -115,8 +115,12 @@ def ft_matrix_figure(out_dir: Path, matrix: np.ndarray) -> FigureRef:
 
 
 def ft_noise_figure(out_dir: Path, noise_counts: np.ndarray) -> FigureRef:
+    """Pooled noise per channel (counts) with its effective bits; when the noise could not
+    be estimated (NaN: one sample per case), the panel says so instead of empty axes."""
     figure = _new_figure(7, 4, left=0.12, top=0.9, bottom=0.14)
     ax = figure.subplots()
+    if not np.isfinite(np.asarray(noise_counts, dtype=float)).all():
+        return _noise_not_estimable(figure, ax, out_dir)
     finite = np.nan_to_num(np.asarray(noise_counts, dtype=float))
     _bars(ax, np.arange(6), finite, color=LOO_COLOR)
     ax.set_ylim(0, 1.15 * float(finite.max()) or 1.0)
@@ -133,6 +137,21 @@ def ft_noise_figure(out_dir: Path, noise_counts: np.ndarray) -> FigureRef:
         "RMS noise of the samples about their case mean, with the effective resolution it leaves of the "
         "16-bit ADC (16 - log2 of the noise). The thesis saw 2-3 noise bits (about 13 effective bits); one "
         "channel far noisier than the rest points at a loose connector or a damaged gauge.",
+    )
+
+
+def _noise_not_estimable(figure, ax, out_dir: Path) -> FigureRef:
+    from ..ft import NOT_ESTIMABLE
+
+    ax.set_axis_off()
+    ax.text(0.5, 0.5, f"Noise {NOT_ESTIMABLE}:\nno scatter about the case means to measure,\n"
+            "so no effective resolution", ha="center", va="center", fontsize=12, transform=ax.transAxes)
+    ax.set_title("Sample noise per channel (pooled within cases)")
+    return save_figure(
+        figure, out_dir, "noise.png", "Channel noise (not estimable)",
+        "No bars: every case (and the tare) has one sample, so the samples' scatter about their case mean, "
+        "and with it the noise RMS and the effective resolution of each channel, cannot be measured; the "
+        "effective-resolution checks fail for that reason. Record at least 2 samples per case.",
     )
 
 
