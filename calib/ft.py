@@ -106,9 +106,9 @@ def noise_note(means: CaseMeans) -> str | None:
     identical on every channel (std 0) are named: a stuck or repeated reading, or a file
     rounded before it was written, would pass as a noise below one count."""
     if not np.isfinite(means.pooled_noise_counts).all():
-        return (f"the noise is {NOT_ESTIMABLE} (and tare): no sample scatters about its mean, so the effective "
-                "resolution (noise against quantisation) is not measured and its checks fail; record at least 2 "
-                "samples per case")
+        return ("the noise is not estimable: every case and tare has one sample, so none scatters about its mean; "
+                "the effective resolution (noise against quantisation) is not measured and its checks fail; record "
+                "at least 2 samples per case")
     identical = [case for case, n, std in zip(means.cases, means.n_samples, means.std_counts)
                  if n > 1 and not np.any(std > 0)]
     if not identical:
@@ -116,7 +116,7 @@ def noise_note(means: CaseMeans) -> str | None:
     from .io import shown
 
     shown_cases = ", ".join(shown(case) for case in identical[:5]) + (f" and {len(identical) - 5} more" if len(identical) > 5 else "")
-    return (f"case(s) {shown_cases}: every sample identical on every channel (std 0 counts, counted as noise "
+    return (f"{'case' if len(identical) == 1 else 'cases'} {shown_cases}: every sample identical on every channel (std 0 counts, counted as noise "
             "below one count); a stuck or repeated reading looks the same: check the acquisition")
 
 

@@ -84,7 +84,7 @@ def write_report(run: FTRun, out_dir: Path, output_names: list[str]) -> Path:
     if run.context.prior_serial_warning:
         notes.append(f"Prior of another sensor: {run.context.prior_serial_warning}.")
     if calibration.noise_note:
-        notes.append(f"Noise: {calibration.noise_note}.")
+        notes.append(f"{calibration.noise_note[0].upper()}{calibration.noise_note[1:]}.")
     doc = ReportDoc(
         title=f"FT sensor calibration matrix, serial {run.context.serial}",
         command="calib ft-matrix",
