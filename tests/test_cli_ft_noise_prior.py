@@ -135,3 +135,18 @@ def test_a_prior_of_the_same_serial_or_that_gives_the_serial_is_not_warned(run_c
         document = json.loads((out / "result.json").read_text())
         assert document["prior"]["serial_warning"] is None and document["parameters"]["serial"] == "SN042"
     assert "serial SN042 taken from --prior matrix_SN042.txt" in result.stdout  # documented: serial_from
+
+
+def test_one_sample_per_case_with_a_long_tare_is_measured_by_the_tare():
+    """The noise is pooled over cases and tares: a tare of 400 samples measures it alone."""
+    from calib.ft import noise_note, reduce_samples
+
+    rng = np.random.default_rng(11)
+    labels = ["tare"] * 400 + [str(k) for k in range(8)]
+    counts = np.round(rng.normal(0.0, 4.0, (len(labels), 6)) + 1000.0)
+    means = reduce_samples(labels, counts)
+    assert noise_note(means) is None
+    # 399 degrees of freedom: relative standard error 1 / sqrt(798) = 3.5 %, 4 of them allowed
+    np.testing.assert_allclose(means.pooled_noise_counts, np.sqrt(16 + 1 / 12), rtol=0.14)
+    single = reduce_samples(labels[399:], counts[399:])  # one tare sample, one per case
+    assert np.isnan(single.pooled_noise_counts).all() and noise_note(single).startswith("the noise is not estimable")
