@@ -115,9 +115,11 @@ def noise_note(means: CaseMeans) -> str | None:
         return None
     from .io import shown
 
-    shown_cases = ", ".join(shown(case) for case in identical[:5]) + (f" and {len(identical) - 5} more" if len(identical) > 5 else "")
-    return (f"{'case' if len(identical) == 1 else 'cases'} {shown_cases}: every sample identical on every channel (std 0 counts, counted as noise "
-            "below one count); a stuck or repeated reading looks the same: check the acquisition")
+    listed = ", ".join(shown(case) for case in identical[:5])
+    more = f" and {len(identical) - 5} more" if len(identical) > 5 else ""
+    return (f"{'case' if len(identical) == 1 else 'cases'} {listed}{more}: every sample identical on every "
+            "channel (std 0 counts, counted as noise below one count); a stuck or repeated reading looks the same: "
+            "check the acquisition")
 
 
 def noise_bits(sigma_counts: np.ndarray) -> np.ndarray:
