@@ -370,7 +370,8 @@ def choose_serial(serial: str | None, board: FirmwareMatrix | None,
         return serial, None
     if prior is not None and prior.serial:
         return _serial_from(prior), f"serial {prior.serial} taken from --prior {prior.source} (pass --serial to change it)"
-    return DEFAULT_SERIAL, None
+    return DEFAULT_SERIAL, (f"no serial given or found (no --serial, no register file, no prior naming one): the "
+                            f"files are named {DEFAULT_SERIAL}; pass --serial with the sensor's serial")
 
 
 class SerialOf(NamedTuple):

@@ -67,6 +67,17 @@ def test_ft_matrix_writes_every_output_and_recovers_the_truth(run_cli, sim_ft_di
     assert "data:image/png;base64," in html and result_json["inputs"][1]["sha256"] in html
 
 
+def test_without_any_serial_the_files_are_named_unknown_and_the_run_says_how_to_name_them(run_cli, sim_ft_dir,
+                                                                                         tmp_path):
+    out = tmp_path / "out"
+    result = run_cli("ft-matrix", "--loads", sim_ft_dir / "loads.csv", "--raw", sim_ft_dir / "raw.csv", "--out", out,
+                     "--no-report")
+    assert result.exit_code == 0, result.output
+    assert (out / "matrix_UNKNOWN.txt").is_file()
+    assert "note: no serial given or found" in result.stdout and "pass --serial with the sensor's serial" in result.stdout
+    assert "named UNKNOWN" in json.loads((out / "result.json").read_text())["serial_from"]
+
+
 def test_same_input_gives_byte_identical_result_json(run_cli, sim_ft_dir, tmp_path):
     outputs = []
     for name in ("a", "b"):
