@@ -96,3 +96,19 @@ def test_a_joint_name_with_control_characters_is_drawn_escaped_without_a_font_wa
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         figure.canvas.draw()
+
+
+def test_a_long_case_name_is_cut_on_the_case_axis_and_short_ones_are_kept():
+    """A case name longer than the bottom margin holds (CASE_LABEL_CHARS) ends in "…" under
+    the ft-matrix panels (it ran into the legend and hid the axis label); the tables keep it
+    whole."""
+    from matplotlib.figure import Figure
+
+    from calib.report.figures import CASE_LABEL_CHARS, _label_cases
+
+    ax = Figure().subplots()
+    long_name = "shoulder_mount_weight_5kg_position_3"
+    _label_cases(ax, ["1", long_name, "a$b"])
+    labels = [text.get_text() for text in ax.get_xticklabels()]
+    assert labels == ["1", long_name[:CASE_LABEL_CHARS - 1] + "…", r"a\$b"]
+    assert len(labels[1]) == CASE_LABEL_CHARS

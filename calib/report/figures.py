@@ -174,10 +174,17 @@ def _case_ticks(axes: np.ndarray, cases: Sequence[str]) -> None:
         _label_cases(ax, cases)
 
 
+CASE_LABEL_CHARS = 10  # a longer case name is cut with "…" on the axis (the tables give it whole)
+
+
 def _label_cases(ax, cases: Sequence[str]) -> None:
+    """The case names under the panel, upright, each at most CASE_LABEL_CHARS characters
+    so that the bottom margin holds them."""
     x = np.arange(len(cases))
     step = max(1, len(cases) // 24)
-    ax.set_xticks(x[::step], [_literal(cases[i]) for i in x[::step]], rotation=90, fontsize=7)
+    names = [str(cases[i]) for i in x[::step]]
+    names = [name if len(name) <= CASE_LABEL_CHARS else name[:CASE_LABEL_CHARS - 1] + "…" for name in names]
+    ax.set_xticks(x[::step], [_literal(name) for name in names], rotation=90, fontsize=7)
     ax.set_xlabel("load case")
 
 
