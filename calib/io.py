@@ -23,6 +23,7 @@ from . import progress
 from .errors import CalibError, InputFileError, OptionError, OutputError
 from .files import make_dir as _make_dir
 from .files import write_text
+from .lines import line_of_row, wrong_width_row
 
 TABLE_SUFFIXES = (".csv", ".parquet", ".pq")
 
@@ -90,19 +91,6 @@ def _require(path: Path, what: str, noun: str) -> Path:
     if kind == "a link to nothing" and noun == "file":
         raise InputFileError(f"{what} file {path} is a link to {os.readlink(path)}, which does not exist")
     raise InputFileError(f"{what} {noun} {path} is {kind}, not a {noun}; give the path of a {noun}")
-
-
-def line_of_row(path: Path, row: int) -> int:
-    """1-based line of a text file's 0-based data row, blank lines not counted (the
-    readers skip them). Reads the file again: only used to name a bad line."""
-    seen = -1
-    with open(path, "rb") as handle:
-        for number, raw in enumerate(handle, start=1):
-            if raw.strip():
-                seen += 1
-                if seen == row:
-                    return number
-    return row + 1
 
 
 def row_label(path: Path, index: int) -> str:
@@ -219,62 +207,10 @@ def _unreadable(path: Path, what: str, suffix: str, exc: BaseException) -> Input
     columns, got 5: <row>") names no line: the file is read again for the first bad row."""
     detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
     if suffix == ".csv" and (isinstance(exc, pd.errors.ParserError) or "parse error" in detail.lower()):
-        wrong = _wrong_width_row(path)
+        wrong = wrong_width_row(path)
         if wrong is not None:
             return InputFileError(f"{what} file {path}, {wrong.message()}")
     return InputFileError(f"{what} file {path} could not be read as {suffix[1:]}: {detail}")
-
-
-@dataclass(frozen=True)
-class WrongWidth:
-    """A CSV record with other than the header's number of fields: its 1-based data row,
-    its line (header = line 1, blank lines counted as an editor counts them), and whether
-    it is a short last line without a line end (a file cut while it was written)."""
-
-    row: int
-    line: int
-    fields: int
-    header_fields: int
-    cut: bool
-
-    def message(self) -> str:
-        where = (f"row {self.row} (line {self.line}): {self.fields} field{'' if self.fields == 1 else 's'} "
-                 f"where the header has {self.header_fields}")
-        if self.cut:
-            return f"{where}; the file looks truncated (cut mid-line): remove or complete line {self.line}"
-        return f"{where}; give line {self.line} one value per header column (a comma missing or too many?)"
-
-
-def _wrong_width_row(path: Path) -> WrongWidth | None:
-    """The first data record of a CSV file whose number of fields is not its header's, read
-    by Python's csv module (pyarrow's dialect: commas, double quotes, blank lines skipped;
-    `line_num` counts physical lines); None when there is none or the file cannot be split
-    into records. A second reading, only once a reader has failed."""
-    import csv
-
-    with open(path, encoding="utf-8-sig", errors="replace", newline="") as handle:
-        reader, header_fields, row = csv.reader(handle), 0, 0
-        try:
-            for fields in (record for record in reader if record):  # [] is a blank line
-                if not header_fields:
-                    header_fields = len(fields)
-                    continue
-                row += 1
-                if len(fields) != header_fields:
-                    line = reader.line_num
-                    cut = (len(fields) < header_fields and not _ends_with_line_end(path)
-                           and next((rest for rest in reader if rest), None) is None)
-                    return WrongWidth(row, line, len(fields), header_fields, cut)
-        except csv.Error:  # e.g. a field past the csv module's size limit: the reader's message stands
-            return None
-    return None
-
-
-def _ends_with_line_end(path: Path) -> bool:
-    """Whether a non-empty file's last byte ends a line (LF, or CR)."""
-    with open(path, "rb") as handle:
-        handle.seek(-1, os.SEEK_END)
-        return handle.read(1) in (b"\n", b"\r")
 
 
 # The texts pandas' CSV readers take for a missing value (its documented default
@@ -585,11 +521,10 @@ def shown(text: object, limit: int = SHOWN_MAX_CHARS) -> str:
 
     A file's content must never drive the terminal (ESC sequences, NUL) nor flood it.
     """
+    from .terminal import escaped
+
     value = str(text)
-    cut = len(value) > limit
-    value = value[:limit]
-    escaped = "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in value)
-    return escaped + ("..." if cut else "")
+    return escaped(value[:limit], keep="") + ("..." if len(value) > limit else "")
 
 
 def read_small_text(path: Path, what: str, max_bytes: int) -> str:

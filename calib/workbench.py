@@ -25,7 +25,8 @@ import pandas as pd
 from . import CHANNELS, progress
 from .errors import DataError, InputFileError
 from .firmware import ADC_MID, UNSATURATED_MAX, UNSATURATED_MIN
-from .io import line_of_row, shown
+from .io import shown
+from .lines import line_of_row
 from .truss import TrussLoads
 
 COLUMNS = 7

@@ -23,7 +23,8 @@ import numpy as np
 
 from .. import AXES, AXIS_UNITS, progress
 from ..errors import DataError, InputFileError, OptionError
-from ..io import line_of_row, read_yaml, shown
+from ..io import read_yaml, shown
+from ..lines import line_of_row
 from ..robot.icub import ICUB_PARTS, ICUB_SENSORS
 from .align import AlignOptions, Samples, align
 from .lines import NEWLINE, TextLines, parse_rows, pieces, text_lines
