@@ -87,10 +87,15 @@ def read_port_map(path: Path | None) -> PortMap:
     return PortMap(prefix=prefix.strip("/"), state_port=state_port, parts=parts, sensors=sensors, path=Path(path))
 
 
+def _folder_names(port: str) -> tuple[str, str]:
+    """The names a port's folder has on disk: as dumped (colon kept), or ':' written '_'."""
+    return port, port.replace(":", "_")
+
+
 def port_folder(root: Path, prefix: str, part: str, port: str) -> Path | None:
     """The folder of a port: its name as dumped (colon kept) or with ':' written as '_'.
     Its info.log, when present, must say the dump is of Bottles."""
-    for name in (port, port.replace(":", "_")):
+    for name in _folder_names(port):
         folder = Path(root) / prefix / part / name
         if (folder / "data.log").is_file():
             check_info(folder / "info.log")
@@ -403,7 +408,7 @@ def _held_ft_ports(root: Path, port_map: PortMap) -> str:
     for sensor, (part, port) in port_map.sensors.items():
         name = f"{port_map.prefix}/{part}/{port}"
         if name not in held and any((Path(root) / port_map.prefix / part / folder / "data.log").is_file()
-                                    for folder in (port, port.replace(":", "_"))):
+                                    for folder in _folder_names(port)):
             held[name] = sensor
     if not held:
         return "; the dump holds none of the port map's FT ports"
