@@ -130,9 +130,14 @@ def _design(expected_nm: np.ndarray, direction: np.ndarray | None) -> np.ndarray
     """Columns of the regression of the readings: the expected torque, one, and the
     direction of motion when the sweep went both ways (a constant column otherwise)."""
     columns = [expected_nm, np.ones(len(expected_nm))]
-    if direction is not None and np.any(direction > 0) and np.any(direction < 0):
+    if both_ways(direction):
         columns.append(np.sign(np.asarray(direction, dtype=float)))
     return np.column_stack(columns)
+
+
+def both_ways(direction: np.ndarray | None) -> bool:
+    """Whether a sweep went both ways (then half its hysteresis band is fitted)."""
+    return direction is not None and bool(np.any(direction > 0) and np.any(direction < 0))
 
 
 @dataclass(frozen=True)

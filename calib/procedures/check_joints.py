@@ -32,7 +32,7 @@ from ..io import (
     write_json,
     write_text,
 )
-from ..joints import JointCheck, JointLimits, check_joint
+from ..joints import JointCheck, JointLimits, both_ways, check_joint
 from . import Outcome, command_line, request_paths, writes_output_folder
 from .robot_options import RobotOptions, parse_joint_list
 
@@ -401,7 +401,8 @@ def _checks(results: list[JointCheck], tolerance_nm: float, max_gain_error_pct: 
     # A sensor can sit inside the RMS tolerance with a wrong gain (small torques hide it):
     # the gain of measured against model torque is judged on its own, with its uncertainty.
     checks += [Check(f"{r.name} gain error", r.gain_error_pct, max_gain_error_pct, "%", r.gain_passed,
-                     f"{r.gain_verdict()} (measured = gain x model + offset)") for r in results]
+                     f"{r.gain_verdict()} (measured = gain x model + offset"
+                     f"{' + half the band x direction' if both_ways(r.direction) else ''})") for r in results]
     return checks
 
 
